@@ -1,0 +1,170 @@
+"""Dynamic manipulability ellipsoid (DME) of the free-floating arm, and its sensitivity.
+
+The DME is the set of hand accelerations reachable with unit (modified) joint torque,
+``v̇ᵀ G v̇ ≤ 1`` (paper eq. 6), with ``G = (J*⁺)ᵀ H*ᵀ H* J*⁺`` [2×2, inertial frame]
+(eq. 7). Its **major** axis, the direction of largest acceleration per unit torque, is
+the eigenvector of the **smallest** eigenvalue of G.
+
+Angles are in radians in the inertial frame. An axis has no sign, so the deviation
+between the axis and a direction lies in [0, π/2].
+
+Two damping constants keep the sensitivity finite:
+
+* ``gap_damping`` ε: eq. 9's 1/(λ_i − λ_j) becomes (λ_i − λ_j)/((λ_i − λ_j)² + ε²),
+  with ε relative to λ_i + λ_j, so an isotropic DME (λ₁ = λ₂) gives zero sensitivity
+  instead of a division by zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Generator of planar rotations: dR/dθ = S R.
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+def dme_matrix(J_star: np.ndarray, H_star: np.ndarray, J_pinv: np.ndarray | None = None) -> np.ndarray:
+    """G [2×2] from J* [2×3] and H* [3×3] (eq. 7)."""
+    if J_pinv is None:
+        J_pinv = np.linalg.pinv(J_star)
+    B = H_star @ J_pinv  # [3×2]
+    return B.T @ B  # eq. 7, H* symmetric
+
+
+@dataclass(frozen=True)
+class MajorAxis:
+    """Major axis of the DME.
+
+    Attributes:
+        alpha: axis angle [rad], in (−π/2, π/2] (mod π).
+        phi: [2] unit eigenvector of the smallest eigenvalue (the major axis).
+        phi_perp: [2] unit eigenvector of the largest eigenvalue, phi rotated +90°.
+        lam_min, lam_max: eigenvalues of G [1/(m/s²)² per (N·m)²].
+    """
+
+    alpha: float
+    phi: np.ndarray
+    phi_perp: np.ndarray
+    lam_min: float
+    lam_max: float
+
+    @property
+    def axis_ratio(self) -> float:
+        """Major / minor semi-axis length, √(λ_max/λ_min) ≥ 1."""
+        return float(np.sqrt(self.lam_max / max(self.lam_min, 1e-300)))
+
+
+def major_axis(G: np.ndarray) -> MajorAxis:
+    """Closed-form eigen-decomposition of the symmetric 2×2 ``G``.
+
+    For G = [[a, b], [b, c]] the smallest eigenvalue's eigenvector lies at
+    α = ½·atan2(2b, a − c) + π/2.
+    """
+    a, b, c = float(G[0, 0]), float(G[0, 1]), float(G[1, 1])
+    mean = 0.5 * (a + c)
+    radius = float(np.hypot(0.5 * (a - c), b))
+    alpha = wrap_axis(0.5 * np.arctan2(2.0 * b, a - c) + 0.5 * np.pi)
+    phi = np.array([np.cos(alpha), np.sin(alpha)])
+    return MajorAxis(alpha=alpha, phi=phi, phi_perp=np.array([-phi[1], phi[0]]),
+                     lam_min=mean - radius, lam_max=mean + radius)
+
+
+def wrap_axis(angle: float) -> float:
+    """Map an axis angle to (−π/2, π/2]; axes repeat every π."""
+    wrapped = (angle + 0.5 * np.pi) % np.pi - 0.5 * np.pi
+    return float(wrapped if wrapped != -0.5 * np.pi else 0.5 * np.pi)
+
+
+def signed_axis_deviation(alpha: float, direction: np.ndarray) -> float:
+    """Signed angle [rad] from ``direction`` [2] to the axis at ``alpha``, in (−π/2, π/2]."""
+    return wrap_axis(alpha - float(np.arctan2(direction[1], direction[0])))
+
+
+def axis_deviation(alpha: float, direction: np.ndarray) -> float:
+    """Unsigned deviation [rad] between the axis and ``direction``, in [0, π/2]."""
+    return abs(signed_axis_deviation(alpha, direction))
+
+
+def dme_derivatives(J_star: np.ndarray, H_star: np.ndarray, dJ_star: np.ndarray, dH_star: np.ndarray,
+                    J_pinv: np.ndarray | None = None) -> np.ndarray:
+    """∂G/∂q_k [K×2×2] from ∂J*/∂q_k [K×2×3] and ∂H*/∂q_k [K×3×3].
+
+    Uses d(J⁺) = −J⁺ dJ J⁺ + (I − J⁺J) dJᵀ (JJᵀ)⁻¹ for a full-row-rank J.
+    """
+    if J_pinv is None:
+        J_pinv = np.linalg.pinv(J_star)
+    N = np.eye(J_star.shape[1]) - J_pinv @ J_star
+    JJt_inv = np.linalg.inv(J_star @ J_star.T)
+    dJ_pinv = -J_pinv @ dJ_star @ J_pinv + N @ dJ_star.transpose(0, 2, 1) @ JJt_inv
+    B = H_star @ J_pinv
+    dB = dH_star @ J_pinv + H_star @ dJ_pinv
+    dBtB = dB.transpose(0, 2, 1) @ B
+    return dBtB + dBtB.transpose(0, 2, 1)
+
+
+def attitude_derivative(G: np.ndarray) -> np.ndarray:
+    """∂G/∂q0 [2×2]: G turns rigidly with the base, G = R G_b Rᵀ, so ∂G/∂q0 = S G − G S."""
+    return _S @ G - G @ _S
+
+
+@dataclass(frozen=True)
+class AxisSensitivity:
+    """How the major axis moves with the generalized coordinates.
+
+    Attributes:
+        axis: the major axis at this state.
+        dphi_dq: [2×4] ∂φ_i/∂q̃_k for q̃ = (q0, q1, q2, q3) (eq. 11).
+        H: [2×3] φ̇_i = H q̇ along momentum-conserving motion (eqs. 18–19).
+        dalpha_dq: [3] total ∂α/∂q including the base rotation, α̇ = dalpha_dq · q̇.
+        dG_dq: [4×2×2] ∂G/∂q̃_k.
+        G: [2×2] the DME matrix itself.
+    """
+
+    axis: MajorAxis
+    dphi_dq: np.ndarray
+    H: np.ndarray
+    dalpha_dq: np.ndarray
+    dG_dq: np.ndarray
+    G: np.ndarray
+
+
+def eigenvector_sensitivity(G: np.ndarray, dG_dq: np.ndarray, F: np.ndarray, gap_damping: float = 1e-3) -> AxisSensitivity:
+    """Eigenvector sensitivity of the major axis (paper eqs. 8–19).
+
+    Args:
+        G: [2×2] DME matrix.
+        dG_dq: [4×2×2] ∂G/∂q̃_k, k = (q0, q1, q2, q3).
+        F: [3] attitude row, q̇0 = F q̇ (eq. 16).
+        gap_damping: ε relative to λ₁ + λ₂; damps 1/(λ_i − λ_j) (see module docstring).
+    """
+    axis = major_axis(G)
+    # Φ oriented so that α̇ is the rotation rate of φ towards φ⊥.
+    Phi = np.column_stack([axis.phi, axis.phi_perp])
+    lam = np.array([axis.lam_min, axis.lam_max])
+    i = 0
+    eps = gap_damping * (abs(lam[0]) + abs(lam[1]))
+    gap = lam[i] - lam  # λ_i − λ_j
+    denom = gap**2 + eps**2
+    inv_gap = np.divide(gap, denom, out=np.zeros(2), where=denom > 0)  # damped 1/(λ_i − λ_j); 0 for j = i (eq. 10)
+    # a_ji^k = φ_jᵀ ∂G/∂q̃_k φ_i / (λ_i − λ_j)  (eqs. 9, 14), shape [k, j]
+    a = np.einsum("jm,kmn,n->kj", Phi.T, dG_dq, Phi[:, i]) * inv_gap[None, :]
+    dphi_dq = Phi @ a.T  # eq. 11, [2×4]
+    # eq. 19: H = Φ [a_ji^k + a_ji^0 f_k]_{jk}
+    A = a[1:].T + np.outer(a[0], F)  # [2(j)×3(k)]
+    H = Phi @ A
+    # φ̇ = α̇ φ⊥ in the plane, so α̇ = φ⊥ᵀ H q̇.
+    dalpha_dq = axis.phi_perp @ H
+    return AxisSensitivity(axis=axis, dphi_dq=dphi_dq, H=H, dalpha_dq=dalpha_dq, dG_dq=dG_dq, G=G)
+
+
+def closed_form_axis_rate(G: np.ndarray, dG: np.ndarray) -> np.ndarray:
+    """dα for perturbations dG [K×2×2] of G, from α = ½·atan2(2b, a − c) + π/2.
+
+    dα = [(a − c)·db − b·(da − dc)] / ((a − c)² + 4b²); the denominator is (λ₁ − λ₂)².
+    Undamped: only for checking :func:`eigenvector_sensitivity`.
+    """
+    a, b, c = G[0, 0], G[0, 1], G[1, 1]
+    da, db, dc = dG[:, 0, 0], dG[:, 0, 1], dG[:, 1, 1]
+    return ((a - c) * db - b * (da - dc)) / ((a - c) ** 2 + 4 * b**2)

@@ -1,0 +1,47 @@
+"""Policies for ``SpaceManipulator-v0``, all behind one SB3-style ``predict`` interface.
+
+``make_policy(spec)`` builds one from a name:
+
+| spec            | policy                                                        |
+|-----------------|---------------------------------------------------------------|
+| `pinv`          | :class:`PseudoInverse`: zero null-space action                |
+| `dme`           | :class:`DMEExpert`: the paper's DME task-priority law         |
+| `dme-gradient`  | :class:`DMEGradient`: gradient projection on dᵀGd             |
+| `optimal`       | :class:`OptimalControl`: cached off-line optimum per task     |
+| `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from policies.base import Policy, unwrap
+from policies.dme_expert import DMEExpert, DMEGradient
+from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy, ModelLoadError
+from policies.optimal import OptimalControl
+from policies.pinv import PseudoInverse
+
+POLICY_NAMES = ("pinv", "dme", "dme-gradient", "optimal", "ppo")
+
+
+def make_policy(spec: str, **kwargs: Any) -> Policy:
+    """Build a policy from ``spec`` (see the module table); kwargs go to its constructor.
+
+    Raises:
+        ValueError: for an unknown name.
+        FileNotFoundError / ModelLoadError: for a missing or corrupt model path.
+    """
+    name, _, path = str(spec).partition(":")
+    name = name.strip().lower()
+    if name == "ppo":
+        return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
+    if path:
+        raise ValueError(f"policy {name!r} takes no path (got {spec!r})")
+    classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-gradient": DMEGradient, "optimal": OptimalControl}
+    if name not in classes:
+        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH])")
+    return classes[name](**kwargs)
+
+
+__all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "LearnedPolicy", "ModelLoadError", "OptimalControl",
+           "Policy", "PseudoInverse", "make_policy", "unwrap"]

@@ -1,0 +1,78 @@
+"""The interface every policy of this project shares.
+
+Policies follow Stable-Baselines3's ``predict`` signature, so an SB3 model and an
+analytic controller can be scored by the same loop::
+
+    policy.reset(env)                 # bind to the (unwrapped) env at episode start
+    action, state = policy.predict(obs, state=None, episode_start=None, deterministic=True)
+
+``action`` is an action of ``SpaceManipulator-v0``: ν/ν_max [3], clipped to [−1, 1].
+Analytic policies read the simulator state from the bound env; learned ones use only
+the observation.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from envs.space_manipulator import SpaceManipulatorEnv
+
+
+def unwrap(env: gym.Env) -> SpaceManipulatorEnv:
+    """The ``SpaceManipulatorEnv`` under any wrappers."""
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, SpaceManipulatorEnv):
+        raise TypeError(f"expected a SpaceManipulator-v0 env, got {type(base).__name__}")
+    return base
+
+
+class Policy(ABC):
+    """Base class: SB3-style ``predict`` plus ``reset(env)`` at each episode start.
+
+    Attributes:
+        name: short identifier used on the scoreboard.
+        clip_count: actions that had to be clipped to [−1, 1] so far.
+        action_count: actions produced so far.
+    """
+
+    name: str = "policy"
+
+    def __init__(self) -> None:
+        self.env: SpaceManipulatorEnv | None = None
+        self.clip_count = 0
+        self.action_count = 0
+
+    def reset(self, env: gym.Env) -> None:
+        """Bind to ``env`` (any wrapper around ``SpaceManipulatorEnv``) for a new episode."""
+        self.env = unwrap(env)
+
+    @abstractmethod
+    def _action(self, observation: np.ndarray) -> np.ndarray:
+        """Unclipped action [3] for the current state."""
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """SB3-compatible prediction for one (unbatched) observation [31]."""
+        raw = np.asarray(self._action(np.asarray(observation)), dtype=np.float64)
+        if not np.all(np.isfinite(raw)):
+            raise FloatingPointError(f"{self.name} produced a non-finite action {raw.tolist()}")
+        action = np.clip(raw, -1.0, 1.0)
+        self.action_count += 1
+        if np.any(action != raw):
+            self.clip_count += 1
+        return action.astype(np.float32), state
+
+    def _bound_env(self) -> SpaceManipulatorEnv:
+        if self.env is None:
+            raise RuntimeError(f"{self.name}: call reset(env) before predict()")
+        return self.env
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The bound env holds MuJoCo handles; a worker binds its own with reset(env).
+        state = self.__dict__.copy()
+        state["env"] = None
+        return state

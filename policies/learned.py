@@ -1,0 +1,116 @@
+"""Loader for PPO agents trained by ``python -m train``, behind the shared ``Policy`` API.
+
+A model folder holds (written by ``train``):
+
+* ``model.zip``: the SB3 PPO model;
+* ``vecnormalize.pkl``: VecNormalize statistics (observations are normalized with them);
+* ``policy.json``: how the action was built during training, e.g.
+  ``{"residual": true, "residual_scale": 0.5, "expert": {"name": "dme", ...}}``.
+
+With ``residual`` the env action is expert action + residual_scale · PPO output, as in
+``train.wrappers.ResidualActionWrapper``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import zipfile
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from policies.base import Policy
+
+MODEL_FILE = "model.zip"
+NORMALIZE_FILE = "vecnormalize.pkl"
+META_FILE = "policy.json"
+DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(__file__), "pretrained", "ppo")
+
+
+class ModelLoadError(ValueError):
+    """A model path is missing, incomplete or corrupt."""
+
+
+def resolve_model_dir(path: str) -> str:
+    """Accept a folder or a ``model.zip`` inside one; return the folder."""
+    path = os.path.abspath(os.path.expanduser(path))
+    if os.path.isfile(path) and path.endswith(".zip"):
+        path = os.path.dirname(path)
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"model path not found: {path}")
+    if not os.path.isfile(os.path.join(path, MODEL_FILE)):
+        raise FileNotFoundError(f"no {MODEL_FILE} in model folder {path}")
+    return path
+
+
+class LearnedPolicy(Policy):
+    """A trained SB3 PPO model (optionally a residual on an analytic expert).
+
+    Args:
+        path: model folder or its ``model.zip``.
+        device: torch device for inference.
+    """
+
+    name = "ppo"
+
+    def __init__(self, path: str = DEFAULT_MODEL_DIR, device: str = "cpu") -> None:
+        super().__init__()
+        from stable_baselines3 import PPO
+
+        self.path = resolve_model_dir(path)
+        model_file = os.path.join(self.path, MODEL_FILE)
+        if not zipfile.is_zipfile(model_file):
+            raise ModelLoadError(f"{model_file} is not a valid SB3 model archive (corrupt or truncated)")
+        try:
+            self.model = PPO.load(model_file, device=device)
+        except Exception as err:  # SB3 raises many types for a bad archive
+            raise ModelLoadError(f"could not load {model_file}: {type(err).__name__}: {err}") from err
+        self.obs_rms = None
+        self.clip_obs = np.inf
+        self.epsilon = 1e-8
+        norm_file = os.path.join(self.path, NORMALIZE_FILE)
+        if os.path.isfile(norm_file):
+            try:
+                with open(norm_file, "rb") as f:
+                    normalizer = pickle.load(f)
+            except Exception as err:
+                raise ModelLoadError(f"could not read normalization statistics {norm_file}: {err}") from err
+            if normalizer.norm_obs:
+                self.obs_rms = normalizer.obs_rms
+                self.clip_obs = normalizer.clip_obs
+                self.epsilon = normalizer.epsilon
+        self.meta: dict[str, Any] = {}
+        meta_file = os.path.join(self.path, META_FILE)
+        if os.path.isfile(meta_file):
+            with open(meta_file) as f:
+                self.meta = json.load(f)
+        self.residual = bool(self.meta.get("residual", False))
+        self.residual_scale = float(self.meta.get("residual_scale", 1.0))
+        self.expert: Policy | None = None
+        if self.residual:
+            from policies import make_policy
+
+            expert_spec = dict(self.meta.get("expert", {"name": "dme"}))
+            self.expert = make_policy(expert_spec.pop("name"), **expert_spec)
+
+    def reset(self, env: gym.Env) -> None:
+        super().reset(env)
+        if self.expert is not None:
+            self.expert.reset(env)
+
+    def normalize(self, observation: np.ndarray) -> np.ndarray:
+        if self.obs_rms is None:
+            return observation
+        scaled = (observation - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def _action(self, observation: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(self.normalize(observation), deterministic=True)
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if self.expert is not None:
+            expert_action, _ = self.expert.predict(observation)
+            action = expert_action + self.residual_scale * np.clip(action, -1.0, 1.0)
+        return action

@@ -1,0 +1,84 @@
+"""Fill the optimal-control cache: ``python -m policies.solve_optimal``.
+
+Solves the off-line null-space profile (``policies.optimal``) for the reference task
+and random-task seeds, and stores each result by task key. Evaluation then replays the
+cache instead of re-solving.
+
+Examples::
+
+    python -m policies.solve_optimal                       # reference + seeds 1000–1019
+    python -m policies.solve_optimal --seeds 1000-1004 --budget 60
+    python -m policies.solve_optimal --sweep 8,12,16,24    # basis-refinement study, reference task
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import gymnasium as gym
+
+import envs  # noqa: F401
+from policies.optimal import DEFAULT_CACHE, ProfileOptimizer, load_cache, store_result, task_key
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'1000-1019' or '1,2,5' → list of ints."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        lo, _, hi = part.partition("-")
+        seeds.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
+    return seeds
+
+
+def solve_one(env: gym.Env, n_coef: int, budget: float, cache: str | None, force: bool) -> dict:
+    key = task_key(env)
+    if cache and not force and key in load_cache(cache) and load_cache(cache)[key]["n_coef"] == n_coef:
+        return load_cache(cache)[key]
+    result = ProfileOptimizer(env, n_coef=n_coef, time_budget=budget).solve()
+    if cache:
+        store_result(cache, result)
+    row = result.__dict__.copy()
+    row["final_improvement"] = result.final_improvement
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m policies.solve_optimal", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", default="1000-1019", help="random-task seeds, e.g. 1000-1019 or 3,5 ('' for none)")
+    parser.add_argument("--no-reference", action="store_true", help="skip the reference task")
+    parser.add_argument("--n-coef", type=int, default=12, help="B-spline coefficients (default 12)")
+    parser.add_argument("--budget", type=float, default=150.0, help="seconds per task (default 150)")
+    parser.add_argument("--cache", default=DEFAULT_CACHE, help="cache file (default: policies/pretrained/optimal_cache.json)")
+    parser.add_argument("--force", action="store_true", help="re-solve tasks already in the cache")
+    parser.add_argument("--sweep", default="", help="comma-separated n_coef values to compare on the reference task (no caching)")
+    args = parser.parse_args(argv)
+
+    if args.sweep:
+        env = gym.make("SpaceManipulator-v0").unwrapped
+        for n in [int(x) for x in args.sweep.split(",")]:
+            env.reset()
+            row = solve_one(env, n, args.budget, None, True)
+            print(json.dumps({k: row[k] for k in ("n_coef", "episode_torque", "pinv_torque", "success", "evaluations",
+                                                  "iterations", "seconds", "final_improvement", "message")}), flush=True)
+        return 0
+
+    jobs: list[tuple[str, int | None]] = [] if args.no_reference else [("reference", None)]
+    jobs += [("random", s) for s in parse_seeds(args.seeds)]
+    for task, seed in jobs:
+        env = gym.make("SpaceManipulator-v0", task=task).unwrapped
+        env.reset(seed=seed)
+        row = solve_one(env, args.n_coef, args.budget, args.cache, args.force)
+        print(f"{task:9s} seed={seed} torque={row['episode_torque']:.2f} pinv={row['pinv_torque']:.2f} "
+              f"ratio={row['episode_torque'] / row['pinv_torque']:.3f} success={row['success']} "
+              f"evals={row['evaluations']} iters={row['iterations']} {row['seconds']:.0f}s {row['message']}", flush=True)
+        env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

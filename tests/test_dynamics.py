@@ -1,0 +1,92 @@
+"""Free-floating dynamics pinned to the simulation: J*, H*, c*, F and momentum."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from conftest import random_bent_q, set_state
+
+
+def test_planar_mass_matrix_equals_mujoco(env):
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        set_state(env, random_bent_q(rng), base_pose=rng.uniform(-1, 1, 3))
+        M, _, J_hand, _ = env.dynamics.jacobian_derivatives(env.data)
+        terms = env.terms()
+        np.testing.assert_allclose(M, terms.M, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(J_hand, terms.J_hand, atol=1e-12)
+
+
+def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
+    rng = np.random.default_rng(2)
+    h = env.model.opt.timestep
+    # Central difference over two MuJoCo steps, compared with J*·q̇ and F·q̇ at the middle state.
+    for _ in range(5):
+        qdot = rng.uniform(-0.5, 0.5, 3)
+        set_state(env, random_bent_q(rng), qdot, base_pose=np.r_[rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)])
+        positions, states = [], []
+        for _ in range(3):
+            mujoco.mj_forward(env.model, env.data)
+            positions.append(np.r_[env.data.site_xpos[env.dynamics.hand_site, :2], env.data.qpos[2]])
+            states.append((env.data.qpos.copy(), env.data.qvel.copy()))
+            mujoco.mj_step(env.model, env.data)
+        fd = (positions[2] - positions[0]) / (2 * h)
+        env.data.qpos[:], env.data.qvel[:] = states[1]
+        mujoco.mj_forward(env.model, env.data)
+        env._invalidate()
+        terms = env.terms()
+        qdot_mid = env.data.qvel[3:]
+        np.testing.assert_allclose(terms.J_star @ qdot_mid, fd[:2], rtol=1e-5, atol=1e-8)
+        np.testing.assert_allclose(terms.F @ qdot_mid, fd[2], rtol=1e-5, atol=1e-9)
+
+
+def test_generalized_inertia_matches_kinetic_energy(env):
+    env.model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        qdot = rng.uniform(-0.5, 0.5, 3)
+        set_state(env, random_bent_q(rng), qdot)
+        mujoco.mj_energyVel(env.model, env.data)
+        kinetic = env.data.energy[1]
+        assert 0.5 * qdot @ env.terms().H_star @ qdot == pytest.approx(kinetic, rel=1e-10)
+        # H* is symmetric positive definite
+        np.testing.assert_allclose(env.terms().H_star, env.terms().H_star.T, atol=1e-9)
+        assert np.all(np.linalg.eigvalsh(env.terms().H_star) > 0)
+
+
+def test_computed_torque_gives_commanded_joint_acceleration(env):
+    """τ = H* u + c* makes MuJoCo's q̈ equal u, with zero force on the base."""
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        set_state(env, random_bent_q(rng), rng.uniform(-0.8, 0.8, 3))
+        terms = env.terms()
+        u = rng.uniform(-1, 1, 3)
+        env.data.ctrl[:] = terms.H_star @ u + terms.c_star
+        mujoco.mj_forward(env.model, env.data)
+        np.testing.assert_allclose(env.data.qacc[3:], u, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(env.data.qfrc_actuator[:3], 0.0)
+
+
+def test_momentum_stays_zero_over_an_episode_of_random_actions(env):
+    rng = np.random.default_rng(5)
+    env.reset(seed=11)
+    worst = 0.0
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 3))
+        P, L, scale = env.momentum()
+        assert scale > 1.0  # the arm really moves
+        worst = max(worst, np.linalg.norm(P) / scale, abs(L) / scale)
+        done = terminated or truncated
+    assert worst < 1e-8, worst
+
+
+def test_momentum_detects_a_violation(env):
+    """The momentum check itself can fail: an external push shows up."""
+    set_state(env, np.array([0.3, -0.8, -0.4]), np.array([0.1, 0.0, 0.0]))
+    env.data.qvel[0] += 0.01  # base kicked: no longer zero momentum
+    mujoco.mj_forward(env.model, env.data)
+    P, _, scale = env.momentum()
+    assert np.linalg.norm(P) / scale > 1e-3
