@@ -7,6 +7,7 @@
 | `pinv`          | :class:`PseudoInverse`: zero null-space action                |
 | `dme`           | :class:`DMEExpert`: the paper's DME task-priority law         |
 | `dme-gradient`  | :class:`DMEGradient`: gradient projection on dᵀGd             |
+| `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
 | `optimal`       | :class:`OptimalControl`: cached off-line optimum per task     |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
 """
@@ -20,8 +21,9 @@ from policies.dme_expert import DMEExpert, DMEGradient
 from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy, ModelLoadError
 from policies.optimal import OptimalControl
 from policies.pinv import PseudoInverse
+from policies.reaction_null_space import ReactionNullSpace
 
-POLICY_NAMES = ("pinv", "dme", "dme-gradient", "optimal", "ppo")
+POLICY_NAMES = ("pinv", "dme", "dme-gradient", "rns", "optimal", "ppo")
 
 
 def make_policy(spec: str, **kwargs: Any) -> Policy:
@@ -37,11 +39,12 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
         return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
     if path:
         raise ValueError(f"policy {name!r} takes no path (got {spec!r})")
-    classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-gradient": DMEGradient, "optimal": OptimalControl}
+    classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-gradient": DMEGradient, "rns": ReactionNullSpace,
+               "optimal": OptimalControl}
     if name not in classes:
         raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH])")
     return classes[name](**kwargs)
 
 
 __all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "LearnedPolicy", "ModelLoadError", "OptimalControl",
-           "Policy", "PseudoInverse", "make_policy", "unwrap"]
+           "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy", "unwrap"]

@@ -5,10 +5,12 @@ A model folder holds (written by ``train``):
 * ``model.zip``: the SB3 PPO model;
 * ``vecnormalize.pkl``: VecNormalize statistics (observations are normalized with them);
 * ``policy.json``: how the action was built during training, e.g.
-  ``{"residual": true, "residual_scale": 0.5, "expert": {"name": "dme", ...}}``.
+  ``{"residual": true, "residual_scale": 0.5, "expert": {"name": "dme"}, "action_mode": "null_accel"}``.
 
-With ``residual`` the env action is expert action + residual_scale · PPO output, as in
-``train.wrappers.ResidualActionWrapper``.
+``action_mode`` "null_speed": the PPO output is a 1-D null-space speed s and the action
+is s·n (``train.wrappers.NullSpeedActionWrapper``); "null_accel": the output changes s
+by ``null_accel_step`` per step (``train.wrappers.NullAccelerationActionWrapper``); with
+``residual`` the env action is expert action + residual_scale · that.
 """
 
 from __future__ import annotations
@@ -28,6 +30,11 @@ MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
 META_FILE = "policy.json"
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(__file__), "pretrained", "ppo")
+
+
+def integrate_null_speed(speed: float, rate: float, step: float) -> float:
+    """s ← clip(s + step·clip(rate), ±1): the null-speed integrator of the "null_accel" action mode."""
+    return float(np.clip(speed + step * np.clip(rate, -1.0, 1.0), -1.0, 1.0))
 
 
 class ModelLoadError(ValueError):
@@ -58,9 +65,9 @@ class LearnedPolicy(Policy):
 
     def __init__(self, path: str = DEFAULT_MODEL_DIR, device: str = "cpu") -> None:
         super().__init__()
+        self.path = resolve_model_dir(path)  # fail fast, before the slow SB3 import
         from stable_baselines3 import PPO
 
-        self.path = resolve_model_dir(path)
         model_file = os.path.join(self.path, MODEL_FILE)
         if not zipfile.is_zipfile(model_file):
             raise ModelLoadError(f"{model_file} is not a valid SB3 model archive (corrupt or truncated)")
@@ -88,6 +95,9 @@ class LearnedPolicy(Policy):
             with open(meta_file) as f:
                 self.meta = json.load(f)
         self.residual = bool(self.meta.get("residual", False))
+        self.action_mode = str(self.meta.get("action_mode", "joint"))
+        self.null_accel_step = float(self.meta.get("null_accel_step", 0.03))
+        self.null_speed = 0.0
         self.residual_scale = float(self.meta.get("residual_scale", 1.0))
         self.expert: Policy | None = None
         if self.residual:
@@ -98,6 +108,7 @@ class LearnedPolicy(Policy):
 
     def reset(self, env: gym.Env) -> None:
         super().reset(env)
+        self.null_speed = 0.0
         if self.expert is not None:
             self.expert.reset(env)
 
@@ -110,6 +121,11 @@ class LearnedPolicy(Policy):
     def _action(self, observation: np.ndarray) -> np.ndarray:
         action, _ = self.model.predict(self.normalize(observation), deterministic=True)
         action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if self.action_mode == "null_speed":  # as train.wrappers.NullSpeedActionWrapper
+            action = float(np.clip(action[0], -1.0, 1.0)) * self._bound_env().null_vector()
+        elif self.action_mode == "null_accel":  # as train.wrappers.NullAccelerationActionWrapper
+            self.null_speed = integrate_null_speed(self.null_speed, action[0], self.null_accel_step)
+            action = self.null_speed * self._bound_env().null_vector()
         if self.expert is not None:
             expert_action, _ = self.expert.predict(observation)
             action = expert_action + self.residual_scale * np.clip(action, -1.0, 1.0)

@@ -154,14 +154,16 @@ class ProfileOptimizer:
         history: list[float] = []
         best = {"x": x0.copy(), "f": self.evaluate(x0)[0]}
 
+        class _Budget(Exception):
+            pass
+
         def objective(x: np.ndarray) -> float:
+            if time.perf_counter() - start > self.time_budget:
+                raise _Budget  # also mid line-search, so a task never overruns its budget by much
             f, _ = self.evaluate(x)
             if f < best["f"]:
                 best.update(x=x.copy(), f=f)
             return f
-
-        class _Budget(Exception):
-            pass
 
         def on_iteration(_: Any) -> None:
             history.append(best["f"])
@@ -214,9 +216,7 @@ class OptimalControl(NullProfilePolicy):
         elif self.solve_missing:
             # Solve on a private copy so the caller's env keeps its state and episode.
             base = unwrap(env)
-            scratch = type(base)(**base._ezpickle_kwargs) if hasattr(base, "_ezpickle_kwargs") else None
-            if scratch is None:
-                raise RuntimeError("cannot clone the env to solve the task")
+            scratch = type(base)(**{**base.constructor_kwargs, "render_mode": None})
             scratch.reset(options={"q0": base.task.q0, "target": base.task.target})
             self.last_result = ProfileOptimizer(scratch, self.n_coef, self.time_budget).solve()
             scratch.close()

@@ -1,0 +1,294 @@
+"""The paper's figures (§4, Figs. 2–9) for several policies on one task, as PNGs.
+
+Every function takes ``{label: EpisodeResult}`` with traces (``run_episode(...,
+record=True)``), draws the policies side by side (or on one axis) and saves one PNG.
+Matplotlib's object API with the Agg canvas is used, so no pyplot state or GUI backend
+is touched.
+
+| file                     | paper       | content                                           |
+|--------------------------|-------------|---------------------------------------------------|
+| fig2_motion.png          | Figs. 2, 5  | stick figures in the x–y plane, hand path, line   |
+| fig3_joint_angles.png    | Figs. 3, 6  | q1–q3 [deg] vs t                                  |
+| fig4_joint_torques.png   | Figs. 4, 7  | τ1–τ3 [N·m] vs t                                  |
+| fig8_total_torque.png    | Fig. 8      | accumulated ∫Σ|τᵢ|dt [N·m·s] vs t, one axis       |
+| fig9_dme_deviation.png   | Fig. 9      | DME major-axis deviation [deg] vs t, one axis     |
+| dme_ellipses.png         | Fig. 1      | DME ellipses at the hand at several instants      |
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Mapping, Sequence
+
+import numpy as np
+from matplotlib import cm, colors
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse, Polygon
+
+from envs import dme
+from evaluate.rollout import EpisodeResult, EpisodeTrace
+
+FIGURE_FILES = {
+    "motion": "fig2_motion.png",
+    "joint_angles": "fig3_joint_angles.png",
+    "joint_torques": "fig4_joint_torques.png",
+    "total_torque": "fig8_total_torque.png",
+    "dme_deviation": "fig9_dme_deviation.png",
+    "dme_ellipses": "dme_ellipses.png",
+}
+DPI = 110
+PANEL_SIZE = (4.6, 4.0)  # inches per side-by-side panel
+JOINT_COLORS = ("tab:blue", "tab:green", "tab:orange")  # the MJCF's link colours
+
+
+def policy_colors(labels: Sequence[str]) -> dict[str, str]:
+    """A fixed tab10 colour per policy, in the given order."""
+    return {label: f"C{i % 10}" for i, label in enumerate(labels)}
+
+
+def _trace(result: EpisodeResult) -> EpisodeTrace:
+    if result.trace is None:
+        raise ValueError("figures need traces: run_episode(..., record=True)")
+    return result.trace
+
+
+def _panels(n: int, sharey: bool = False, sharex: bool = False, max_cols: int = 3,
+            size: tuple[float, float] = PANEL_SIZE) -> tuple[Figure, list]:
+    cols = 2 if n == 4 else min(n, max_cols)  # 2×2 beats 3+1
+    rows = math.ceil(n / cols)
+    fig = Figure(figsize=(size[0] * cols, size[1] * rows), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, sharex=sharex, sharey=sharey, squeeze=False).ravel().tolist()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return fig, axes[:n]
+
+
+def _label_bottom(axes: list, text: str) -> None:
+    """x label on the bottom panel of each column only (the x axis is shared)."""
+    cols = axes[0].get_subplotspec().get_gridspec().ncols
+    for i, ax in enumerate(axes):
+        if i + cols >= len(axes):  # nothing drawn below it
+            ax.set_xlabel(text)
+            ax.xaxis.set_tick_params(labelbottom=True)
+
+
+def _save(fig: Figure, path: str) -> str:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _outcome(result: EpisodeResult) -> str:
+    info = result.info
+    if info.get("success"):
+        return f"τ = {info['episode_torque']:.2f} N·m·s"
+    return "failed" + (" (diverged)" if info.get("diverged") else "")
+
+
+def _snapshot_indices(trace: EpisodeTrace, count: int) -> np.ndarray:
+    """``count`` sample indices evenly spaced in time, first and last included."""
+    times = np.linspace(trace.t[0], trace.t[-1], count)
+    return np.unique([int(np.argmin(np.abs(trace.t - t))) for t in times])
+
+
+def _draw_robot(ax, trace: EpisodeTrace, k: int, color, alpha: float = 1.0, lw: float = 2.0,
+                fill: bool = False) -> None:
+    """Base rectangle (its box geom) and arm stick figure (joints 1–3, hand) at sample k."""
+    base = trace.base_corners[k]
+    if np.all(np.isfinite(base)):
+        if fill:
+            ax.add_patch(Polygon(base, closed=True, facecolor=color, edgecolor="none", alpha=0.15))
+        ax.add_patch(Polygon(base, closed=True, fill=False, edgecolor=color, alpha=alpha, lw=0.9))
+        ax.plot(*np.mean(base, axis=0), marker="+", color=color, alpha=alpha, ms=6)
+    joints = trace.joints[k]
+    ax.plot(joints[:, 0], joints[:, 1], "-", color=color, alpha=alpha, lw=lw, solid_capstyle="round")
+    ax.plot(joints[:3, 0], joints[:3, 1], "o", color=color, alpha=alpha, ms=3)
+
+
+def _draw_task(ax, result: EpisodeResult) -> None:
+    ax.plot([result.start[0], result.target[0]], [result.start[1], result.target[1]], "k--", lw=1.0,
+            label="reference line")
+    ax.plot(*result.start, "ko", ms=5, mfc="white", label="start")
+    ax.plot(*result.target, "*", color="gold", mec="k", ms=13, label="target", zorder=5)
+
+
+def _limits(points: np.ndarray, pad: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    pts = points.reshape(-1, 2)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+
+
+def _robot_limits(traces: Sequence[EpisodeTrace], pad: float = 0.6) -> tuple[tuple[float, float], tuple[float, float]]:
+    """x and y limits [m] that hold every robot pose of every trace."""
+    return _limits(np.concatenate([np.concatenate([t.joints.reshape(-1, 2), t.base_corners.reshape(-1, 2)])
+                                   for t in traces]), pad)
+
+
+def _map_panels(n: int, xlim: tuple[float, float], ylim: tuple[float, float], width: float = 4.6) -> tuple[Figure, list]:
+    """Side-by-side equal-aspect x–y panels, each sized to the data's aspect ratio."""
+    aspect = (ylim[1] - ylim[0]) / max(xlim[1] - xlim[0], 1e-9)
+    # ~85 % of the width is axes (the rest: labels, colour bar); add room for the title.
+    height = min(max(0.85 * width * aspect, 1.8), 7.0) + 0.9
+    fig, axes = _panels(n, sharex=True, sharey=True, size=(width, height))
+    for ax in axes:
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(True, alpha=0.3)
+    _label_bottom(axes, "x [m]")
+    axes[0].set_ylabel("y [m]")
+    return fig, axes
+
+
+def plot_motion(results: Mapping[str, EpisodeResult], path: str, snapshots: int = 11) -> str:
+    """Figs. 2/5: stick figures at ``snapshots`` instants (colour = time), hand path, line, target."""
+    traces = [_trace(r) for r in results.values()]
+    fig, axes = _map_panels(len(results), *_robot_limits(traces))
+    cmap = colors.LinearSegmentedColormap.from_list("time", ["#9ecae1", "#08306b"])
+    norm = colors.Normalize(0.0, max(float(t.t[-1]) for t in traces))
+    for ax, (label, result) in zip(axes, results.items()):
+        trace = _trace(result)
+        picks = _snapshot_indices(trace, snapshots)
+        for k in picks:
+            _draw_robot(ax, trace, k, cmap(norm(trace.t[k])), alpha=0.9, lw=1.8, fill=k in (picks[0], picks[-1]))
+        _draw_task(ax, result)
+        ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=1.6, label="hand path")
+        ax.set_title(f"{label}: {_outcome(result)}")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9, frameon=False)
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label="t [s] (stick figures)", shrink=0.8)
+    fig.suptitle(f"Manipulator motion in the x–y plane (every {traces[0].t[-1] / max(snapshots - 1, 1):.1f} s)")
+    return _save(fig, path)
+
+
+def plot_joint_angles(results: Mapping[str, EpisodeResult], path: str) -> str:
+    """Figs. 3/6: joint angles q1–q3 [deg] vs time [s], one panel per policy."""
+    fig, axes = _panels(len(results), sharex=True, sharey=True, size=(4.6, 3.4))
+    for ax, (label, result) in zip(axes, results.items()):
+        trace = _trace(result)
+        for i in range(3):
+            ax.plot(trace.t, np.degrees(trace.q[:, i]), color=JOINT_COLORS[i], label=f"q{i + 1}")
+        ax.set_title(label)
+        ax.grid(True, alpha=0.3)
+    _label_bottom(axes, "t [s]")
+    axes[0].set_ylabel("joint angle [deg]")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Joint angles")
+    return _save(fig, path)
+
+
+def plot_joint_torques(results: Mapping[str, EpisodeResult], path: str) -> str:
+    """Figs. 4/7: joint torques τ1–τ3 [N·m] (end of each agent step) vs time [s]."""
+    fig, axes = _panels(len(results), sharex=True, sharey=True, size=(4.6, 3.4))
+    for ax, (label, result) in zip(axes, results.items()):
+        trace = _trace(result)
+        for i in range(3):
+            ax.plot(trace.t, trace.tau[:, i], color=JOINT_COLORS[i], label=f"τ{i + 1}")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_title(f"{label}: {_outcome(result)}")
+        ax.grid(True, alpha=0.3)
+    _label_bottom(axes, "t [s]")
+    axes[0].set_ylabel("joint torque [N·m]")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Joint torques")
+    return _save(fig, path)
+
+
+def _single_axis(title: str) -> tuple[Figure, object]:
+    fig = Figure(figsize=(6.4, 4.2), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def plot_total_torque(results: Mapping[str, EpisodeResult], path: str) -> str:
+    """Fig. 8: accumulated total torque ∫₀ᵗΣ|τᵢ|dt [N·m·s] vs time, every policy on one axis."""
+    fig, ax = _single_axis("Accumulated total joint torque")
+    palette = policy_colors(list(results))
+    for label, result in results.items():
+        trace = _trace(result)
+        ax.plot(trace.t, trace.torque, color=palette[label], lw=2,
+                label=f"{label} ({trace.torque[-1]:.2f} N·m·s{'' if result.info.get('success') else ', failed'})")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("∫Σ|τᵢ|dt [N·m·s]")
+    ax.legend(fontsize=9)
+    return _save(fig, path)
+
+
+def plot_dme_deviation(results: Mapping[str, EpisodeResult], path: str) -> str:
+    """Fig. 9: angle between the DME major axis and the motion direction [deg] vs time."""
+    fig, ax = _single_axis("Deviation of the DME major axis from the direction of hand motion")
+    palette = policy_colors(list(results))
+    for label, result in results.items():
+        trace = _trace(result)
+        dev = np.degrees(trace.dme_deviation)
+        ax.plot(trace.t, dev, color=palette[label], lw=2, label=f"{label} (mean {np.nanmean(dev[1:]):.1f}°)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("deviation [deg]")
+    ax.set_ylim(0.0, 90.0)
+    ax.set_yticks(np.arange(0, 91, 15))
+    ax.legend(fontsize=9)
+    return _save(fig, path)
+
+
+def ellipse_axes(G: np.ndarray) -> tuple[float, float, float]:
+    """(major, minor semi-axis [(m/s²)/(N·m)], major-axis angle α [rad]) of vᵀGv ≤ 1 (eq. 6)."""
+    axis = dme.major_axis(G)
+    return 1.0 / math.sqrt(max(axis.lam_min, 1e-300)), 1.0 / math.sqrt(max(axis.lam_max, 1e-300)), axis.alpha
+
+
+def plot_dme_ellipses(results: Mapping[str, EpisodeResult], path: str, instants: int = 5,
+                      size: float = 0.3) -> str:
+    """DME at the hand at ``instants`` times, zoomed on the hand path.
+
+    One scale for all panels: the largest major semi-axis drawn is ``size`` × the longest
+    hand path's extent. The line through each ellipse is its major axis.
+    """
+    traces = [_trace(r) for r in results.values()]
+    picks = {label: _snapshot_indices(_trace(r), instants) for label, r in results.items()}
+    majors = [ellipse_axes(t.G[k])[0] for t, ks in zip(traces, picks.values()) for k in ks
+              if np.all(np.isfinite(t.G[k]))]
+    hands = np.concatenate([t.hand for t in traces])
+    hands = hands[np.all(np.isfinite(hands), axis=1)]
+    extent = float(np.max(np.ptp(hands, axis=0))) if len(hands) else 1.0
+    scale = size * extent / max(majors) if majors else 1.0
+    fig, axes = _map_panels(len(results), *_limits(hands, pad=1.15 * size * extent))
+    cmap = colors.LinearSegmentedColormap.from_list("time", ["#fdae6b", "#7f2704"])
+    for ax, (label, result) in zip(axes, results.items()):
+        trace = _trace(result)
+        for n, k in enumerate(picks[label]):
+            _draw_robot(ax, trace, k, "0.55", alpha=0.5, lw=1.2)
+        _draw_task(ax, result)
+        ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=1.0, alpha=0.8, label="hand path")
+        for n, k in enumerate(picks[label]):
+            if not np.all(np.isfinite(trace.G[k])):
+                continue
+            color = cmap(n / max(len(picks[label]) - 1, 1))
+            major, minor, alpha = ellipse_axes(trace.G[k])
+            centre = trace.hand[k]
+            ax.add_patch(Ellipse(centre, 2 * scale * major, 2 * scale * minor, angle=math.degrees(alpha),
+                                 facecolor=color, edgecolor=color, alpha=0.3, lw=1.5))
+            tip = scale * major * np.array([math.cos(alpha), math.sin(alpha)])
+            ax.plot([centre[0] - tip[0], centre[0] + tip[0]], [centre[1] - tip[1], centre[1] + tip[1]], "-",
+                    color=color, lw=1.8, label=f"DME at t = {trace.t[k]:.1f} s")
+        ax.set_title(f"{label}: mean deviation {np.degrees(np.nanmean(trace.dme_deviation[1:])):.1f}°")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 5), fontsize=8, frameon=False)
+    fig.suptitle(f"DME at the hand: semi-axes 1/√λ of G, drawn at {scale:.3g} m per (m/s²)/(N·m)")
+    return _save(fig, path)
+
+
+def make_figures(results: Mapping[str, EpisodeResult], out_dir: str) -> dict[str, str]:
+    """Every figure of :data:`FIGURE_FILES` into ``out_dir``; {key: path}."""
+    if not results:
+        return {}
+    plotters = {"motion": plot_motion, "joint_angles": plot_joint_angles, "joint_torques": plot_joint_torques,
+                "total_torque": plot_total_torque, "dme_deviation": plot_dme_deviation,
+                "dme_ellipses": plot_dme_ellipses}
+    return {key: plotters[key](results, os.path.join(out_dir, name)) for key, name in FIGURE_FILES.items()}

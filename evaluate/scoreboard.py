@@ -1,0 +1,301 @@
+"""The scoreboard: many policies × tasks, in parallel if asked, aggregated into one table.
+
+Episodes are independent (each resets its env with its own seed), so the numbers do not
+depend on ``workers`` or on the order the pool finishes them. Each worker process builds
+its own envs and policies from the specs; nothing with MuJoCo handles crosses processes.
+
+Torque ``∫Σ|τᵢ|dt`` [N·m·s] counts only successful episodes; a per-task ratio to the
+baseline counts only tasks that both policies solve.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import statistics
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any, Iterable, Sequence
+
+from tqdm import tqdm
+
+from evaluate.rollout import load_policy, make_env, run_episode
+from policies import OptimalControl, Policy
+
+BASELINE = "pinv"
+TASK_SETS = ("reference", "random")
+
+
+@dataclass
+class PolicyEntry:
+    """One policy on the scoreboard.
+
+    Attributes:
+        spec: as given on the command line (``dme``, ``ppo:runs/x``).
+        label: unique short name for tables and figures.
+        kwargs: constructor keyword arguments for ``make_policy``.
+        model_path: resolved model folder (ppo) or cache file (optimal); None otherwise.
+    """
+
+    spec: str
+    label: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    model_path: str | None = None
+
+    def build(self) -> Policy:
+        return load_policy(self.spec, **self.kwargs)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One episode to run: policy ``label`` on task set ``task`` with reset seed ``seed``."""
+
+    index: int
+    label: str
+    task: str
+    seed: int | None
+
+
+def make_jobs(labels: Sequence[str], task_sets: dict[str, list[int | None]]) -> list[Job]:
+    """All (policy, task, seed) episodes, task-major so a pool spreads policies evenly."""
+    jobs = []
+    for task, seeds in task_sets.items():
+        for seed in seeds:
+            for label in labels:
+                jobs.append(Job(len(jobs), label, task, seed))
+    return jobs
+
+
+# ------------------------------------------------------------------------ workers
+# Per-process caches: a worker builds each env and policy once and reuses it.
+_ENTRIES: dict[str, PolicyEntry] = {}
+_POLICIES: dict[str, Policy] = {}
+_ENVS: dict[str, Any] = {}
+
+
+def _init_worker(entries: list[PolicyEntry], single_thread: bool) -> None:
+    _ENTRIES.clear()
+    _ENTRIES.update({e.label: e for e in entries})
+    _POLICIES.clear()
+    _ENVS.clear()
+    if single_thread:
+        # Several workers on few cores: one torch thread each avoids oversubscription.
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        try:
+            import torch
+
+            torch.set_num_threads(1)
+        except ImportError:
+            pass
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Run one job in this process (policy and env cached per process); a result row."""
+    entry = _ENTRIES[job.label]
+    policy = _POLICIES.get(job.label)
+    if policy is None:
+        policy = _POLICIES[job.label] = entry.build()
+    env = _ENVS.get(job.task)
+    if env is None:
+        env = _ENVS[job.task] = make_env(job.task)
+    row: dict[str, Any] = {"index": job.index, "policy": job.label, "spec": entry.spec}
+    try:
+        result = run_episode(policy, env, seed=job.seed)
+    except KeyError as err:
+        if not isinstance(policy, OptimalControl):
+            raise
+        # Task not in the optimal-control cache and solving (minutes) was not requested.
+        row.update(status="skipped", reason=str(err).strip("'\""), task=job.task, seed=job.seed)
+        return row
+    row.update(status="ok", reason="")
+    row.update(result.row())
+    return row
+
+
+def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,
+             progress: bool = True, built: dict[str, Policy] | None = None) -> list[dict[str, Any]]:
+    """Run every policy on every task; rows in job order (independent of ``workers``).
+
+    Args:
+        entries: the policies.
+        task_sets: {"reference": [None], "random": [seeds…]} (either may be absent).
+        workers: processes; 1 runs here, in this process.
+        progress: show a tqdm bar over episodes.
+        built: already-built policies by label, reused when ``workers`` is 1 (saves
+            loading a model twice).
+    """
+    jobs = make_jobs([e.label for e in entries], task_sets)
+    rows: list[dict[str, Any] | None] = [None] * len(jobs)
+    bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress, dynamic_ncols=True)
+    try:
+        if workers <= 1:
+            _init_worker(list(entries), single_thread=False)
+            _POLICIES.update(built or {})
+            for job in jobs:
+                rows[job.index] = run_job(job)
+                bar.update()
+        else:
+            # spawn: a clean interpreter per worker (no forked MuJoCo/torch/GL state).
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                     initializer=_init_worker, initargs=(list(entries), True)) as pool:
+                futures = [pool.submit(run_job, job) for job in jobs]
+                for future in as_completed(futures):
+                    row = future.result()
+                    rows[row["index"]] = row
+                    bar.update()
+    finally:
+        bar.close()
+    return [r for r in rows if r is not None]
+
+
+# --------------------------------------------------------------------- aggregates
+def _median(values: Iterable[float]) -> float | None:
+    values = list(values)
+    return statistics.median(values) if values else None
+
+
+def _mean(values: Iterable[float]) -> float | None:
+    values = list(values)
+    return statistics.fmean(values) if values else None
+
+
+def aggregate(rows: Sequence[dict[str, Any]], baseline: str = BASELINE) -> dict[str, dict[str, dict[str, Any]]]:
+    """Aggregates per task set and policy: {task: {label: {metric: value}}}.
+
+    Metrics (None where undefined):
+        episodes, skipped, successes, success_rate;
+        torque_mean, torque_median: ∫Σ|τᵢ|dt [N·m·s] over successful episodes;
+        torque_l2_mean, torque_l2_median: ∫‖τ‖₂dt [N·m·s] over successful episodes;
+        ratio_of_medians: torque_median / the baseline's torque_median over the same
+            (non-skipped) tasks;
+        median_task_ratio: median over tasks both solve of torque / baseline torque;
+        paired_tasks: how many tasks entered median_task_ratio;
+        final_hand_error_median_mm, max_hand_error_median_mm: over non-diverged episodes;
+        base_attitude_change_abs_mean_deg: mean |Δ base yaw| [deg];
+        mean_dme_deviation_mean_deg: mean over episodes of the episode's mean deviation [deg].
+    """
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    tasks = [t for t in TASK_SETS if any(r["task"] == t for r in rows)]
+    for task in tasks:
+        task_rows = [r for r in rows if r["task"] == task]
+        labels = list(dict.fromkeys(r["policy"] for r in task_rows))
+        solved = {label: {r["seed"]: r["episode_torque"] for r in task_rows
+                          if r["policy"] == label and r["status"] == "ok" and r["success"]}
+                  for label in labels}
+        out[task] = {}
+        for label in labels:
+            mine = [r for r in task_rows if r["policy"] == label]
+            ran = [r for r in mine if r["status"] == "ok"]
+            good = [r for r in ran if r["success"]]
+            torque = [r["episode_torque"] for r in good]
+            agg: dict[str, Any] = {
+                "episodes": len(ran), "skipped": len(mine) - len(ran), "successes": len(good),
+                "success_rate": len(good) / len(ran) if ran else None,
+                "torque_mean": _mean(torque), "torque_median": _median(torque),
+                "torque_l2_mean": _mean(r["episode_torque_l2"] for r in good),
+                "torque_l2_median": _median(r["episode_torque_l2"] for r in good),
+                "final_hand_error_median_mm": _median(1e3 * r["final_hand_error"] for r in ran
+                                                      if r["final_hand_error"] is not None),
+                "max_hand_error_median_mm": _median(1e3 * r["max_hand_error"] for r in ran
+                                                    if r["max_hand_error"] is not None),
+                "base_attitude_change_abs_mean_deg": _mean(abs(r["base_attitude_change_deg"]) for r in ran
+                                                           if r["base_attitude_change_deg"] is not None),
+                "mean_dme_deviation_mean_deg": _mean(r["mean_dme_deviation_deg"] for r in ran
+                                                     if r["mean_dme_deviation_deg"] is not None),
+                "ratio_of_medians": None, "median_task_ratio": None, "paired_tasks": 0,
+            }
+            if baseline in solved:
+                base_solved = solved[baseline]
+                # Baseline median over the tasks this policy was scored on (skipped tasks excluded).
+                attempted = {r["seed"] for r in ran}
+                base_median = _median(v for s, v in base_solved.items() if s in attempted)
+                if agg["torque_median"] is not None and base_median:
+                    agg["ratio_of_medians"] = agg["torque_median"] / base_median
+                ratios = [solved[label][s] / base_solved[s] for s in solved[label]
+                          if s in base_solved and base_solved[s] > 0]
+                agg["median_task_ratio"] = _median(ratios)
+                agg["paired_tasks"] = len(ratios)
+            out[task][label] = agg
+    return out
+
+
+# -------------------------------------------------------------------------- table
+_COLUMNS = (
+    # (header line 1, header line 2, metric key, format)
+    ("policy", "", "label", "s"),
+    ("success", "", "success", "s"),
+    ("torque mean", "[N·m·s]", "torque_mean", ".2f"),
+    ("torque median", "[N·m·s]", "torque_median", ".2f"),
+    ("ratio of medians", "med/med_pinv", "ratio_of_medians", ".3f"),
+    ("median task ratio", "med(τ/τ_pinv)", "median_task_ratio", ".3f"),
+    ("∫‖τ‖dt median", "[N·m·s]", "torque_l2_median", ".2f"),
+    ("final err med", "[mm]", "final_hand_error_median_mm", ".3f"),
+    ("|Δ base att|", "mean [deg]", "base_attitude_change_abs_mean_deg", ".2f"),
+    ("DME deviation", "mean [deg]", "mean_dme_deviation_mean_deg", ".2f"),
+)
+
+TABLE_NOTE = ("torque = ∫Σ|τᵢ|dt, successful episodes only; ratio of medians = median(τ)/median(τ_pinv) "
+              "on the tasks the policy ran;\nmedian task ratio = median over tasks both solve of τ/τ_pinv "
+              "(n = paired tasks); skipped = task not in the optimal-control cache.")
+
+
+def format_table(title: str, aggregates: dict[str, dict[str, Any]]) -> str:
+    """A fixed-width text table of one task set's aggregates."""
+    body = []
+    for label, agg in aggregates.items():
+        cells = []
+        for _, _, key, fmt in _COLUMNS:
+            if key == "label":
+                cells.append(label)
+            elif key == "success":
+                skipped = f" ({agg['skipped']} skipped)" if agg["skipped"] else ""
+                cells.append(f"{agg['successes']}/{agg['episodes']}{skipped}")
+            else:
+                value = agg[key]
+                text = "–" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, fmt)
+                if key == "median_task_ratio" and value is not None:
+                    text += f" (n={agg['paired_tasks']})"
+                cells.append(text)
+        body.append(cells)
+    head1 = [c[0] for c in _COLUMNS]
+    head2 = [c[1] for c in _COLUMNS]
+    widths = [max(len(head1[i]), len(head2[i]), *(len(r[i]) for r in body)) for i in range(len(_COLUMNS))]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
+
+    rule = "-" * len(line(head1))
+    return "\n".join([title, rule, line(head1), line(head2), rule, *(line(r) for r in body), rule])
+
+
+def format_scoreboard(aggregates: dict[str, dict[str, dict[str, Any]]], task_sets: dict[str, list[int | None]]) -> str:
+    """Both task sets' tables and the column note."""
+    parts = []
+    if "reference" in aggregates:
+        parts.append(format_table("Reference task (paper §4: q0 = (15°, −45°, −20°), Δp = (−1.2, 0.7) m)",
+                                  aggregates["reference"]))
+    if "random" in aggregates:
+        seeds = [s for s in task_sets.get("random", []) if s is not None]
+        span = f"seeds {min(seeds)}–{max(seeds)}" if seeds else "no seeds"
+        parts.append(format_table(f"Random held-out tasks ({len(seeds)} tasks, {span})", aggregates["random"]))
+    parts.append(TABLE_NOTE)
+    return "\n\n".join(parts)
+
+
+# -------------------------------------------------------------------------- files
+CSV_COLUMNS = ("policy", "spec", "task", "seed", "status", "success", "diverged", "episode_torque",
+               "episode_torque_l2", "final_hand_error", "max_hand_error", "base_attitude_change",
+               "base_attitude_change_deg", "mean_dme_deviation", "mean_dme_deviation_deg", "steps",
+               "clipped_actions", "q0_1", "q0_2", "q0_3", "start_x", "start_y", "target_x", "target_y", "reason")
+
+
+def write_csv(path: str, rows: Sequence[dict[str, Any]]) -> None:
+    """One line per episode; empty cells for undefined values (radians, metres, N·m·s)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if row.get(k) is None else repr(row[k]) if isinstance(row.get(k), float)
+                                 else row.get(k, "")) for k in CSV_COLUMNS})

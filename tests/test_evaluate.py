@@ -1,0 +1,235 @@
+"""The evaluation CLI, its files, the rollout API and the figures."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+
+import gymnasium as gym
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from evaluate.__main__ import main
+from evaluate.figures import FIGURE_FILES, ellipse_axes
+from evaluate.rollout import PolicySpecError, load_policy, run_episode
+from evaluate.scoreboard import PolicyEntry, aggregate, evaluate
+from policies import make_policy
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SEEDS = [1000, 1001]
+CLI_ARGS = ["--policy", "pinv", "--policy", "dme", "--task", "random", "--episodes", "2", "--quiet"]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _run_main(args: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(args)
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    """One CLI run on a 2-task random set with figures: (out dir, stdout, results.json)."""
+    out = tmp_path_factory.mktemp("eval")
+    code, stdout, stderr = _run_main(CLI_ARGS + ["--out", str(out)])
+    assert code == 0, stderr
+    with open(out / "results.json") as f:
+        report = json.load(f)
+    return out, stdout, report
+
+
+def _episode_row(report: dict, policy: str, seed: int) -> dict:
+    rows = [r for r in report["episodes"] if r["policy"] == policy and r["seed"] == seed]
+    assert len(rows) == 1
+    return rows[0]
+
+
+def test_cli_prints_the_table_and_writes_files(cli_run):
+    out, stdout, report = cli_run
+    assert "Random held-out tasks (2 tasks, seeds 1000–1001)" in stdout
+    assert "Reference task" not in stdout  # --task random only
+    assert "ratio of medians" in stdout and "median task ratio" in stdout
+    table_lines = [line for line in stdout.splitlines() if line.startswith(("pinv ", "dme "))]
+    assert len(table_lines) == 2
+    assert "2/2" in table_lines[0]
+    with open(out / "scoreboard.txt") as f:
+        assert f.read().strip() in stdout
+    assert {(r["policy"], r["seed"]) for r in report["episodes"]} == {(p, s) for p in ("pinv", "dme") for s in SEEDS}
+    meta = report["metadata"]
+    assert meta["seeds"] == {"random": SEEDS}
+    assert meta["versions"]["space-manipulator-rl"] and meta["versions"]["mujoco"]
+    assert meta["env"]["random"]["kwargs"] == {"task": "random"}
+    assert [p["spec"] for p in report["policies"]] == ["pinv", "dme"]
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4
+    for row in rows:  # the CSV holds the JSON's numbers exactly
+        ref = _episode_row(report, row["policy"], int(row["seed"]))
+        assert float(row["episode_torque"]) == ref["episode_torque"]
+        assert row["success"] == str(ref["success"])
+
+
+@pytest.mark.parametrize("name", sorted(FIGURE_FILES.values()))
+def test_figures_are_non_trivial_pngs(cli_run, name):
+    out, _, report = cli_run
+    path = out / name
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    assert len(data) > 15_000, f"{name} is only {len(data)} bytes"
+    image = iio.imread(path)
+    assert image.ndim == 3 and min(image.shape[:2]) > 200
+    gray = image[..., :3].astype(float).mean(axis=2)
+    assert gray.std() > 5.0  # not a blank canvas
+    assert (gray < 100).mean() > 0.002  # something dark (lines, text) is drawn
+    assert name in report["outputs"]["figures"].values()
+
+
+def test_json_numbers_equal_a_direct_rollout(cli_run):
+    _, _, report = cli_run
+    env = gym.make("SpaceManipulator-v0", task="random")
+    for spec in ("pinv", "dme"):
+        for seed in SEEDS:
+            result = run_episode(make_policy(spec), env, seed=seed)
+            row = _episode_row(report, spec, seed)
+            for key in ("episode_torque", "episode_torque_l2", "final_hand_error", "max_hand_error",
+                        "base_attitude_change", "mean_dme_deviation"):
+                assert row[key] == result.info[key], (spec, seed, key)
+            assert row["success"] is bool(result.info["success"])
+            assert row["q0_1"] == result.q0[0] and row["target_y"] == result.target[1]
+    env.close()
+
+
+def test_aggregates_follow_the_rows(cli_run):
+    _, _, report = cli_run
+    for policy in ("pinv", "dme"):
+        agg = report["aggregates"]["random"][policy]
+        torques = [r["episode_torque"] for r in report["episodes"] if r["policy"] == policy and r["success"]]
+        assert agg["torque_median"] == pytest.approx(statistics.median(torques), rel=1e-12)
+        assert agg["torque_mean"] == pytest.approx(statistics.fmean(torques), rel=1e-12)
+    assert report["aggregates"]["random"]["pinv"]["ratio_of_medians"] == pytest.approx(1.0)
+    ratios = [_episode_row(report, "dme", s)["episode_torque"] / _episode_row(report, "pinv", s)["episode_torque"]
+              for s in SEEDS]
+    assert report["aggregates"]["random"]["dme"]["median_task_ratio"] == pytest.approx(statistics.median(ratios))
+
+
+def test_same_seeds_give_same_numbers_with_workers(cli_run, tmp_path):
+    _, _, first = cli_run
+    code, _, stderr = _run_main(CLI_ARGS + ["--out", str(tmp_path), "--no-figures", "--workers", "2"])
+    assert code == 0, stderr
+    with open(tmp_path / "results.json") as f:
+        second = json.load(f)
+    assert second["episodes"] == first["episodes"]
+    assert second["aggregates"] == first["aggregates"]
+    assert not any(name.endswith(".png") for name in os.listdir(tmp_path))
+
+
+def test_aggregate_counts_torque_only_on_successes():
+    def row(policy, seed, torque, success=True):
+        return {"policy": policy, "task": "random", "seed": seed, "status": "ok", "success": success,
+                "episode_torque": torque, "episode_torque_l2": torque / 2, "final_hand_error": 0.001,
+                "max_hand_error": 0.002, "base_attitude_change_deg": -1.0, "mean_dme_deviation_deg": 30.0}
+
+    rows = [row("pinv", 1, 10.0), row("pinv", 2, 20.0), row("pinv", 3, 30.0),
+            row("x", 1, 5.0), row("x", 2, 1.0, success=False), row("x", 3, 24.0)]
+    agg = aggregate(rows)["random"]
+    assert agg["x"]["successes"] == 2 and agg["x"]["success_rate"] == pytest.approx(2 / 3)
+    assert agg["x"]["torque_median"] == pytest.approx(14.5)  # the failed 1.0 does not count
+    assert agg["x"]["ratio_of_medians"] == pytest.approx(14.5 / 20.0)
+    assert agg["x"]["median_task_ratio"] == pytest.approx(statistics.median([0.5, 0.8]))
+    assert agg["x"]["paired_tasks"] == 2
+    assert agg["x"]["base_attitude_change_abs_mean_deg"] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("no-such-policy", "unknown policy 'no-such-policy'"),
+    ("ppo:/definitely/missing/model", "model path not found"),
+    ("pinv:extra", "takes no path"),
+])
+def test_bad_policy_exits_2_with_one_line(spec, message, tmp_path):
+    code, stdout, stderr = _run_main(["--policy", spec, "--out", str(tmp_path)])
+    assert code == 2
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and lines[0].startswith("python -m evaluate: error:")
+    assert "Traceback" not in stderr and stdout == ""
+    assert not (tmp_path / "results.json").exists()
+
+
+def test_corrupt_model_exits_2(tmp_path):
+    (tmp_path / "model.zip").write_bytes(b"not a zip archive")
+    code, _, stderr = _run_main(["--policy", f"ppo:{tmp_path}", "--out", str(tmp_path / "out")])
+    assert code == 2 and "not a valid SB3 model archive" in stderr and "Traceback" not in stderr
+
+
+def test_console_exit_status_is_2():
+    env = {**os.environ, "PYTHONPATH": REPO + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-m", "evaluate", "--policy", "bogus"], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "unknown policy 'bogus'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_load_policy_raises_one_error_type():
+    with pytest.raises(PolicySpecError, match="unknown policy"):
+        load_policy("sac")
+    assert load_policy("pinv").name == "pinv"
+
+
+def test_run_episode_trace_matches_info():
+    env = gym.make("SpaceManipulator-v0")
+    result = run_episode(make_policy("pinv"), env, record=True)
+    trace, info = result.trace, result.info
+    n = result.steps + 1
+    assert result.steps == 100 and trace.t.shape == (n,) and trace.t[-1] == pytest.approx(10.0)
+    assert trace.qpos.shape == (n, 6) and trace.q.shape == (n, 3) and trace.tau.shape == (n, 3)
+    assert trace.joints.shape == (n, 4, 2) and trace.base_corners.shape == (n, 4, 2) and trace.G.shape == (n, 2, 2)
+    assert trace.torque[0] == 0.0 and np.all(np.diff(trace.torque) >= 0.0)
+    assert trace.torque[-1] == pytest.approx(info["episode_torque"], rel=1e-12)
+    assert np.mean(trace.dme_deviation[1:]) == pytest.approx(info["mean_dme_deviation"], rel=1e-12)
+    np.testing.assert_allclose(trace.hand[-1], env.unwrapped.hand_position())
+    np.testing.assert_allclose(trace.hand[0], result.start)
+    np.testing.assert_allclose(trace.joints[:, 3], trace.hand)
+    # Link 1 is 2.5 m long, and the base box is 3.5 m × 1.8 m.
+    np.testing.assert_allclose(np.linalg.norm(trace.joints[:, 1] - trace.joints[:, 0], axis=1), 2.5, atol=1e-9)
+    sides = np.linalg.norm(np.diff(trace.base_corners[0], axis=0), axis=1)
+    np.testing.assert_allclose(sides, [3.5, 1.8, 3.5], atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(trace.G) > 0)
+    env.close()
+
+
+def test_ellipse_axes_from_G():
+    major, minor, alpha = ellipse_axes(np.diag([4.0, 1.0]))
+    assert major == pytest.approx(1.0) and minor == pytest.approx(0.5)
+    assert abs(math.cos(alpha)) == pytest.approx(0.0, abs=1e-12)  # major axis along y
+    rot = np.array([[math.cos(0.3), -math.sin(0.3)], [math.sin(0.3), math.cos(0.3)]])
+    major, minor, alpha = ellipse_axes(rot @ np.diag([1.0, 9.0]) @ rot.T)
+    assert (major, minor) == pytest.approx((1.0, 1 / 3)) and alpha == pytest.approx(0.3)
+
+
+def test_uncached_optimal_task_is_skipped(tmp_path):
+    entry = PolicyEntry(spec="optimal", label="optimal",
+                        kwargs={"cache_path": str(tmp_path / "empty.json"), "solve_missing": False})
+    rows = evaluate([entry], {"reference": [None]}, progress=False)
+    assert len(rows) == 1 and rows[0]["status"] == "skipped" and "not in the optimal-control cache" in rows[0]["reason"]
+    agg = aggregate(rows)["reference"]["optimal"]
+    assert agg["episodes"] == 0 and agg["skipped"] == 1 and agg["torque_median"] is None
+
+
+def test_gif_of_one_episode(tmp_path):
+    from evaluate.animation import write_gif
+
+    path = tmp_path / "episode.gif"
+    result = write_gif(make_policy("pinv"), str(path), size=64, every=25)
+    assert path.read_bytes()[:6] == b"GIF89a"
+    frames = iio.imread(path, index=None)
+    assert frames.shape[0] == 5 and frames.shape[1:3] == (64, 64)  # steps 0, 25, 50, 75, 100
+    assert frames.std() > 1.0 and not np.array_equal(frames[0], frames[-1])  # the arm moves
+    assert result.info["success"]

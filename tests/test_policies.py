@@ -1,0 +1,128 @@
+"""Analytic policies: pinv, the DME expert (and its gradient variant), and the off-line optimum."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from policies import DMEExpert, DMEGradient, OptimalControl, PseudoInverse, make_policy
+from policies.optimal import ProfileOptimizer, load_cache, rollout, task_key
+
+CACHED_SEEDS = [1000, 1001, 1002, 1003, 1004]
+
+
+def _run(policy, task="reference", seed=None):
+    env = gym.make("SpaceManipulator-v0", task=task)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env)
+    deviations = []
+    while True:
+        action, state = policy.predict(obs)
+        assert state is None and action.shape == (3,) and action.dtype == np.float32
+        assert np.all(np.abs(action) <= 1.0)
+        obs, _, terminated, truncated, info = env.step(action)
+        deviations.append(info["dme_deviation"])
+        if terminated or truncated:
+            env.close()
+            return info, np.array(deviations)
+
+
+def test_pinv_is_zero_action():
+    info, _ = _run(PseudoInverse())
+    assert info["success"]
+    env = gym.make("SpaceManipulator-v0")
+    env.reset()
+    zero = rollout(env, PseudoInverse(), {})
+    assert zero["episode_torque"] == pytest.approx(info["episode_torque"], rel=1e-12)
+
+
+def test_dme_expert_turns_the_major_axis_toward_the_motion():
+    """Paper Fig. 9: the deviation angle decreases over the reference motion, and more
+    than it does under the pseudo-inverse."""
+    _, pinv_dev = _run(PseudoInverse())
+    _, dme_dev = _run(DMEExpert(gain=0.2, h_damping=0.05))
+    assert dme_dev[-1] < dme_dev[0] - np.radians(10)
+    assert dme_dev[-1] < pinv_dev[-1] - np.radians(5)
+    _, tuned_dev = _run(DMEExpert())
+    assert tuned_dev.mean() < pinv_dev.mean()
+
+
+@pytest.mark.parametrize("policy_spec", ["pinv", "dme", "dme-gradient"])
+def test_analytic_policies_succeed_on_reference_and_random_tasks(policy_spec):
+    for task, seed in [("reference", None)] + [("random", s) for s in range(100, 105)]:
+        info, _ = _run(make_policy(policy_spec), task, seed)
+        assert info["success"], (policy_spec, task, seed)
+
+
+def test_cached_optimal_policy_succeeds_and_beats_pinv():
+    cache = load_cache(OptimalControl().cache_path)
+    policy = OptimalControl(solve_missing=False)
+    for task, seed in [("reference", None)] + [("random", s) for s in CACHED_SEEDS]:
+        env = gym.make("SpaceManipulator-v0", task=task)
+        env.reset(seed=seed)
+        assert task_key(env) in cache, "run `python -m policies.solve_optimal` to fill the cache"
+        info, _ = _run(policy, task, seed)
+        pinv, _ = _run(PseudoInverse(), task, seed)
+        assert info["success"], (task, seed)
+        assert info["episode_torque"] < pinv["episode_torque"], (task, seed)
+
+
+def test_optimal_control_beats_pinv_at_reduced_resolution():
+    env = gym.make("SpaceManipulator-v0")
+    env.reset()
+    result = ProfileOptimizer(env, n_coef=5, time_budget=8.0).solve()
+    assert result.success
+    assert result.episode_torque < 0.97 * result.pinv_torque
+    assert result.evaluations > result.n_coef and result.history
+    # Replaying the stored coefficients through the env gives the stored torque.
+    replay = OptimalControl(cache_path="unused.json", solve_missing=False)
+    replay.last_result = result
+    from policies.optimal import NullProfilePolicy, spline_basis
+
+    base = env.unwrapped
+    speeds = spline_basis(result.n_coef, base.duration, (np.arange(base.n_steps) + 1) * base.agent_dt) @ result.coefficients
+    info = rollout(env, NullProfilePolicy(speeds), {})
+    assert info["episode_torque"] == pytest.approx(result.episode_torque, rel=1e-9)
+
+
+def test_optimal_without_cache_entry_refuses_when_told_not_to_solve(tmp_path):
+    env = gym.make("SpaceManipulator-v0")
+    env.reset()
+    with pytest.raises(KeyError, match="not in the optimal-control cache"):
+        OptimalControl(cache_path=str(tmp_path / "empty.json"), solve_missing=False).reset(env)
+
+
+def test_dme_policy_is_finite_where_the_null_motion_cannot_turn_the_axis():
+    """h·n → 0 or H̃ = 0: the damped inverse keeps ν bounded by 1/(2μ)·|rhs|."""
+    from policies.dme_expert import damped_pinv
+
+    for A in (np.zeros((2, 3)), np.outer([1.0, 0.0], [1e-12, 0.0, 0.0]), np.outer([0.6, 0.8], [1.0, -2.0, 0.5])):
+        with np.errstate(all="raise"):
+            P = damped_pinv(A, 0.1)
+        assert np.all(np.isfinite(P)) and np.linalg.norm(P, 2) <= 1 / (2 * 0.1) + 1e-12
+
+
+def test_policies_record_clipping_and_pickle():
+    policy = DMEExpert(gain=5.0, h_damping=0.01)  # aggressive, so actions saturate
+    info, _ = _run(policy)
+    assert policy.action_count == 100 and policy.clip_count > 0
+    clone = pickle.loads(pickle.dumps(policy))
+    assert clone.env is None and clone.gain == 5.0
+    info2, _ = _run(clone)
+    assert info2["episode_torque"] == pytest.approx(info["episode_torque"], rel=1e-12)
+
+
+def test_bad_policy_arguments():
+    with pytest.raises(ValueError, match="gain"):
+        DMEExpert(gain=0.0)
+    with pytest.raises(ValueError, match="gain"):
+        DMEGradient(gain=float("nan"))
+    with pytest.raises(ValueError, match="unknown policy"):
+        make_policy("dmee")
+    with pytest.raises(RuntimeError, match="reset"):
+        DMEExpert().predict(np.zeros(31, dtype=np.float32))
+    with pytest.raises(FileNotFoundError):
+        make_policy("ppo:/nonexistent/model")
