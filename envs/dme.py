@@ -17,11 +17,12 @@ Two damping constants keep the sensitivity finite:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-# Generator of planar rotations: dR/dθ = S R.
+# Generator of planar rotations: dR/dθ = S R (used in closed form by attitude_derivative).
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
@@ -29,8 +30,8 @@ def dme_matrix(J_star: np.ndarray, H_star: np.ndarray, J_pinv: np.ndarray | None
     """G [2×2] from J* [2×3] and H* [3×3] (eq. 7)."""
     if J_pinv is None:
         J_pinv = np.linalg.pinv(J_star)
-    B = H_star @ J_pinv  # [3×2]
-    return B.T @ B  # eq. 7, H* symmetric
+    B = H_star.dot(J_pinv)  # [3×2]
+    return B.T.dot(B)  # eq. 7, H* symmetric
 
 
 @dataclass(frozen=True)
@@ -62,12 +63,12 @@ def major_axis(G: np.ndarray) -> MajorAxis:
     For G = [[a, b], [b, c]] the smallest eigenvalue's eigenvector lies at
     α = ½·atan2(2b, a − c) + π/2.
     """
-    a, b, c = float(G[0, 0]), float(G[0, 1]), float(G[1, 1])
+    (a, b), (_, c) = G.tolist()  # scalar arithmetic: a 2×2 needs no numpy calls
     mean = 0.5 * (a + c)
-    radius = float(np.hypot(0.5 * (a - c), b))
-    alpha = wrap_axis(0.5 * np.arctan2(2.0 * b, a - c) + 0.5 * np.pi)
-    phi = np.array([np.cos(alpha), np.sin(alpha)])
-    return MajorAxis(alpha=alpha, phi=phi, phi_perp=np.array([-phi[1], phi[0]]),
+    radius = math.hypot(0.5 * (a - c), b)
+    alpha = wrap_axis(0.5 * math.atan2(2.0 * b, a - c) + 0.5 * np.pi)
+    cos_a, sin_a = math.cos(alpha), math.sin(alpha)
+    return MajorAxis(alpha=alpha, phi=np.array([cos_a, sin_a]), phi_perp=np.array([-sin_a, cos_a]),
                      lam_min=mean - radius, lam_max=mean + radius)
 
 
@@ -79,7 +80,8 @@ def wrap_axis(angle: float) -> float:
 
 def signed_axis_deviation(alpha: float, direction: np.ndarray) -> float:
     """Signed angle [rad] from ``direction`` [2] to the axis at ``alpha``, in (−π/2, π/2]."""
-    return wrap_axis(alpha - float(np.arctan2(direction[1], direction[0])))
+    dx, dy = direction.tolist() if isinstance(direction, np.ndarray) else direction
+    return wrap_axis(alpha - math.atan2(dy, dx))
 
 
 def axis_deviation(alpha: float, direction: np.ndarray) -> float:
@@ -88,25 +90,35 @@ def axis_deviation(alpha: float, direction: np.ndarray) -> float:
 
 
 def dme_derivatives(J_star: np.ndarray, H_star: np.ndarray, dJ_star: np.ndarray, dH_star: np.ndarray,
-                    J_pinv: np.ndarray | None = None) -> np.ndarray:
+                    J_pinv: np.ndarray | None = None, gram_inv: np.ndarray | None = None) -> np.ndarray:
     """∂G/∂q_k [K×2×2] from ∂J*/∂q_k [K×2×3] and ∂H*/∂q_k [K×3×3].
 
-    Uses d(J⁺) = −J⁺ dJ J⁺ + (I − J⁺J) dJᵀ (JJᵀ)⁻¹ for a full-row-rank J.
+    Uses d(J⁺) = −J⁺ dJ J⁺ + (I − J⁺J) dJᵀ A⁻¹ with J⁺ = JᵀA⁻¹, A = JJᵀ for a
+    full-row-rank J. The identity also holds for the damped A = JJᵀ + μ²I (constant μ),
+    so ``J_pinv`` and ``gram_inv`` [2×2] = A⁻¹ may come from
+    :meth:`envs.dynamics.FreeFloatingTerms.pinv`; pass both or neither.
     """
     if J_pinv is None:
         J_pinv = np.linalg.pinv(J_star)
-    N = np.eye(J_star.shape[1]) - J_pinv @ J_star
-    JJt_inv = np.linalg.inv(J_star @ J_star.T)
-    dJ_pinv = -J_pinv @ dJ_star @ J_pinv + N @ dJ_star.transpose(0, 2, 1) @ JJt_inv
-    B = H_star @ J_pinv
-    dB = dH_star @ J_pinv + H_star @ dJ_pinv
-    dBtB = dB.transpose(0, 2, 1) @ B
+    if gram_inv is None:
+        gram_inv = np.linalg.inv(J_star @ J_star.T)
+    # ndarray.dot, not @: the same contractions with a third of the call overhead on tiny arrays.
+    B = H_star.dot(J_pinv)  # [3×2]
+    # dB = dH* J⁺ + H* dJ⁺ = (dH* − B dJ) J⁺ + H*(I − J⁺J) dJᵀ A⁻¹, [k×3×2]
+    HN = H_star - B.dot(J_star)
+    dB = ((dH_star - B.dot(dJ_star).transpose(1, 0, 2)).dot(J_pinv)
+          + dJ_star.dot(HN.T).transpose(0, 2, 1).dot(gram_inv))
+    dBtB = dB.transpose(0, 2, 1).dot(B)
     return dBtB + dBtB.transpose(0, 2, 1)
 
 
 def attitude_derivative(G: np.ndarray) -> np.ndarray:
-    """∂G/∂q0 [2×2]: G turns rigidly with the base, G = R G_b Rᵀ, so ∂G/∂q0 = S G − G S."""
-    return _S @ G - G @ _S
+    """∂G/∂q0 [2×2]: G turns rigidly with the base, G = R G_b Rᵀ, so ∂G/∂q0 = S G − G S.
+
+    For symmetric G = [[a, b], [b, c]]: S G − G S = [[−2b, a − c], [a − c, 2b]].
+    """
+    (a, b), (_, c) = G.tolist()
+    return np.array([[-b - b, a - c], [a - c, b + b]])
 
 
 @dataclass(frozen=True)
@@ -140,22 +152,24 @@ def eigenvector_sensitivity(G: np.ndarray, dG_dq: np.ndarray, F: np.ndarray, gap
         gap_damping: ε relative to λ₁ + λ₂; damps 1/(λ_i − λ_j) (see module docstring).
     """
     axis = major_axis(G)
-    # Φ oriented so that α̇ is the rotation rate of φ towards φ⊥.
-    Phi = np.column_stack([axis.phi, axis.phi_perp])
-    lam = np.array([axis.lam_min, axis.lam_max])
-    i = 0
-    eps = gap_damping * (abs(lam[0]) + abs(lam[1]))
-    gap = lam[i] - lam  # λ_i − λ_j
-    denom = gap**2 + eps**2
-    inv_gap = np.divide(gap, denom, out=np.zeros(2), where=denom > 0)  # damped 1/(λ_i − λ_j); 0 for j = i (eq. 10)
-    # a_ji^k = φ_jᵀ ∂G/∂q̃_k φ_i / (λ_i − λ_j)  (eqs. 9, 14), shape [k, j]
-    a = np.einsum("jm,kmn,n->kj", Phi.T, dG_dq, Phi[:, i]) * inv_gap[None, :]
-    dphi_dq = Phi @ a.T  # eq. 11, [2×4]
-    # eq. 19: H = Φ [a_ji^k + a_ji^0 f_k]_{jk}
-    A = a[1:].T + np.outer(a[0], F)  # [2(j)×3(k)]
-    H = Phi @ A
+    # Φ = [φ, φ⊥], oriented so that α̇ is the rotation rate of φ towards φ⊥; i = 0 (the major axis).
+    lam0, lam1 = axis.lam_min, axis.lam_max
+    eps = gap_damping * (abs(lam0) + abs(lam1))
+    gap = lam0 - lam1  # λ_i − λ_j for j = 1
+    denom = gap * gap + eps * eps
+    inv_gap = gap / denom if denom > 0 else 0.0  # damped 1/(λ_i − λ_j); the j = i term is 0 (eq. 10)
+    # a_ji^k = φ_jᵀ ∂G/∂q̃_k φ_i / (λ_i − λ_j)  (eqs. 9, 14): a_0i = 0; a_1i^k for k = q0..q3 below.
+    # The rest is on scalars: 2- and 3-vectors cost more in numpy calls than in arithmetic.
+    a0, a1, a2, a3 = (x * inv_gap for x in dG_dq.dot(axis.phi).dot(axis.phi_perp).tolist())
+    px, py = axis.phi_perp.tolist()
+    dphi_dq = np.array([[px * a0, px * a1, px * a2, px * a3],
+                        [py * a0, py * a1, py * a2, py * a3]])  # eq. 11, [2×4]: Φ a with a_0i = 0
+    # eq. 19: H = Φ [a_ji^k + a_ji^0 f_k]_{jk}; only the j = 1 row is non-zero
+    f1, f2, f3 = F.tolist()
+    h1, h2, h3 = a1 + a0 * f1, a2 + a0 * f2, a3 + a0 * f3
+    H = np.array([[px * h1, px * h2, px * h3], [py * h1, py * h2, py * h3]])  # [2×3]
     # φ̇ = α̇ φ⊥ in the plane, so α̇ = φ⊥ᵀ H q̇.
-    dalpha_dq = axis.phi_perp @ H
+    dalpha_dq = np.array([px * (px * h) + py * (py * h) for h in (h1, h2, h3)])
     return AxisSensitivity(axis=axis, dphi_dq=dphi_dq, H=H, dalpha_dq=dalpha_dq, dG_dq=dG_dq, G=G)
 
 

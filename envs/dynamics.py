@@ -22,10 +22,20 @@ is repeated in code.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from scipy.linalg import lapack
+
+#: Damped least squares for J*⁺ (see :meth:`FreeFloatingTerms.pinv_and_null`). Below
+#: ``SINGULAR_SIGMA`` [m/rad] of the smallest singular value σ of J*, J*J*ᵀ gets
+#: μ²I with μ² = (1 − σ²/SINGULAR_SIGMA²)·SINGULAR_DAMPING² [m²/rad²]: zero at the
+#: threshold (so J*⁺ is continuous), SINGULAR_DAMPING² at the stretched arm. Tasks keep
+#: σ above 0.5 m (the reach margin), so normal operation never sees the damping.
+SINGULAR_SIGMA = 0.05
+SINGULAR_DAMPING = 0.05
 
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 ARM_JOINTS = ("q1", "q2", "q3")
@@ -136,12 +146,55 @@ class FreeFloatingTerms:
     H_star: np.ndarray
     c_star: np.ndarray
     F: np.ndarray
+    # Cholesky factor of H_b from LAPACK dposv (upper triangle), reused for ∂X.
+    hb_factor: np.ndarray | None = field(default=None, repr=False, compare=False)
+    # [6×3] Y = [−X; I]: generalized velocities per joint rate under zero momentum.
+    Y: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _pinv: tuple[np.ndarray, np.ndarray] | None = field(default=None, init=False, repr=False, compare=False)
+    _null: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def pinv_and_null(self) -> tuple[np.ndarray, np.ndarray]:
-        """J*⁺ [3×2] = J*ᵀ(J*J*ᵀ)⁻¹ and the null-space projector I − J*⁺J* [3×3]."""
-        J = self.J_star
-        J_pinv = np.linalg.solve(J @ J.T, J).T
-        return J_pinv, np.eye(N_ARM) - J_pinv @ J
+        """J*⁺ [3×2] = J*ᵀ(J*J*ᵀ)⁻¹ and the null-space projector I − J*⁺J* [3×3].
+
+        Computed once per state (read-only arrays, shared by every caller). Near the
+        stretched-arm singularity (σ_min(J*) < ``SINGULAR_SIGMA``) J*⁺ is the damped
+        least-squares inverse J*ᵀ(J*J*ᵀ + μ²I)⁻¹, which stays bounded; elsewhere it is the
+        exact pseudo-inverse.
+        """
+        J_pinv, _ = self.pinv()
+        if self._null is None:
+            self._null = _EYE3 - J_pinv @ self.J_star
+            self._null.flags.writeable = False
+        return J_pinv, self._null
+
+    def pinv(self) -> tuple[np.ndarray, np.ndarray]:
+        """(J*⁺ [3×2], (J*J*ᵀ + μ²I)⁻¹ [2×2]); μ = 0 unless σ_min(J*) < ``SINGULAR_SIGMA``."""
+        if self._pinv is None:
+            (j00, j01, j02), (j10, j11, j12) = self.J_star.tolist()
+            # J*J*ᵀ = [[a, b], [b, c]] and its closed-form inverse (scalar arithmetic: no
+            # numpy.linalg overhead on a 2×2).
+            a = j00 * j00 + j01 * j01 + j02 * j02
+            b = j00 * j10 + j01 * j11 + j02 * j12
+            c = j10 * j10 + j11 * j11 + j12 * j12
+            det = a * c - b * b
+            top = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # largest eigenvalue
+            sigma2 = det / top if top > 0.0 else 0.0  # smallest eigenvalue σ_min², without cancellation
+            if sigma2 < SINGULAR_SIGMA**2:  # damped least squares near the singularity
+                mu2 = (1.0 - max(sigma2, 0.0) / SINGULAR_SIGMA**2) * SINGULAR_DAMPING**2
+                a, c = a + mu2, c + mu2
+                det = a * c - b * b
+            ia, ib, ic = c / det, -b / det, a / det
+            J_pinv = np.array([[j00 * ia + j10 * ib, j00 * ib + j10 * ic],
+                               [j01 * ia + j11 * ib, j01 * ib + j11 * ic],
+                               [j02 * ia + j12 * ib, j02 * ib + j12 * ic]])  # J*ᵀ (J*J*ᵀ + μ²I)⁻¹
+            gram_inv = np.array([[ia, ib], [ib, ic]])
+            J_pinv.flags.writeable = False
+            gram_inv.flags.writeable = False
+            self._pinv = (J_pinv, gram_inv)
+        return self._pinv
+
+
+_EYE3 = np.eye(N_ARM)
 
 
 class FreeFloatingDynamics:
@@ -157,29 +210,44 @@ class FreeFloatingDynamics:
         self.params = robot_parameters(model)
         self.hand_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, HAND_SITE)
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ROBOT_BODIES])
+        self._body_list = tuple(int(b) for b in self.body_ids)
         self.hinge_ids = np.arange(2, 6)  # base_yaw, q1, q2, q3
-        self._M = np.zeros((6, 6))
-        self._jacp = np.zeros((3, 6))
         # Planar Hessian helper: ∂²p/∂q_j∂q_k = −(p − o_max(j,k)) for revolute j, k.
         self._max_jk = np.maximum.outer(np.arange(4), np.arange(4))
+        # Constant structure of the arm-joint derivatives (reduced_derivatives): with m = max(j, k),
+        # ∂²p/∂q_j∂q_k = −(p − o_m) = ẑ × (ẑ × (p − o_m)) is hinge column m of ∂p/∂q̃ turned by
+        # +90° (zero where hinge m does not move p, like the column itself). So
+        # Σ_j ∂²p/∂q_j∂q_k Y_hj = Σ_m turned_m Q_mk with Q_mk = Σ_j [max(j, k) = m] Y_hj.
+        arm_max_jk = self._max_jk[1:]  # [3(k)×4(j)], k over the arm hinges q1..q3
+        self._max_selector = (arm_max_jk[None] == np.arange(4)[:, None, None]).astype(float)  # [4(m)×3(k)×4(j)]
+        self._mass_weights = self.params.masses[:, None, None]  # [4×1×1] kg
+        self._turn = np.array([-1.0, 1.0])[:, None]  # (x, y) → (−y, x) after swapping the rows
 
     def compute(self, data: mujoco.MjData) -> FreeFloatingTerms:
         """Reduced quantities at the current (already forwarded) state."""
-        mujoco.mj_fullM(self.model, data, self._M)
-        mujoco.mj_jacSite(self.model, data, self._jacp, None, self.hand_site)
-        M = self._M.copy()
-        J_hand = self._jacp[:2].copy()
-        bias = data.qfrc_bias
-        H_b, H_bm, H_m = M[:3, :3], M[:3, 3:], M[3:, 3:]
-        X = np.linalg.solve(H_b, H_bm)
+        # One buffer: rows 0–5 the mass matrix, rows 6–8 the hand's positional Jacobian, so
+        # rows 3–7 are [H_bmᵀ H_m; J_hand] and one product with Y = [−X; I] gives H* and J*.
+        buf = np.empty((9, 6))
+        M = buf[:6]
+        mujoco.mj_fullM(self.model, data, M)
+        mujoco.mj_jacSite(self.model, data, buf[6:], None, self.hand_site)
+        # H_b is symmetric positive definite: one Cholesky solve (LAPACK, no numpy.linalg overhead).
+        factor, X, info = lapack.dposv(M[:3, :3], M[:3, 3:])
+        if info != 0:
+            factor, X = None, np.linalg.solve(M[:3, :3], M[:3, 3:])  # raises LinAlgError if singular
+        Y = np.concatenate((-X, _EYE3))  # [6×3] all velocities per joint rate, zero momentum
+        Y.flags.writeable = False  # F below is a view of it, and reduced_derivatives reads it
+        HJ = buf[3:8].dot(Y)  # [H_m − H_bmᵀX; J_m − J_b X] (ndarray.dot: less call overhead than @)
         return FreeFloatingTerms(
             M=M,
             X=X,
-            J_hand=J_hand,
-            J_star=J_hand[:, 3:] - J_hand[:, :3] @ X,
-            H_star=H_m - H_bm.T @ X,
-            c_star=bias[3:] - X.T @ bias[:3],
-            F=-X[2].copy(),  # eq. 16–17
+            J_hand=buf[6:8],
+            J_star=HJ[3:],
+            H_star=HJ[:3],
+            c_star=data.qfrc_bias.dot(Y),  # C_m − Xᵀ C_b
+            F=Y[2],  # −X[attitude row], eq. 16–17
+            hb_factor=factor,
+            Y=Y,
         )
 
     # ------------------------------------------------------------------ derivatives
@@ -228,16 +296,48 @@ class FreeFloatingDynamics:
 
         Partial derivatives at fixed base pose; the base attitude enters G only by a
         rigid rotation and is handled in ``envs.dme``.
+
+        With Y = [−X; I] [6×3] (so J* = J_hand Y and H* = Yᵀ M Y), the terms in ∂Y cancel
+        in ∂H* because M Y = [0; H*]:
+
+            ∂H*_k = Yᵀ ∂M_k Y = Z_k + Z_kᵀ,  Z_k = Σ_b m_b (∂J_b,k Y)ᵀ (J_b Y)
+            ∂X_k  = H_b⁻¹ (∂M_k Y)[base rows],   ∂J*_k = ∂J_hand,k Y − J_hand,b ∂X_k
+
+        with J_b the CoM Jacobian of body b [2×6]; the rotational inertia is constant in q.
+        Equal to differentiating :meth:`jacobian_derivatives`' M and J (tested).
         """
-        _, dM_all, _, dJ_all = self.jacobian_derivatives(data)
-        dM, dJh = dM_all[1:], dJ_all[1:]
-        X, J_b = terms.X, terms.J_hand[:, :3]
-        dH_b, dH_bm, dH_m = dM[:, :3, :3], dM[:, :3, 3:], dM[:, 3:, 3:]
-        H_b = terms.M[:3, :3]
-        # d(X) = H_b⁻¹ (dH_bm − dH_b X)
-        dX = np.linalg.solve(H_b[None], dH_bm - dH_b @ X)
-        dH_star = dH_m - dH_bm.transpose(0, 2, 1) @ X - X.T @ dH_bm + X.T @ dH_b @ X
-        dJ_star = dJh[:, :, 3:] - dJh[:, :, :3] @ X - J_b @ dX
+        model = self.model
+        # Positional Jacobians [5×3×6] of the body CoMs and the hand (MuJoCo, one call each).
+        jac = np.empty((5, 3, 6))
+        jac_body_com = mujoco.mj_jacBodyCom
+        b0, b1, b2, b3 = self._body_list
+        jac_body_com(model, data, jac[0], None, b0)
+        jac_body_com(model, data, jac[1], None, b1)
+        jac_body_com(model, data, jac[2], None, b2)
+        jac_body_com(model, data, jac[3], None, b3)
+        mujoco.mj_jacSite(model, data, jac[4], None, self.hand_site)
+        J = jac[:, :2]  # [5×2×6], planar rows
+        Y = terms.Y if terms.Y is not None else np.concatenate((-terms.X, _EYE3))
+        # ndarray.dot, not @, throughout: the same contractions with a third of the call overhead
+        # on these tiny arrays; layouts are chosen so that reshapes are free.
+        A = J.dot(Y)  # [5×2×3] J_p Y (zero-momentum point Jacobians); A[4] = J*
+        turned = J[:, ::-1, 2:] * self._turn  # [5×2×4(m)] hinge columns turned by +90°
+        Q = self._max_selector.dot(Y[2:]).reshape(4, 9)  # [m, (k, l)]
+        dA = turned.dot(Q)  # [5×2×(k, l)] ∂J_p/∂q_k Y (∂J has no slide columns)
+        dA_bodies = dA[:4].reshape(8, 9)  # [(b, xy), (k, l)]
+        mA = (A[:4] * self._mass_weights).reshape(8, 3)  # [(b, xy), j] m_b J_b Y
+        Z = dA_bodies.T.dot(mA).reshape(3, 3, 3)  # [k, l, j] Σ_b m_b (∂J_b,k Y)ᵀ J_b Y
+        dH_star = Z + Z.transpose(0, 2, 1)
+        # (∂M_k Y)[:3] = Σ_b m_b J_b[:, :3]ᵀ ∂J_b,k Y + Σ_b m_b ∂J_b,k[:, :3]ᵀ J_b Y, [row, (k, l)]; of
+        # ∂J_b,k[:, :3] only the base-yaw column is non-zero: hinge column max(0, k) = k turned.
+        dMY = (J[:4, :, :3] * self._mass_weights).reshape(8, 3).T.dot(dA_bodies)
+        dMY[2] += turned[:4].reshape(8, 4)[:, 1:].T.dot(mA).reshape(9)
+        if terms.hb_factor is not None:
+            dX, _ = lapack.dpotrs(terms.hb_factor, dMY)  # ∂X_k = H_b⁻¹ (∂M_k Y)[:3]
+        else:
+            dX = np.linalg.solve(terms.M[:3, :3], dMY)
+        # ∂J*_k = ∂J_hand,k Y − J_hand,b ∂X_k
+        dJ_star = (dA[4] - J[4, :, :3].dot(dX)).reshape(2, 3, 3).transpose(1, 0, 2)
         return dH_star, dJ_star
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -156,9 +157,12 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         height: int = 480,
         **kwargs: Any,
     ) -> None:
-        utils.EzPickle.__init__(self, task, duration, agent_dt, control_dt, nu_max, k_e, k_p, k_v, reach_margin,
-                                divergence_error, success_final_error, success_max_error, torque_weight,
-                                tracking_weight, failure_penalty, xml_file, render_mode, width, height, **kwargs)
+        utils.EzPickle.__init__(
+            self, task=task, duration=duration, agent_dt=agent_dt, control_dt=control_dt, nu_max=nu_max, k_e=k_e,
+            k_p=k_p, k_v=k_v, reach_margin=reach_margin, divergence_error=divergence_error,
+            success_final_error=success_final_error, success_max_error=success_max_error, torque_weight=torque_weight,
+            tracking_weight=tracking_weight, failure_penalty=failure_penalty, xml_file=xml_file,
+            render_mode=render_mode, width=width, height=height, **kwargs)
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
         positive = dict(duration=duration, agent_dt=agent_dt, control_dt=control_dt, nu_max=nu_max, k_e=k_e,
@@ -212,6 +216,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         link1 = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "link1")
         self._mount = self.model.body_pos[link1, :2].copy()
         self.task: Task | None = None
+        self._direction_task: Task | None = None
+        self._direction_xy = (1.0, 0.0)
         self._terms: FreeFloatingTerms | None = None
         self._sensitivity: dict[float, dme.AxisSensitivity] = {}
         self._reset_episode_state()
@@ -276,6 +282,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             self.render()
         return obs, info
 
+    @property
+    def constructor_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments this env was built with (to build an identical copy)."""
+        return dict(self._ezpickle_kwargs)
+
     def reset_model(self) -> np.ndarray:  # MujocoEnv API; reset() does the work
         return self._get_obs()
 
@@ -306,7 +317,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     def desired_hand_velocity(self) -> np.ndarray:
         """v_d = ṗ_ref + K_e (p_ref − p) [2, m/s] at the current time."""
         p_ref, v_ref = self.profile(self.t)
-        return v_ref + self.k_e * (p_ref - self.hand_position())
+        return v_ref + self.k_e * (p_ref - self.data.site_xpos[self.dynamics.hand_site, :2])
 
     def hand_error(self) -> float:
         """‖p_ref(t) − p‖ [m]."""
@@ -317,19 +328,21 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         cached = self._sensitivity.get(gap_damping)
         if cached is None:
             terms = self.terms()
-            J_pinv, _ = terms.pinv_and_null()
+            J_pinv, gram_inv = terms.pinv()
             G = dme.dme_matrix(terms.J_star, terms.H_star, J_pinv)  # eq. 7
             dH, dJ = self.dynamics.reduced_derivatives(terms, self.data)
-            dG = np.concatenate([dme.attitude_derivative(G)[None],
-                                 dme.dme_derivatives(terms.J_star, terms.H_star, dJ, dH, J_pinv)])
+            dG = np.empty((4, 2, 2))  # k = (q0, q1, q2, q3)
+            dG[0] = dme.attitude_derivative(G)
+            dG[1:] = dme.dme_derivatives(terms.J_star, terms.H_star, dJ, dH, J_pinv, gram_inv)
             cached = self._sensitivity[gap_damping] = dme.eigenvector_sensitivity(G, dG, terms.F, gap_damping)
         return cached
 
     def null_vector(self) -> np.ndarray:
         """Unit null vector n [3] of J*, oriented as row₁ × row₂ (continuous in q)."""
-        J = self.terms().J_star
-        n = np.cross(J[0], J[1])
-        return n / max(np.linalg.norm(n), 1e-12)
+        (a0, a1, a2), (b0, b1, b2) = self.terms().J_star.tolist()
+        n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0  # row₁ × row₂
+        norm = max(math.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-12)
+        return np.array([n0 / norm, n1 / norm, n2 / norm])
 
     # ------------------------------------------------------------------------ step
     def step(self, action: np.ndarray):
@@ -352,33 +365,68 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         max_error_step = 0.0
         diverged = False
         dt_c = self.control_dt
-        for tick in range(1, self.n_ticks + 1):
-            nu = self.nu_prev + (nu_new - self.nu_prev) * (tick / self.n_ticks)
-            terms = self.terms()
-            J_pinv, N = terms.pinv_and_null()
-            w = J_pinv @ self.desired_hand_velocity() + N @ nu  # eq. 22 with ν as the null-space term
-            qddot_d = (w - self.qdot_d) / dt_c
-            q, qdot = data.qpos[3:], data.qvel[3:]
-            u = qddot_d + self.k_v * (self.qdot_d - qdot) + self.k_p * (self.q_d - q)  # eq. 26
-            tau = terms.H_star @ u + terms.c_star  # eq. 24
-            data.ctrl[:] = tau
-            mujoco.mj_step(model, data, nstep=self.n_substeps)
-            applied = data.actuator_force  # constant across the substeps (motor, no activation)
-            torque_step += float(np.abs(applied).sum()) * dt_c
-            torque_l2_step += float(np.linalg.norm(applied)) * dt_c
-            self.q_d = self.q_d + self.qdot_d * dt_c + 0.5 * qddot_d * dt_c**2
-            self.qdot_d = w
+        n_ticks, n_substeps = self.n_ticks, self.n_substeps
+        k_e, k_p, k_v = self.k_e, self.k_p, self.k_v
+        # The controller's 3-vector arithmetic runs on Python floats: on vectors this small a
+        # numpy call costs more than the arithmetic. Elementwise operations keep the order of
+        # the equations they implement.
+        nu_prev = self.nu_prev.tolist()
+        nu_step = (nu_new - self.nu_prev).tolist()
+        q_d, qdot_d = self.q_d.tolist(), self.qdot_d.tolist()
+        hand = data.site_xpos[self.dynamics.hand_site, :2]  # a view: follows mj_forward
+        q_view, qdot_view = data.qpos[3:], data.qvel[3:]
+        p_ref, v_ref = self.profile(self.t)
+        (rx, ry), (vx, vy) = p_ref.tolist(), v_ref.tolist()
+        # MuJoCo answers a NaN/inf/huge qpos, qvel or qacc with a warning and a reset of the
+        # simulation to qpos0, which leaves a finite but meaningless state: count its warnings.
+        mujoco_warnings = sum(data.warning.number.tolist())
+        for tick in range(1, n_ticks + 1):
+            frac = tick / n_ticks
+            nu = [a + b * frac for a, b in zip(nu_prev, nu_step)]  # ν ramps from the previous action
+            terms = self._terms if self._terms is not None else self.terms()
+            J_pinv, _ = terms.pinv()
+            hx, hy = hand.tolist()
+            vdx, vdy = vx + k_e * (rx - hx), vy + k_e * (ry - hy)  # v_d = ṗ_ref + K_e (p_ref − p)
+            # eq. 22 with ν as the null-space term: J*⁺v_d + (I − J*⁺J*)ν = J*⁺(v_d − J*ν) + ν
+            (j00, j01, j02), (j10, j11, j12) = terms.J_star.tolist()
+            ex = vdx - (j00 * nu[0] + j01 * nu[1] + j02 * nu[2])
+            ey = vdy - (j10 * nu[0] + j11 * nu[1] + j12 * nu[2])
+            w = [p0 * ex + p1 * ey + n for (p0, p1), n in zip(J_pinv.tolist(), nu)]
+            qddot_d = [(a - b) / dt_c for a, b in zip(w, qdot_d)]
+            u = [a + k_v * (b - c) + k_p * (d - e)  # eq. 26
+                 for a, b, c, d, e in zip(qddot_d, qdot_d, qdot_view.tolist(), q_d, q_view.tolist())]
+            u0, u1, u2 = u
+            data.ctrl[:] = [h0 * u0 + h1 * u1 + h2 * u2 + c  # eq. 24: τ = H* u + c*
+                            for (h0, h1, h2), c in zip(terms.H_star.tolist(), terms.c_star.tolist())]
+            mujoco.mj_step(model, data, nstep=n_substeps)
+            # constant across the substeps (motor, no activation)
+            a0, a1, a2 = data.actuator_force.tolist()
+            torque_step += (abs(a0) + abs(a1) + abs(a2)) * dt_c
+            torque_l2_step += math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * dt_c
+            q_d = [a + b * dt_c + 0.5 * c * dt_c**2 for a, b, c in zip(q_d, qdot_d, qddot_d)]  # exact integral
+            qdot_d = w
             self.t += dt_c
             mujoco.mj_forward(model, data)
-            self._invalidate()
-            if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+            self._terms = None  # _invalidate(), inlined
+            self._sensitivity = {}
+            # one sum per vector is finite iff every entry is, barring overflow; the exact test settles that
+            if not (math.isfinite(sum(data.qpos.tolist()) + sum(data.qvel.tolist()))
+                    or (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all())):
                 diverged = True
                 break
-            err = self.hand_error()
+            if sum(data.warning.number.tolist()) != mujoco_warnings:  # MuJoCo reset an unstable simulation
+                diverged = True
+                break
+            p_ref, v_ref = self.profile(self.t)
+            (rx, ry), (vx, vy) = p_ref.tolist(), v_ref.tolist()
+            hx, hy = hand.tolist()
+            err = math.hypot(rx - hx, ry - hy)  # hand_error()
             max_error_step = max(max_error_step, err)
             if err > self.divergence_error:
                 diverged = True
                 break
+        self.q_d = np.array(q_d)
+        self.qdot_d = np.array(qdot_d)
         self.last_tau = data.actuator_force.copy()
         self.nu_prev = nu_new
         self.prev_action = clipped
@@ -446,32 +494,45 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     # ----------------------------------------------------------------- observation
     def _get_obs(self) -> np.ndarray:
         data = self.data
-        q0 = data.qpos[2]
-        q = data.qpos[3:]
-        p = self.hand_position()
+        q0, q1, q2, q3 = data.qpos[2:].tolist()
+        w1, w2, w3 = data.qvel[3:].tolist()
+        px, py = data.site_xpos[self.dynamics.hand_site, :2].tolist()
         p_ref, v_ref = self.profile(self.t)
+        (rx, ry), (vx, vy) = p_ref.tolist(), v_ref.tolist()
+        tx, ty = self.task.target.tolist()
         sens = self.axis_sensitivity()
-        direction = self.task.direction
+        dx, dy = direction = self.motion_direction()
         delta = dme.signed_axis_deviation(sens.axis.alpha, direction)
         self._last_deviation = abs(delta)
         n = self.null_vector()
-        obs = np.concatenate([
-            [np.cos(q0), np.sin(q0)],
-            np.cos(q), np.sin(q),
-            data.qvel[3:],
-            [self.t / self.duration],
-            (p_ref - p) / 0.05,
-            v_ref * 4.0,
-            (self.task.target - p) / 2.0,
-            direction,
-            [np.sin(2 * delta), np.cos(2 * delta)],
-            [np.log(max(sens.axis.lam_max, 1e-300) / max(sens.axis.lam_min, 1e-300)) / 5.0],
-            n,
-            [n @ data.qvel[3:]],
-            [sens.dalpha_dq @ n],
-            self.prev_action,
+        n1, n2, n3 = n.tolist()
+        lam_ratio = max(sens.axis.lam_max, 1e-300) / max(sens.axis.lam_min, 1e-300)
+        obs = np.array([
+            math.cos(q0), math.sin(q0),
+            math.cos(q1), math.cos(q2), math.cos(q3), math.sin(q1), math.sin(q2), math.sin(q3),
+            w1, w2, w3,
+            self.t / self.duration,
+            (rx - px) / 0.05, (ry - py) / 0.05,
+            vx * 4.0, vy * 4.0,
+            (tx - px) / 2.0, (ty - py) / 2.0,
+            dx, dy,
+            math.sin(2 * delta), math.cos(2 * delta),
+            math.log(lam_ratio) / 5.0,
+            n1, n2, n3,
+            n1 * w1 + n2 * w2 + n3 * w3,
+            float(sens.dalpha_dq @ n),
+            *self.prev_action.tolist(),
         ])
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs).astype(np.float32)
+
+    def motion_direction(self) -> tuple[float, float]:
+        """The task's unit direction of hand motion (x, y) [unitless], cached per task.
+
+        Equal to ``self.task.direction`` without recomputing it at every call.
+        """
+        if self._direction_task is not self.task:
+            self._direction_task, self._direction_xy = self.task, tuple(self.task.direction.tolist())
+        return self._direction_xy
 
     # --------------------------------------------------------------------- render
     def render(self):

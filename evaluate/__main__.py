@@ -1,6 +1,6 @@
 """``python -m evaluate``: one scoreboard for every policy, and the paper's figures.
 
-With no arguments it is the README's main job: pinv, dme, dme-gradient, optimal (from
+With no arguments it is the README's main job: pinv, dme, dme-gradient, rns, optimal (from
 its cache) and the shipped PPO model (skipped with a warning while it does not exist)
 on the reference task and 20 held-out random tasks (seeds 1000–1019), the table on
 stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in
@@ -35,7 +35,7 @@ from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
 
 PROG = "python -m evaluate"
 PACKAGE = "space-manipulator-rl"
-DEFAULT_POLICIES = ("pinv", "dme", "dme-gradient", "optimal", "ppo")
+DEFAULT_POLICIES = ("pinv", "dme", "dme-gradient", "rns", "optimal", "ppo")
 DEFAULT_SEED = 1000
 DEFAULT_EPISODES = 20
 VERSIONED = ("numpy", "mujoco", "gymnasium", "stable-baselines3", "torch", "scipy", "matplotlib")
@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, description="Score policies of SpaceManipulator-v0 on the reference task and held-out random "
                                "tasks; write results.json/.csv and the paper's figures.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
-                        help="pinv | dme | dme-gradient | optimal | ppo[:PATH]; repeatable "
+                        help="pinv | dme | dme-gradient | rns | optimal | ppo[:PATH]; repeatable "
                              f"(default: {', '.join(DEFAULT_POLICIES)}; ppo skipped if not shipped yet). "
                              f"{BASELINE} is added as the ratio baseline if missing.")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",

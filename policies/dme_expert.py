@@ -9,13 +9,31 @@ from policies.base import Policy
 
 
 def damped_pinv(A: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares inverse Aᵀ(AAᵀ + μ²I)⁻¹ via the SVD, [n×m] for A [m×n].
+    """Damped least-squares inverse Aᵀ(AAᵀ + μ²I)⁻¹, [n×m] for A [m×n].
 
     Singular values below μ are attenuated instead of inverted, so the gain stays
-    bounded by 1/(2μ) where A loses rank.
+    bounded by 1/(2μ) where A loses rank. Two-row A (the DME case, H̃ [2×3]) uses the
+    closed-form 2×2 inverse; other shapes the SVD, V σ/(σ² + μ²) Uᵀ.
     """
+    mu2 = float(damping) ** 2
+    if A.ndim == 2 and A.shape[0] == 2 and mu2 > 0.0:
+        r0, r1 = A.tolist()
+        a0 = sum(x * x for x in r0)
+        c0 = sum(y * y for y in r1)
+        b = sum(x * y for x, y in zip(r0, r1))
+        if len(r0) == 3:
+            # det(AAᵀ) = ‖r₀ × r₁‖² (Lagrange's identity): no cancellation when A is (nearly)
+            # rank one, which H̃ is.
+            (x0, x1, x2), (y0, y1, y2) = r0, r1
+            cx, cy, cz = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+            gram = cx * cx + cy * cy + cz * cz
+        else:
+            gram = a0 * c0 - b * b
+        det = gram + mu2 * (a0 + c0) + mu2 * mu2  # det(AAᵀ + μ²I)
+        a, c = a0 + mu2, c0 + mu2
+        return A.T.dot(np.array([[c / det, -b / det], [-b / det, a / det]]))
     U, sigma, Vt = np.linalg.svd(A, full_matrices=False)
-    return (Vt.T * (sigma / (sigma**2 + damping**2))) @ U.T
+    return (Vt.T * (sigma / (sigma**2 + mu2))) @ U.T
 
 
 class DMEExpert(Policy):
@@ -32,6 +50,11 @@ class DMEExpert(Policy):
 
     The env adds J*⁺v_d itself, so the action is ν/ν_max.
 
+    Default gains were chosen by ``python -m policies.tune_dme`` on training seeds 0–19
+    of the random task (never on evaluation seeds): the grid's best was the weakest
+    setting, because turning the axis with null motion costs more torque here than the
+    alignment saves (median torque ratio to pinv 1.006).
+
     Args:
         gain: axis-alignment gain [1/s].
         h_damping: μ of the damped inverse of H̃ [rad/rad].
@@ -40,7 +63,7 @@ class DMEExpert(Policy):
 
     name = "dme"
 
-    def __init__(self, gain: float = 0.2, h_damping: float = 0.05, gap_damping: float = 1e-3) -> None:
+    def __init__(self, gain: float = 0.01, h_damping: float = 1.0, gap_damping: float = 1e-3) -> None:
         super().__init__()
         for label, value in (("gain", gain), ("h_damping", h_damping), ("gap_damping", gap_damping)):
             if not np.isfinite(value) or value <= 0:
@@ -55,10 +78,11 @@ class DMEExpert(Policy):
         terms = env.terms()
         J_pinv, N = terms.pinv_and_null()
         sens = env.axis_sensitivity(gap_damping=self.gap_damping)
-        delta = dme.signed_axis_deviation(sens.axis.alpha, env.task.direction)
-        phidot_id = -self.gain * delta * sens.axis.phi_perp
-        H_tilde = sens.H @ N  # eq. 23
-        return damped_pinv(H_tilde, self.h_damping) @ (phidot_id - sens.H @ J_pinv @ env.desired_hand_velocity())  # eq. 22
+        delta = dme.signed_axis_deviation(sens.axis.alpha, env.motion_direction())
+        phidot_id = (-self.gain * delta) * sens.axis.phi_perp
+        H_tilde = sens.H.dot(N)  # eq. 23
+        rhs = phidot_id - sens.H.dot(J_pinv.dot(env.desired_hand_velocity()))
+        return damped_pinv(H_tilde, self.h_damping).dot(rhs)  # eq. 22
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
         env = self._bound_env()
@@ -73,6 +97,9 @@ class DMEGradient(Policy):
     the total gradient includes the base rotation through F:
     ∂/∂q_k + f_k ∂/∂q0. The env's projector keeps ν in the null space.
 
+    The default gain is the best of ``python -m policies.tune_dme`` on training seeds 0–19
+    (median torque ratio to pinv 0.9999).
+
     Args:
         gain: step size [rad²/s] on the log-cost gradient [1/rad].
         gap_damping: unused by the gradient, kept for a uniform constructor.
@@ -80,7 +107,7 @@ class DMEGradient(Policy):
 
     name = "dme-gradient"
 
-    def __init__(self, gain: float = 0.2, gap_damping: float = 1e-3) -> None:
+    def __init__(self, gain: float = 0.01, gap_damping: float = 1e-3) -> None:
         super().__init__()
         if not np.isfinite(gain) or gain <= 0:
             raise ValueError(f"gain must be positive and finite, got {gain!r}")
@@ -90,9 +117,9 @@ class DMEGradient(Policy):
     def null_velocity(self) -> np.ndarray:
         env = self._bound_env()
         sens = env.axis_sensitivity(gap_damping=self.gap_damping)
-        d = env.task.direction
-        cost = float(d @ sens.G @ d)
-        grad_partial = np.einsum("i,kij,j->k", d, sens.dG_dq, d)  # [4], k = (q0, q1, q2, q3)
+        d = np.array(env.motion_direction())  # the task's unit direction, cached by the env
+        cost = float(d.dot(sens.G).dot(d))
+        grad_partial = sens.dG_dq.dot(d).dot(d)  # [4] dᵀ ∂G/∂q̃_k d, k = (q0, q1, q2, q3)
         grad = (grad_partial[1:] + grad_partial[0] * env.terms().F) / max(cost, 1e-300)
         return -self.gain * grad
 

@@ -37,6 +37,11 @@ def integrate_null_speed(speed: float, rate: float, step: float) -> float:
     return float(np.clip(speed + step * np.clip(rate, -1.0, 1.0), -1.0, 1.0))
 
 
+def append_null_speed(observation: np.ndarray, speed: float) -> np.ndarray:
+    """The "null_accel" observation: the env's observation plus the integrator state s."""
+    return np.append(observation, np.float32(speed)).astype(np.float32)
+
+
 class ModelLoadError(ValueError):
     """A model path is missing, incomplete or corrupt."""
 
@@ -119,7 +124,8 @@ class LearnedPolicy(Policy):
         return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(self.normalize(observation), deterministic=True)
+        agent_obs = append_null_speed(observation, self.null_speed) if self.action_mode == "null_accel" else observation
+        action, _ = self.model.predict(self.normalize(agent_obs), deterministic=True)
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if self.action_mode == "null_speed":  # as train.wrappers.NullSpeedActionWrapper
             action = float(np.clip(action[0], -1.0, 1.0)) * self._bound_env().null_vector()

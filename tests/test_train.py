@@ -122,3 +122,21 @@ def test_shipped_checkpoint_succeeds_on_reference_task():
 def test_console_help_runs():
     out = subprocess.run([sys.executable, "-m", "train", "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "--residual" in out.stdout and "--bc-warmstart" in out.stdout
+
+
+def test_bc_warmstart_imitates_the_expert(tmp_path):
+    config = tmp_path / "bc.yml"
+    config.write_text(
+        "SpaceManipulator-v0:\n"
+        "  residual: false\n  action_mode: null_speed\n  bc_expert: rns\n"
+        "  normalize: {norm_obs: true, norm_reward: true}\n"
+        "  n_steps: 128\n  batch_size: 64\n  n_epochs: 1\n"
+        "  policy_kwargs: {log_std_init: -2.0}\n")
+    argv = ["--config", str(config), "--timesteps", "128", "--eval-freq", "0", "--save-freq", "0",
+            "--no-progress-bar", "-v", "0", "--env-kwargs", "duration:2.0", "-f", str(tmp_path), "--name", "bc",
+            "--bc-warmstart", "400"]
+    assert train_main(argv) == 0
+    meta = json.load(open(tmp_path / "ppo" / "bc" / "metadata.json"))
+    assert meta["bc_samples"] == 400
+    # a zero-mean actor would score the targets' mean square; imitation must do far better
+    assert meta["bc_final_loss"] < 0.2 * meta["bc_target_mean_square"]

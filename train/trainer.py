@@ -68,17 +68,19 @@ def package_version() -> str:
 
 
 def env_wrapper(run: dict[str, Any]) -> Callable[[gym.Env], gym.Env] | None:
-    """Training wrappers, innermost first: relative reward, residual, 1-D null-space action."""
-    relative, residual, mode = run["relative_reward"], run["residual"], run["action_mode"]
+    """Action wrappers, innermost first: residual, then the 1-D null-space action.
+
+    (The relative-torque reward sits below SB3's Monitor, in :func:`_make_env`, so that
+    logged episode returns are the rewards the agent learns from.)
+    """
+    residual, mode = run["residual"], run["action_mode"]
     if mode not in ACTION_MODES:
         raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {mode!r}")
-    if not (relative or residual or mode != "joint"):
+    if not (residual or mode != "joint"):
         return None
     expert, scale = run["residual_expert"], run["residual_scale"]
 
     def wrap(env: gym.Env) -> gym.Env:
-        if relative:
-            env = RelativeTorqueReward(env, scale=float(relative))
         if residual:
             env = ResidualActionWrapper(env, expert=expert, scale=scale)
         if mode == "null_speed":
@@ -100,17 +102,20 @@ def loader_metadata(run: dict[str, Any]) -> dict[str, Any]:
     return meta
 
 
-def _make_env(env_id: str, **env_kwargs: Any) -> gym.Env:
-    """gym.make after registering the env, also inside a SubprocVecEnv worker."""
+def _make_env(env_id: str, relative_reward: float = 0.0, **env_kwargs: Any) -> gym.Env:
+    """gym.make after registering the env (also inside a SubprocVecEnv worker), with the
+    relative-torque reward when ``relative_reward`` > 0."""
     import envs  # noqa: F401
 
-    return gym.make(env_id, **env_kwargs)
+    env = gym.make(env_id, **env_kwargs)
+    return RelativeTorqueReward(env, scale=relative_reward) if relative_reward else env
 
 
 def make_train_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
     env_kwargs = {"task": run["task"], **run["env_kwargs"]}
     vec_cls = SubprocVecEnv if run["n_envs"] > 1 else DummyVecEnv
-    return make_vec_env(functools.partial(_make_env, env_id), n_envs=run["n_envs"], seed=seed, vec_env_cls=vec_cls,
+    factory = functools.partial(_make_env, env_id, float(run["relative_reward"] or 0.0))
+    return make_vec_env(factory, n_envs=run["n_envs"], seed=seed, vec_env_cls=vec_cls,
                         env_kwargs=env_kwargs,
                         wrapper_class=env_wrapper(run),
                         monitor_kwargs={"info_keywords": ("episode_torque", "success")})
@@ -122,7 +127,7 @@ def make_eval_env(env_id: str, run: dict[str, Any]) -> VecEnv:
     seeds = run["eval_seeds"]
 
     def factory() -> gym.Env:
-        env = _make_env(env_id, **env_kwargs)
+        env = _make_env(env_id, float(run["relative_reward"] or 0.0), **env_kwargs)
         if wrap is not None:
             env = wrap(env)
         return FixedSeedCycle(env, seeds)
@@ -174,24 +179,50 @@ def resolve_resume(path: str) -> tuple[str, str | None]:
     return model_file, norm_file if os.path.isfile(norm_file) else None
 
 
+def _find_wrapper(env: gym.Env, cls: type) -> gym.Wrapper | None:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, cls):
+            return env
+        env = env.env
+    return None
+
+
 def behaviour_cloning(model: PPO, env_id: str, run: dict[str, Any], samples: int, seed: int) -> dict[str, float]:
     """Pretrain the actor's mean action to imitate the expert on ``samples`` states.
 
-    States come from the expert's own rollouts on the training task distribution. In
-    residual mode the expert is already in the action, so the target residual is zero.
-    The observation statistics of VecNormalize are updated with the collected states
-    first, so PPO starts from the normalization the actor was fitted on.
+    States come from rollouts of the training env (same wrappers) driven by the agent
+    action that reproduces the expert: in residual mode that is zero; otherwise the
+    expert's action expressed in the agent's action mode (joint ν, null speed, or the
+    null-speed rate that tracks it). VecNormalize's observation statistics are updated
+    with the collected states first, so PPO starts from the normalization the actor was
+    fitted on.
     """
     expert = make_policy(run["bc_expert"])
-    env = gym.make(env_id, task=run["task"], **run["env_kwargs"])
+    wrap = env_wrapper(run)
+    env = _make_env(env_id, float(run["relative_reward"] or 0.0), task=run["task"], **run["env_kwargs"])
+    env = wrap(env) if wrap is not None else env
+    accel = _find_wrapper(env, NullAccelerationActionWrapper)
+    mode = run["action_mode"]
+
+    def target() -> np.ndarray:
+        if run["residual"]:
+            return np.zeros(env.action_space.shape)
+        action, _ = expert.predict(np.zeros(0))  # analytic experts read the env state
+        if mode == "joint":
+            return action
+        speed = float(env.unwrapped.null_vector() @ action)
+        if mode == "null_speed":
+            return np.array([speed])
+        return np.array([np.clip((speed - accel.speed) / accel.step_size, -1.0, 1.0)])
+
     observations, targets = [], []
     obs, _ = env.reset(seed=seed + 10_000)
     expert.reset(env)
     while len(observations) < samples:
-        action, _ = expert.predict(obs)
+        action = target()
         observations.append(obs)
-        targets.append(np.zeros(3) if run["residual"] else action)
-        obs, _, terminated, truncated, _ = env.step(action)
+        targets.append(action)
+        obs, _, terminated, truncated, _ = env.step(action.astype(np.float32))
         if terminated or truncated:
             obs, _ = env.reset()
             expert.reset(env)
@@ -215,8 +246,9 @@ def behaviour_cloning(model: PPO, env_id: str, run: dict[str, Any], samples: int
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            losses.append(float(loss))
-    return {"bc_samples": float(len(obs_t)), "bc_final_loss": float(np.mean(losses[-10:]))}
+            losses.append(loss.item())
+    return {"bc_samples": float(len(obs_t)), "bc_final_loss": float(np.mean(losses[-10:])),
+            "bc_target_mean_square": float((target_t**2).mean())}
 
 
 def train(args, run: dict[str, Any], ppo_kwargs: dict[str, Any]) -> str:

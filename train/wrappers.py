@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from policies import make_policy
-from policies.learned import integrate_null_speed
+from policies.learned import append_null_speed, integrate_null_speed
 
 
 class ResidualActionWrapper(gym.ActionWrapper):
@@ -123,14 +123,15 @@ class RelativeTorqueReward(gym.Wrapper):
         super().close()
 
 
-class NullAccelerationActionWrapper(gym.ActionWrapper):
+class NullAccelerationActionWrapper(gym.Wrapper):
     """A 1-D action that *changes* the null-space speed: s ← clip(s + step·a, ±1).
 
     Env action = s·n. Exploration noise then perturbs the null acceleration, not the
     speed: white noise on a speed command costs large torque (the arm's null-space
     inertia is large and the env ramps each change over one agent step), while the same
     noise on its rate keeps the commanded motion smooth. ``Box(-1, 1, (1,))``; s starts
-    at 0 (the pseudo-inverse) on every reset.
+    at 0 on every reset. The integrator state s is appended to the observation (the
+    agent cannot tell it apart from an expert's action otherwise).
 
     Args:
         env: a ``SpaceManipulator-v0`` env (any wrappers).
@@ -144,14 +145,23 @@ class NullAccelerationActionWrapper(gym.ActionWrapper):
         self.step_size = float(step)
         self.speed = 0.0
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        low, high = env.observation_space.low, env.observation_space.high
+        self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
+                                                np.append(high, 1.0).astype(np.float32), dtype=np.float32)
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        return append_null_speed(obs, self.speed)
 
     def reset(self, **kwargs: Any):
         self.speed = 0.0
-        return self.env.reset(**kwargs)
+        obs, info = self.env.reset(**kwargs)
+        return self._observe(obs), info
 
-    def action(self, action: np.ndarray) -> np.ndarray:
+    def step(self, action: np.ndarray):
         rate = np.asarray(action, dtype=np.float64).reshape(-1)[0]
         if not np.isfinite(rate):
             raise ValueError(f"action contains NaN or inf: {action!r}")
         self.speed = integrate_null_speed(self.speed, rate, self.step_size)
-        return (self.speed * self.env.unwrapped.null_vector()).astype(np.float32)
+        env_action = (self.speed * self.env.unwrapped.null_vector()).astype(np.float32)
+        obs, reward, terminated, truncated, info = self.env.step(env_action)
+        return self._observe(obs), reward, terminated, truncated, info

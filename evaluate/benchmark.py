@@ -1,0 +1,432 @@
+"""Throughput and latency benchmarks, each figure a ratio against an anchor measured in the same run.
+
+    python -m evaluate.benchmark            # about a minute
+    python -m evaluate.benchmark --quick    # a few seconds per figure
+    python -m evaluate.benchmark --full     # adds one real optimal-control solve (150 s)
+    python -m evaluate.benchmark --json results.json
+
+Everything runs in one process pinned to one core (``os.sched_setaffinity``, where the
+platform has it) with one BLAS/OpenMP thread, so figures from different runs compare. On
+a shared machine absolute numbers still move with the load; the ratios move less, since
+numerator and anchor see the same machine a few seconds apart: throughputs are the best of
+several interleaved repeats (the least disturbed one), latencies the median of thousands of
+single calls.
+
+| Figure                          | Anchor                                                       |
+|---------------------------------|--------------------------------------------------------------|
+| env sim-s per wall-s, zero / DME | raw ``mj_step`` of the same MJCF, same time step (the limit) |
+| env agent steps/s               | Gymnasium ``Reacher-v5``, random actions                     |
+| DME expert µs per action        | the same ν from a finite-difference ∂G/∂q                    |
+| PPO env steps/s, 1 / 2 workers  | the env alone (1 worker); 1 worker (2 workers)               |
+| optimal control s per rollout   | one zero-action episode                                      |
+
+The PPO figures need more than one core to show a speed-up: for them (only) the affinity
+is widened to at most two of the cores the process started with.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Before numpy / torch load: one thread each, so one core means one core.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import asdict, dataclass, field  # noqa: E402
+from typing import Any, Callable  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
+from envs import dme  # noqa: E402
+from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv  # noqa: E402
+from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
+
+OPTIMAL_BUDGET_S = 150.0  # per-task wall-clock budget of policies.solve_optimal
+OPTIMAL_N_COEF = 12  # its default B-spline size
+
+
+@dataclass
+class Figure:
+    """One row of the table: a measured value, its anchor and their ratio."""
+
+    name: str
+    value: float
+    unit: str
+    anchor_name: str = ""
+    anchor_value: float = float("nan")
+    ratio: float = float("nan")  # value / anchor (or anchor / value for "lower is better"; see ratio_label)
+    ratio_label: str = ""
+    goal: str = ""
+    met: bool | None = None
+    repeats: list[float] = field(default_factory=list)
+    notes: str = ""
+
+
+def _best_of(repeats: int, run: Callable[[], float]) -> tuple[float, list[float]]:
+    """Smallest wall time [s] over ``repeats`` calls of ``run`` (each returns its own wall time)."""
+    times = [run() for _ in range(repeats)]
+    return min(times), times
+
+
+# ------------------------------------------------------------------------------------ physics
+def raw_mujoco_seconds(sim_seconds: float) -> float:
+    """Wall time [s] of plain ``mj_step`` over ``sim_seconds`` of the bundled MJCF, constant ctrl."""
+    model = mujoco.MjModel.from_xml_path(DEFAULT_XML)
+    data = mujoco.MjData(model)
+    n_agent = int(round(0.1 / model.opt.timestep))  # one agent step of MuJoCo steps per call
+    calls = int(round(sim_seconds / 0.1))
+    data.qpos[3:] = np.deg2rad([15.0, -45.0, -20.0])
+    data.ctrl[:] = [0.5, -0.3, 0.2]  # N·m, mild: the arm keeps a plausible speed for 10 s
+    start = time.perf_counter()
+    for i in range(calls):
+        if i % 100 == 0:  # back to rest every 10 simulated seconds, like an episode
+            data.qvel[:] = 0.0
+        mujoco.mj_step(model, data, nstep=n_agent)
+    return time.perf_counter() - start
+
+
+def env_episode_seconds(env: gym.Env, episodes: int, policy: Any = None, rng: np.random.Generator | None = None
+                        ) -> tuple[float, int]:
+    """Wall time [s] and agent steps of ``episodes`` episodes (zero, random or policy actions)."""
+    steps = 0
+    start = time.perf_counter()
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        if policy is not None:
+            policy.reset(env)
+        while True:
+            if policy is not None:
+                action, _ = policy.predict(obs)
+            elif rng is not None:
+                action = rng.uniform(-1.0, 1.0, 3).astype(np.float32)
+            else:
+                action = np.zeros(3, dtype=np.float32)
+            obs, _, terminated, truncated, _ = env.step(action)
+            steps += 1
+            if terminated or truncated:
+                break
+    return time.perf_counter() - start, steps
+
+
+def reacher_steps_seconds(steps: int) -> float:
+    """Wall time [s] of ``steps`` random-action steps of Gymnasium's Reacher-v5."""
+    env = gym.make("Reacher-v5")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    wall = time.perf_counter() - start
+    env.close()
+    return wall
+
+
+# --------------------------------------------------------------------------------- DME expert
+def _at_fixed_state(steps: int = 10) -> tuple[SpaceManipulatorEnv, np.ndarray]:
+    """A reference-task env advanced ``steps`` zero-action steps (the arm moving), and its obs."""
+    env = SpaceManipulatorEnv()
+    obs, _ = env.reset()
+    for _ in range(steps):
+        obs, *_ = env.step(np.zeros(3))
+    return env, obs
+
+
+def per_call_seconds(calls: int, fn: Callable[[], Any]) -> float:
+    """Median wall time [s] of one ``fn()`` over ``calls`` calls, timed one by one."""
+    samples = np.empty(calls)
+    clock = time.perf_counter
+    for i in range(calls):
+        t0 = clock()
+        fn()
+        samples[i] = clock() - t0
+    return float(np.median(samples))
+
+
+def finite_difference_sensitivity(env: SpaceManipulatorEnv, scratch: mujoco.MjData, gap_damping: float,
+                                  h: float = 1e-6) -> dme.AxisSensitivity:
+    """The env's axis sensitivity with ∂G/∂q̃ from central differences of G (eq. 7).
+
+    Perturbs q̃ = (q0, q1, q2, q3) by ±h [rad] on ``scratch`` (a copy of the env's state),
+    re-runs ``mj_forward`` and the free-floating terms for each, and feeds the differences
+    to the same eigenvector sensitivity (eqs. 8–19) the analytic path uses.
+    """
+    model, data = env.model, env.data
+    dG = np.empty((4, 2, 2))
+    for k in range(4):
+        column = []
+        for sign in (1.0, -1.0):
+            scratch.qpos[:] = data.qpos
+            scratch.qvel[:] = data.qvel
+            scratch.qpos[2 + k] += sign * h
+            mujoco.mj_forward(model, scratch)
+            terms = env.dynamics.compute(scratch)
+            J_pinv, _ = terms.pinv_and_null()
+            column.append(dme.dme_matrix(terms.J_star, terms.H_star, J_pinv))
+        dG[k] = (column[0] - column[1]) / (2.0 * h)
+    terms = env.terms()
+    J_pinv, _ = terms.pinv_and_null()
+    G = dme.dme_matrix(terms.J_star, terms.H_star, J_pinv)
+    return dme.eigenvector_sensitivity(G, dG, terms.F, gap_damping)
+
+
+def dme_latency(calls: int) -> dict[str, float]:
+    """Seconds per action of the DME policies, all per-state caches cleared before each call."""
+    env, obs = _at_fixed_state()
+    expert, gradient = DMEExpert(), DMEGradient()
+    expert.reset(env)
+    gradient.reset(env)
+    out: dict[str, float] = {}
+
+    def fresh(policy: Any) -> Callable[[], Any]:
+        def call() -> Any:
+            env._invalidate()  # time the real work, not the per-state cache
+            return policy.predict(obs)
+        return call
+
+    out["expert"] = per_call_seconds(calls, fresh(expert))
+    out["gradient"] = per_call_seconds(calls, fresh(gradient))
+    out["expert_cached"] = per_call_seconds(calls, lambda: expert.predict(obs))  # as in the env loop: obs did the work
+    out["sensitivity"] = per_call_seconds(calls, lambda: (env._invalidate(), env.axis_sensitivity()))
+
+    scratch = mujoco.MjData(env.model)
+
+    def finite_difference() -> Any:
+        env._invalidate()
+        env._sensitivity[expert.gap_damping] = finite_difference_sensitivity(env, scratch, expert.gap_damping)
+        return expert.predict(obs)
+
+    out["finite_difference"] = per_call_seconds(max(calls // 4, 50), finite_difference)
+    # The two ν agree: the anchor computes the same quantity.
+    env._invalidate()
+    analytic = expert.null_velocity()
+    env._invalidate()
+    env._sensitivity[expert.gap_damping] = finite_difference_sensitivity(env, scratch, expert.gap_damping)
+    fd = expert.null_velocity()
+    out["fd_relative_difference"] = float(np.linalg.norm(fd - analytic) / max(np.linalg.norm(analytic), 1e-300))
+    env.close()
+    return out
+
+
+# ----------------------------------------------------------------------------------- training
+def _usable_cores() -> set[int] | None:
+    return set(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+
+
+def ppo_steps_per_second(n_envs: int, total_steps: int) -> float:
+    """SB3 PPO environment steps per wall second (DummyVecEnv for 1, SubprocVecEnv above)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    vec_cls = DummyVecEnv if n_envs == 1 else SubprocVecEnv
+    venv = make_vec_env("envs:SpaceManipulator-v0", n_envs=n_envs, seed=0, vec_env_cls=vec_cls)
+    n_steps = 128
+    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=2, device="cpu", seed=0, verbose=0)
+    model.learn(total_timesteps=n_envs * n_steps)  # warm-up: workers started, torch kernels loaded
+    start = time.perf_counter()
+    model.learn(total_timesteps=total_steps, reset_num_timesteps=False)
+    wall = time.perf_counter() - start
+    venv.close()
+    return total_steps / wall
+
+
+# ----------------------------------------------------------------------------- optimal control
+def optimal_rollout_seconds(evaluations: int) -> tuple[float, float]:
+    """Best wall time [s] of one ``ProfileOptimizer.evaluate`` (a full-episode rollout) and of
+    one zero-action episode, on the reference task."""
+    from policies.optimal import ProfileOptimizer
+
+    env = SpaceManipulatorEnv()
+    env.reset()
+    optimizer = ProfileOptimizer(env, n_coef=OPTIMAL_N_COEF, time_budget=OPTIMAL_BUDGET_S)
+    coefficients = np.random.default_rng(0).uniform(-0.2, 0.2, OPTIMAL_N_COEF)
+
+    def one_evaluation() -> float:
+        t0 = time.perf_counter()
+        optimizer.evaluate(coefficients)
+        return time.perf_counter() - t0
+
+    per_eval, _ = _best_of(evaluations, one_evaluation)
+    per_episode, _ = _best_of(evaluations, lambda: env_episode_seconds(env, 1)[0])
+    env.close()
+    return per_eval, per_episode
+
+
+def optimal_full_solve() -> dict[str, Any]:
+    """One real solve of the reference task at the production budget."""
+    from policies.optimal import ProfileOptimizer
+
+    env = SpaceManipulatorEnv()
+    env.reset()
+    result = ProfileOptimizer(env, n_coef=OPTIMAL_N_COEF, time_budget=OPTIMAL_BUDGET_S).solve()
+    env.close()
+    return {"seconds": result.seconds, "evaluations": result.evaluations, "iterations": result.iterations,
+            "episode_torque": result.episode_torque, "pinv_torque": result.pinv_torque, "success": result.success,
+            "message": result.message}
+
+
+# ------------------------------------------------------------------------------------- driver
+def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Measure everything; returns {"figures": [...], "meta": {...}} (JSON-ready)."""
+    start_cores = _usable_cores()
+    pinned = None
+    if start_cores:
+        pinned = min(start_cores)
+        os.sched_setaffinity(0, {pinned})
+    repeats = 3 if quick else 8
+    figures: list[Figure] = []
+
+    # Env throughput against raw MuJoCo. One episode (10 simulated seconds) of each kind per
+    # round, interleaved, so that a burst of load elsewhere hits all of them alike.
+    log("env throughput: raw mj_step, zero action, DME expert, random actions ...")
+    env = gym.make("SpaceManipulator-v0")
+    base = env.unwrapped
+    expert = DMEExpert()
+    rng = np.random.default_rng(0)
+    sim_s = base.duration
+    times: dict[str, list[float]] = {"raw": [], "zero": [], "dme": [], "random": []}
+    for _ in range(repeats):
+        times["raw"].append(raw_mujoco_seconds(sim_s))
+        times["zero"].append(env_episode_seconds(env, 1)[0])
+        times["dme"].append(env_episode_seconds(env, 1, expert)[0])
+        times["random"].append(env_episode_seconds(env, 1, rng=rng)[0])
+    env.close()
+    best = {k: min(v) for k, v in times.items()}
+    raw_rate = sim_s / best["raw"]
+    zero_rate = sim_s / best["zero"]
+    dme_rate = sim_s / best["dme"]
+    figures.append(Figure("raw mj_step (the physical limit)", raw_rate, "sim-s/wall-s", repeats=times["raw"],
+                          notes="bundled MJCF, RK4, 1 ms, constant ctrl"))
+    figures.append(Figure("env, zero action", zero_rate, "sim-s/wall-s", "raw mj_step", raw_rate, zero_rate / raw_rate,
+                          "of raw", "≥ 0.25", zero_rate / raw_rate >= 0.25, times["zero"]))
+    figures.append(Figure("env, DME expert in the loop", dme_rate, "sim-s/wall-s", "raw mj_step", raw_rate,
+                          dme_rate / raw_rate, "of raw", "≥ 0.25", dme_rate / raw_rate >= 0.25, times["dme"]))
+
+    log("Reacher-v5 ...")
+    ours = base.n_steps / best["random"]
+    reacher_steps = 2000 if quick else 5000
+    reacher_wall, reacher_reps = _best_of(repeats, lambda: reacher_steps_seconds(reacher_steps))
+    reacher = reacher_steps / reacher_wall
+    figures.append(Figure("env agent steps/s, random actions", ours, "steps/s", "Reacher-v5, random actions",
+                          reacher, ours / reacher, "of Reacher-v5", repeats=times["random"],
+                          notes=f"one agent step = {base.n_ticks} control ticks × "
+                                f"{base.n_substeps} RK4 steps; Reacher-v5 = 2 Euler steps"))
+
+    log("DME expert latency ...")
+    lat = dme_latency(500 if quick else 3000)
+    us = {k: v * 1e6 for k, v in lat.items() if k != "fd_relative_difference"}
+    figures.append(Figure("DME expert, per action (caches cleared)", us["expert"], "µs", "same ν, finite-difference ∂G",
+                          us["finite_difference"], us["finite_difference"] / us["expert"], "× faster", "≤ 50 µs",
+                          us["expert"] <= 50.0,
+                          notes=f"ν differs from the FD anchor by {lat['fd_relative_difference']:.1e} (relative)"))
+    figures.append(Figure("DME gradient, per action (caches cleared)", us["gradient"], "µs",
+                          "same ν, finite-difference ∂G", us["finite_difference"],
+                          us["finite_difference"] / us["gradient"], "× faster"))
+    figures.append(Figure("DME expert, per action in the env loop", us["expert_cached"], "µs",
+                          "DME expert, caches cleared", us["expert"], us["expert"] / us["expert_cached"], "× faster",
+                          notes="the observation already computed the state's DME sensitivity"))
+    figures.append(Figure("axis sensitivity (eqs. 7–19) alone", us["sensitivity"], "µs", "DME expert, caches cleared",
+                          us["expert"], us["sensitivity"] / us["expert"], "of expert"))
+
+    log("PPO training throughput ...")
+    if start_cores:
+        os.sched_setaffinity(0, set(sorted(start_cores)[:2]))  # parallel workers need cores
+    ppo_steps = 1024 if quick else 4096
+    ppo1 = ppo_steps_per_second(1, ppo_steps)
+    ppo2 = ppo_steps_per_second(2, ppo_steps)
+    cores = len(_usable_cores() or [0]) if start_cores else os.cpu_count()
+    if start_cores:
+        os.sched_setaffinity(0, {pinned})
+    env_steps = base.n_steps / best["zero"]
+    figures.append(Figure("PPO, 1 worker (DummyVecEnv)", ppo1, "env steps/s", "env alone, zero action", env_steps,
+                          ppo1 / env_steps, "of env", notes="n_steps 128, batch 64, 2 epochs, MlpPolicy, CPU"))
+    figures.append(Figure("PPO, 2 workers (SubprocVecEnv)", ppo2, "env steps/s", "PPO, 1 worker", ppo1, ppo2 / ppo1,
+                          "× (speed-up)", notes=f"{cores} core(s) available to the workers"))
+
+    log("optimal-control rollouts ...")
+    per_eval, per_episode = optimal_rollout_seconds(2 if quick else 5)
+    evals_in_budget = OPTIMAL_BUDGET_S / per_eval
+    figures.append(Figure("optimal control, one rollout evaluation", per_eval, "s", "zero-action episode", per_episode,
+                          per_eval / per_episode, "of episode",
+                          notes=f"{evals_in_budget:.0f} evaluations ≈ {evals_in_budget / (OPTIMAL_N_COEF + 2):.0f} "
+                                f"L-BFGS-B iterations (n_coef {OPTIMAL_N_COEF}, 2-point FD gradient) "
+                                f"within the {OPTIMAL_BUDGET_S:.0f} s budget"))
+    full_result = None
+    if full:
+        log(f"optimal control, one real solve ({OPTIMAL_BUDGET_S:.0f} s) ...")
+        full_result = optimal_full_solve()
+        figures.append(Figure("optimal control, one task solve", full_result["seconds"], "s", "time budget",
+                              OPTIMAL_BUDGET_S, full_result["seconds"] / OPTIMAL_BUDGET_S, "of budget",
+                              notes=f"{full_result['evaluations']} evaluations, "
+                                    f"{full_result['iterations']} iterations, "
+                                    f"torque {full_result['episode_torque']:.2f} vs pinv "
+                                    f"{full_result['pinv_torque']:.2f}, success {full_result['success']}"))
+
+    meta = {
+        "python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(),
+        "numpy": np.__version__, "mujoco": mujoco.__version__, "gymnasium": gym.__version__,
+        "pinned_core": pinned, "cores_at_start": sorted(start_cores) if start_cores else None,
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "quick": quick, "repeats": repeats, "dme_latency_raw_s": lat,
+        "optimal_full": full_result,
+    }
+    if start_cores:
+        os.sched_setaffinity(0, start_cores)
+    return {"figures": [asdict(f) for f in figures], "meta": meta}
+
+
+def _fmt(x: float) -> str:
+    if x != x:  # NaN
+        return ""
+    if abs(x) >= 100:
+        return f"{x:,.0f}"
+    if abs(x) >= 10:
+        return f"{x:.1f}"
+    return f"{x:.3g}"
+
+
+def markdown_table(results: dict[str, Any]) -> str:
+    """The figures as a markdown table."""
+    lines = ["| Benchmark | Value | Unit | Anchor | Anchor value | Ratio | Goal | Notes |",
+             "|---|---:|---|---|---:|---:|---|---|"]
+    for f in results["figures"]:
+        ratio = f"{_fmt(f['ratio'])} {f['ratio_label']}".strip() if f["ratio"] == f["ratio"] else ""
+        goal = f["goal"] + ("" if f["met"] is None else (" ✓" if f["met"] else " ✗"))
+        lines.append(f"| {f['name']} | {_fmt(f['value'])} | {f['unit']} | {f['anchor_name']} | "
+                     f"{_fmt(f['anchor_value'])} | {ratio} | {goal} | {f['notes']} |")
+    meta = results["meta"]
+    lines.append("")
+    lines.append(f"One process pinned to core {meta['pinned_core']} (PPO rows: up to 2 cores), best of "
+                 f"{meta['repeats']} repeats; load average at the end {meta['load_average']}; "
+                 f"numpy {meta['numpy']}, mujoco {meta['mujoco']}, gymnasium {meta['gymnasium']}.")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m evaluate.benchmark", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs (seconds, noisier)")
+    parser.add_argument("--full", action="store_true",
+                        help=f"also run one real optimal-control solve ({OPTIMAL_BUDGET_S:.0f} s)")
+    parser.add_argument("--json", metavar="PATH", help="write the results (figures, repeats, metadata) as JSON")
+    args = parser.parse_args(argv)
+    results = run(quick=args.quick, full=args.full, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    print(markdown_table(results))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
