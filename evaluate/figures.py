@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from matplotlib import cm, colors
@@ -165,37 +165,36 @@ def plot_motion(results: Mapping[str, EpisodeResult], path: str, snapshots: int 
     return _save(fig, path)
 
 
-def plot_joint_angles(results: Mapping[str, EpisodeResult], path: str) -> str:
-    """Figs. 3/6: joint angles q1–q3 [deg] vs time [s], one panel per policy."""
+def _plot_per_joint(results: Mapping[str, EpisodeResult], path: str, values: Callable[[EpisodeTrace], np.ndarray],
+                    symbol: str, ylabel: str, title: str, zero_line: bool) -> str:
+    """One panel per policy, one line per joint of ``values(trace)`` [n×3] against time [s]."""
     fig, axes = _panels(len(results), sharex=True, sharey=True, size=(4.6, 3.4))
     for ax, (label, result) in zip(axes, results.items()):
         trace = _trace(result)
+        series = values(trace)
         for i in range(3):
-            ax.plot(trace.t, np.degrees(trace.q[:, i]), color=JOINT_COLORS[i], label=f"q{i + 1}")
-        ax.set_title(label)
+            ax.plot(trace.t, series[:, i], color=JOINT_COLORS[i], label=f"{symbol}{i + 1}")
+        if zero_line:
+            ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_title(f"{label}: {_outcome(result)}" if zero_line else label)
         ax.grid(True, alpha=0.3)
     _label_bottom(axes, "t [s]")
-    axes[0].set_ylabel("joint angle [deg]")
+    axes[0].set_ylabel(ylabel)
     axes[0].legend(fontsize=8)
-    fig.suptitle("Joint angles")
+    fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_joint_angles(results: Mapping[str, EpisodeResult], path: str) -> str:
+    """Figs. 3/6: joint angles q1–q3 [deg] vs time [s], one panel per policy."""
+    return _plot_per_joint(results, path, lambda tr: np.degrees(tr.q), "q", "joint angle [deg]", "Joint angles",
+                           zero_line=False)
 
 
 def plot_joint_torques(results: Mapping[str, EpisodeResult], path: str) -> str:
     """Figs. 4/7: joint torques τ1–τ3 [N·m] (end of each agent step) vs time [s]."""
-    fig, axes = _panels(len(results), sharex=True, sharey=True, size=(4.6, 3.4))
-    for ax, (label, result) in zip(axes, results.items()):
-        trace = _trace(result)
-        for i in range(3):
-            ax.plot(trace.t, trace.tau[:, i], color=JOINT_COLORS[i], label=f"τ{i + 1}")
-        ax.axhline(0.0, color="k", lw=0.6)
-        ax.set_title(f"{label}: {_outcome(result)}")
-        ax.grid(True, alpha=0.3)
-    _label_bottom(axes, "t [s]")
-    axes[0].set_ylabel("joint torque [N·m]")
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Joint torques")
-    return _save(fig, path)
+    return _plot_per_joint(results, path, lambda tr: tr.tau, "τ", "joint torque [N·m]", "Joint torques",
+                           zero_line=True)
 
 
 def _single_axis(title: str) -> tuple[Figure, object]:

@@ -174,3 +174,13 @@ def test_rgb_array_frame_is_not_blank():
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0  # not a flat colour
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 20
+
+
+def test_physics_report_prints_torque_and_drift(capsys):
+    from envs.__main__ import main
+
+    assert main(["--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    torque = float(out.split("episode_torque ")[1].split()[0])
+    drift = float(out.split("linear ")[1].split(",")[0])
+    assert 100.0 < torque < 300.0 and drift < 1e-8
