@@ -2,7 +2,8 @@
 
 For one task, the null-space speed s(t) [rad/s] along the unit null vector n(q) of J*
 is a clamped cubic B-spline with ``n_coef`` coefficients over [0, T]. The coefficients
-minimize the env's own ``episode_torque`` under its success conditions (penalties on the
+start from the best of zero (pinv) and a least-squares fit of the reaction-null-space
+profile (``policies.reaction_null_space``), and minimize the env's own ``episode_torque`` under its success conditions (penalties on the
 final and maximum hand error) with ``scipy.optimize.minimize`` (L-BFGS-B on
 finite-difference gradients of deterministic rollouts, bounded by ν_max). The
 redundancy is one-dimensional (3 joints, 2-D hand task), so one direction suffices.
@@ -147,12 +148,38 @@ class ProfileOptimizer:
         penalty = self.error_weight * ((100 * final_excess) ** 2 + (100 * max_excess) ** 2)
         return info["episode_torque"] + penalty, info
 
+    def _start_from(self, coefficients: np.ndarray) -> tuple[float, np.ndarray]:
+        x = np.clip(coefficients, -self.base.nu_max, self.base.nu_max)
+        return self.evaluate(x)[0], x
+
+    def rns_coefficients(self) -> np.ndarray:
+        """Least-squares B-spline fit of the null speed that ``ReactionNullSpace`` commands on this task."""
+        from policies.reaction_null_space import ReactionNullSpace
+
+        expert = ReactionNullSpace()
+        obs, _ = self.env.reset(options=self.options)
+        expert.reset(self.env)
+        speeds = []
+        for _ in range(self.base.n_steps):
+            speeds.append(expert.null_speed())
+            obs, _, terminated, truncated, _ = self.env.step(expert.predict(obs)[0])
+            if terminated or truncated:
+                break
+        speeds = np.asarray(speeds)
+        return np.linalg.lstsq(self.basis[: len(speeds)], speeds, rcond=None)[0]
+
     def solve(self, initial: np.ndarray | None = None, callback: Callable[[float], None] | None = None) -> OptimizationResult:
         start = time.perf_counter()
-        x0 = np.zeros(self.n_coef) if initial is None else np.asarray(initial, dtype=float)
-        pinv_torque = self.evaluate(np.zeros(self.n_coef))[1]["episode_torque"]
+        zero = np.zeros(self.n_coef)
+        f_zero, info_zero = self.evaluate(zero)
+        pinv_torque = info_zero["episode_torque"]
+        # Start from the best of: zero (pinv), the reaction-null-space profile, the caller's guess.
+        starts = [(f_zero, zero), self._start_from(self.rns_coefficients())]
+        if initial is not None:
+            starts.append(self._start_from(np.asarray(initial, dtype=float)))
+        f0, x0 = min(starts, key=lambda pair: pair[0])
         history: list[float] = []
-        best = {"x": x0.copy(), "f": self.evaluate(x0)[0]}
+        best = {"x": x0.copy(), "f": f0}
 
         class _Budget(Exception):
             pass
