@@ -233,3 +233,24 @@ def test_gif_of_one_episode(tmp_path):
     assert frames.shape[0] == 5 and frames.shape[1:3] == (64, 64)  # steps 0, 25, 50, 75, 100
     assert frames.std() > 1.0 and not np.array_equal(frames[0], frames[-1])  # the arm moves
     assert result.info["success"]
+
+
+def test_compare_prints_paired_ratios(tmp_path, capsys):
+    from evaluate.compare import main as compare_main
+
+    def row(policy, seed, torque, task="random", success=True):
+        return {"policy": policy, "seed": seed, "task": task, "status": "ok", "success": success,
+                "episode_torque": torque}
+
+    episodes = [row("pinv", 1, 100.0), row("pinv", 2, 200.0), row("ppo:a", 1, 50.0), row("ppo:a", 2, 300.0, success=False),
+                row("ppo:b", 1, 80.0), row("ppo:b", 2, 100.0), row("pinv", None, 10.0, "reference"),
+                row("ppo:a", None, 7.0, "reference"), row("ppo:b", None, 9.0, "reference")]
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"episodes": episodes}))
+    assert compare_main([str(path), "--baseline", "pinv"]) == 0
+    out = capsys.readouterr().out
+    assert "0.500 n= 1 (0.700)" in out  # the failed task is not paired
+    assert "0.650 n= 2 (0.900)" in out  # median of 0.8 and 0.5
+    with pytest.raises(SystemExit) as exc:
+        compare_main([str(path), "--baseline", "optimal"])
+    assert exc.value.code == 2

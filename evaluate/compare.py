@@ -1,0 +1,64 @@
+"""Paired torque ratios between policies of a ``results.json``: ``python -m evaluate.compare``.
+
+For every policy and every baseline, the median over random tasks of τ_policy/τ_baseline
+(tasks where both succeed), plus the reference task's ratio; with several ``ppo:*`` rows
+(training seeds) also their median and spread::
+
+    python -m evaluate.compare results/ppo_seeds/results.json --baseline pinv dme optimal
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+
+def paired_ratios(episodes: list[dict], policy: str, baseline: str, task: str) -> list[float]:
+    """τ_policy/τ_baseline per task of ``task`` ("reference" or "random"), both successful."""
+    torque = defaultdict(dict)
+    for row in episodes:
+        if row["task"] == task and row["status"] == "ok" and row["success"]:
+            torque[row["policy"]][row["seed"]] = row["episode_torque"]
+    common = sorted(set(torque[policy]) & set(torque[baseline]), key=str)
+    return [torque[policy][k] / torque[baseline][k] for k in common]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m evaluate.compare", description=__doc__.split("\n\n")[0])
+    parser.add_argument("results", help="a results.json written by python -m evaluate")
+    parser.add_argument("--baseline", nargs="+", default=["pinv"], help="policies to divide by")
+    args = parser.parse_args(argv)
+    try:
+        with open(args.results) as f:
+            episodes = json.load(f)["episodes"]
+    except (OSError, ValueError, KeyError) as err:
+        parser.error(f"cannot read {args.results}: {err}")
+    policies = list(dict.fromkeys(row["policy"] for row in episodes))
+    for baseline in args.baseline:
+        if baseline not in policies:
+            parser.error(f"baseline {baseline!r} is not in {args.results} (has {', '.join(policies)})")
+    print(f"{'policy':16s}" + "".join(f"{'/' + b + ' random (ref)':>26s}" for b in args.baseline))
+    medians = defaultdict(list)
+    for policy in policies:
+        cells = []
+        for baseline in args.baseline:
+            random = paired_ratios(episodes, policy, baseline, "random")
+            reference = paired_ratios(episodes, policy, baseline, "reference")
+            med = float(np.median(random)) if random else float("nan")
+            if policy.startswith("ppo"):
+                medians[baseline].append(med)
+            ref = f"{reference[0]:.3f}" if reference else "–"
+            cells.append(f"{med:.3f} n={len(random):2d} ({ref})")
+        print(f"{policy:16s}" + "".join(f"{c:>26s}" for c in cells))
+    if sum(1 for p in policies if p.startswith("ppo")) > 1:
+        summary = [f"{np.median(medians[b]):.3f} [{min(medians[b]):.3f}–{max(medians[b]):.3f}]" for b in args.baseline]
+        print(f"{'ppo seeds':16s}" + "".join(f"{s:>26s}" for s in summary) + "   (median [min–max] over seeds)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

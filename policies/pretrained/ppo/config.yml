@@ -1,0 +1,53 @@
+run:
+  n_timesteps: 150000
+  n_envs: 2
+  task: random
+  residual: true
+  residual_expert: rns
+  residual_scale: 1.0
+  bc_warmstart: 0
+  bc_expert: dme
+  normalize:
+    norm_obs: true
+    norm_reward: true
+    gamma: 0.995
+    clip_obs: 10.0
+  env_kwargs: {}
+  eval_seeds:
+  - 900
+  - 901
+  - 902
+  - 903
+  - 904
+  - 905
+  - 906
+  - 907
+  - 908
+  - 909
+  action_mode: null_accel
+  null_accel_step: 0.03
+  relative_reward: 100.0
+ppo:
+  policy: MlpPolicy
+  n_steps: 1000
+  batch_size: 200
+  n_epochs: 5
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: 0.0001
+  target_kl: 0.02
+  clip_range: 0.2
+  ent_coef: 0.0
+  use_sde: false
+  policy_kwargs:
+    log_std_init: -2.3
+    net_arch:
+      pi:
+      - 64
+      - 64
+      vf:
+      - 64
+      - 64
+    ortho_init: true
+seed: 0
+env: SpaceManipulator-v0
