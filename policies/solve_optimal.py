@@ -18,6 +18,7 @@ import json
 import sys
 
 import gymnasium as gym
+import numpy as np
 
 import envs  # noqa: F401
 from policies.optimal import DEFAULT_CACHE, ProfileOptimizer, load_cache, store_result, task_key
@@ -47,6 +48,27 @@ def solve_one(env: gym.Env, n_coef: int, budget: float, cache: str | None, force
     return row
 
 
+def report(cache_path: str) -> int:
+    """One line per cached task plus medians: torque ratio, evaluations, seconds, last-iteration gain."""
+    cache = load_cache(cache_path)
+    if not cache:
+        print(f"no cache at {cache_path}")
+        return 1
+    rows = []
+    for key, entry in sorted(cache.items()):
+        history = entry["history"]
+        last_gain = (history[-2] - history[-1]) / abs(history[-2]) if len(history) > 1 else float("nan")
+        rows.append((entry["episode_torque"] / entry["pinv_torque"], entry["evaluations"], entry["seconds"], last_gain))
+        print(f"{key} ratio={rows[-1][0]:.3f} evals={entry['evaluations']} iters={entry['iterations']} "
+              f"{entry['seconds']:.0f}s last-iteration gain={last_gain:.2e} {entry['message']}")
+    ratio, evals, secs, gain = (np.array(col, dtype=float) for col in zip(*rows))
+    print(f"{len(rows)} tasks: median ratio {np.median(ratio):.3f}, evaluations median {np.median(evals):.0f} "
+          f"[{evals.min():.0f}–{evals.max():.0f}], seconds median {np.median(secs):.0f} (max {secs.max():.0f}), "
+          f"last-iteration gain median {np.nanmedian(gain):.1e} (max {np.nanmax(gain):.1e}), "
+          f"{sum(1 for e in cache.values() if e['message'].startswith('CONVERGENCE'))} converged")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m policies.solve_optimal", description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", default="1000-1019", help="random-task seeds, e.g. 1000-1019 or 3,5 ('' for none)")
@@ -55,9 +77,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget", type=float, default=150.0, help="seconds per task (default 150)")
     parser.add_argument("--cache", default=DEFAULT_CACHE, help="cache file (default: policies/pretrained/optimal_cache.json)")
     parser.add_argument("--force", action="store_true", help="re-solve tasks already in the cache")
+    parser.add_argument("--report", action="store_true", help="print the cache's convergence summary and exit")
     parser.add_argument("--sweep", default="", help="comma-separated n_coef values to compare on the reference task (no caching)")
     args = parser.parse_args(argv)
 
+    if args.report:
+        return report(args.cache)
     if args.sweep:
         env = gym.make("SpaceManipulator-v0").unwrapped
         for n in [int(x) for x in args.sweep.split(",")]:

@@ -135,3 +135,13 @@ def test_reaction_null_space_keeps_the_base_still_and_saves_torque():
     rns, _ = _run(ReactionNullSpace())
     assert abs(rns["base_attitude_change"]) < 0.25 * abs(pinv["base_attitude_change"])
     assert rns["episode_torque"] < 0.8 * pinv["episode_torque"]
+
+
+def test_solve_optimal_report_and_seed_parsing(capsys, tmp_path):
+    from policies.solve_optimal import main, parse_seeds
+
+    assert parse_seeds("1000-1002,7") == [1000, 1001, 1002, 7]
+    assert main(["--report"]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    assert summary.startswith(f"{len(load_cache(OptimalControl().cache_path))} tasks: median ratio 0.")
+    assert main(["--report", "--cache", str(tmp_path / "none.json")]) == 1
