@@ -140,3 +140,13 @@ def test_bc_warmstart_imitates_the_expert(tmp_path):
     assert meta["bc_samples"] == 400
     # a zero-mean actor would score the targets' mean square; imitation must do far better
     assert meta["bc_final_loss"] < 0.2 * meta["bc_target_mean_square"]
+
+
+def test_noise_cost_report(capsys):
+    from train.noise_cost import main as noise_main
+
+    assert noise_main(["--sigmas", "0.03", "--seeds", "1"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    speed = float(line.split("speed: ×")[1].split()[0])
+    rate = float(line.split("): ×")[1])
+    assert speed > 1.5 and rate < 1.05  # white speed noise is costly, rate noise is not
