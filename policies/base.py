@@ -76,3 +76,14 @@ class Policy(ABC):
         state = self.__dict__.copy()
         state["env"] = None
         return state
+
+
+def rollout(env: gym.Env, policy: Policy, options: dict[str, Any]) -> dict[str, Any]:
+    """One episode on the env's task given by ``options`` (``{}``: the env's own draw); final info."""
+    obs, _ = env.reset(options=options)
+    policy.reset(env)
+    while True:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return info

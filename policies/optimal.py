@@ -26,7 +26,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 from scipy.optimize import minimize
 
-from policies.base import Policy, unwrap
+from policies.base import Policy, rollout, unwrap
 
 DEFAULT_CACHE = os.path.join(os.path.dirname(__file__), "pretrained", "optimal_cache.json")
 
@@ -92,17 +92,6 @@ def task_key(env: gym.Env) -> str:
                                                                 base.params.mount_offset],
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def rollout(env: gym.Env, policy: Policy, options: dict[str, Any]) -> dict[str, Any]:
-    """One episode on the env's current task (re-applied through ``options``); final info."""
-    obs, _ = env.reset(options=options)
-    policy.reset(env)
-    while True:
-        action, _ = policy.predict(obs)
-        obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            return info
 
 
 class ProfileOptimizer:

@@ -18,7 +18,7 @@ import numpy as np
 
 import envs  # noqa: F401
 from policies.dme_expert import DMEExpert, DMEGradient
-from policies.optimal import rollout
+from policies.base import rollout
 from policies.pinv import PseudoInverse
 from policies.reaction_null_space import ReactionNullSpace
 from policies.solve_optimal import parse_seeds

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from policies import DMEExpert, DMEGradient, OptimalControl, PseudoInverse, make_policy
-from policies.optimal import ProfileOptimizer, load_cache, rollout, task_key
+from policies.base import rollout
+from policies.optimal import ProfileOptimizer, load_cache, task_key
 
 CACHED_SEEDS = [1000, 1001, 1002, 1003, 1004]
 

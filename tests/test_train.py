@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from policies import DEFAULT_MODEL_DIR, ModelLoadError, PseudoInverse, make_policy
-from policies.optimal import rollout
+from policies.base import rollout
 from train.__main__ import main as train_main
 from train.wrappers import NullSpeedActionWrapper, RelativeTorqueReward, ResidualActionWrapper
 

@@ -16,7 +16,8 @@ import numpy as np
 
 import envs  # noqa: F401
 from policies.learned import integrate_null_speed
-from policies.optimal import NullProfilePolicy, rollout
+from policies.base import rollout
+from policies.optimal import NullProfilePolicy
 
 
 def noisy_torque(env: gym.Env, sigma: float, seed: int, on_rate: bool, step: float = 0.03) -> float:

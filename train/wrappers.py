@@ -7,7 +7,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from policies import make_policy
+from policies import PseudoInverse, make_policy
+from policies.base import rollout
 from policies.learned import append_null_speed, integrate_null_speed
 
 
@@ -102,11 +103,7 @@ class RelativeTorqueReward(gym.Wrapper):
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
         task = self.env.unwrapped.task
-        self._shadow.reset(options={"q0": task.q0, "target": task.target})
-        done = False
-        while not done:
-            _, _, terminated, truncated, shadow_info = self._shadow.step(np.zeros(3))
-            done = terminated or truncated
+        shadow_info = rollout(self._shadow, PseudoInverse(), {"q0": task.q0, "target": task.target})
         self.pinv_torque = max(float(shadow_info["episode_torque"]), 1e-9)
         info["pinv_torque"] = self.pinv_torque
         return obs, info
