@@ -39,6 +39,12 @@ def spline_basis(n_coef: int, duration: float, times: np.ndarray) -> np.ndarray:
     return BSpline.design_matrix(np.clip(times, 0.0, duration), knots, degree).toarray()
 
 
+def agent_step_basis(n_coef: int, env: gym.Env) -> np.ndarray:
+    """The basis [n_steps × n_coef] at the end of each agent step, where replay samples s(t)."""
+    base = unwrap(env)
+    return spline_basis(n_coef, base.duration, (np.arange(base.n_steps) + 1) * base.agent_dt)
+
+
 class NullProfilePolicy(Policy):
     """Replays a null-speed profile s(t_k) [rad/s], one value per agent step."""
 
@@ -118,8 +124,7 @@ class ProfileOptimizer:
         self.time_budget = time_budget
         self.fd_step = fd_step
         self.error_weight = error_weight
-        step_ends = (np.arange(self.base.n_steps) + 1) * self.base.agent_dt
-        self.basis = spline_basis(n_coef, self.base.duration, step_ends)
+        self.basis = agent_step_basis(n_coef, env)
         self.evaluations = 0
 
     def speeds(self, coefficients: np.ndarray) -> np.ndarray:
@@ -239,9 +244,7 @@ class OptimalControl(NullProfilePolicy):
             store_result(self.cache_path, self.last_result)
         else:
             raise KeyError(f"task {key} is not in the optimal-control cache {self.cache_path}")
-        basis = spline_basis(self.last_result.n_coef, self.env.duration,
-                             (np.arange(self.env.n_steps) + 1) * self.env.agent_dt)
-        self.speeds = basis @ np.asarray(self.last_result.coefficients)
+        self.speeds = agent_step_basis(self.last_result.n_coef, self.env) @ np.asarray(self.last_result.coefficients)
 
 
 def load_cache(path: str) -> dict[str, dict[str, Any]]:

@@ -38,8 +38,9 @@ def parse_seeds(text: str) -> list[int]:
 
 def solve_one(env: gym.Env, n_coef: int, budget: float, cache: str | None, force: bool) -> dict:
     key = task_key(env)
-    if cache and not force and key in load_cache(cache) and load_cache(cache)[key]["n_coef"] == n_coef:
-        return load_cache(cache)[key]
+    cached = load_cache(cache).get(key) if cache and not force else None
+    if cached is not None and cached["n_coef"] == n_coef:
+        return cached
     result = ProfileOptimizer(env, n_coef=n_coef, time_budget=budget).solve()
     if cache:
         store_result(cache, result)

@@ -81,10 +81,9 @@ def test_optimal_control_beats_pinv_at_reduced_resolution():
     # Replaying the stored coefficients through the env gives the stored torque.
     replay = OptimalControl(cache_path="unused.json", solve_missing=False)
     replay.last_result = result
-    from policies.optimal import NullProfilePolicy, spline_basis
+    from policies.optimal import NullProfilePolicy, agent_step_basis
 
-    base = env.unwrapped
-    speeds = spline_basis(result.n_coef, base.duration, (np.arange(base.n_steps) + 1) * base.agent_dt) @ result.coefficients
+    speeds = agent_step_basis(result.n_coef, env) @ result.coefficients
     info = rollout(env, NullProfilePolicy(speeds), {})
     assert info["episode_torque"] == pytest.approx(result.episode_torque, rel=1e-9)
 
