@@ -341,8 +341,11 @@ class FreeFloatingDynamics:
         return dH_star, dJ_star
 
 
-def momentum(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, float, float]:
+def momentum(model: mujoco.MjModel, data: mujoco.MjData,
+             params: RobotParameters | None = None) -> tuple[np.ndarray, float, float]:
     """System momentum in the inertial frame, from a forwarded ``data``.
+
+    ``params`` (default: read from ``model``) saves re-reading the robot on every call.
 
     Returns:
         P: [2] linear momentum [kg·m/s].
@@ -356,7 +359,7 @@ def momentum(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, fl
     P = mass * data.subtree_linvel[root, :2]
     com = data.subtree_com[root, :2]
     L = float(data.subtree_angmom[root, 2] + com[0] * P[1] - com[1] * P[0])
-    params = robot_parameters(model)
+    params = robot_parameters(model) if params is None else params
     jacp = np.zeros((3, model.nv))
     scale = 0.0
     for i, name in enumerate(ROBOT_BODIES):

@@ -553,7 +553,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     def momentum(self) -> tuple[np.ndarray, float, float]:
         """(P [2], L, gross scale) of the system; see :func:`envs.dynamics.momentum`."""
-        return momentum(self.model, self.data)
+        return momentum(self.model, self.data, self.params)
 
 
 def _ratio(name: str, value: float, base_name: str, base: float) -> int:
