@@ -509,30 +509,28 @@ def _mjcf_variant(tmp_path, name: str, old: str, new: str) -> str:
     return str(path)
 
 
-def test_bad_models_are_refused_with_a_message(tmp_path):
-    seven_dof = _mjcf_variant(
-        tmp_path, "seven.xml", '<site name="hand" pos="2.5 0 0" size="0.15" rgba="1 0.2 0.2 1"/>',
-        '<site name="hand" pos="2.5 0 0" size="0.15" rgba="1 0.2 0.2 1"/>'
-        '<body name="link4" pos="2.5 0 0"><joint name="q4" type="hinge" axis="0 0 1"/>'
-        '<inertial pos="0.5 0 0" mass="5" diaginertia="0.1 1 1"/></body>')
-    with pytest.raises(ValueError, match="expected 6 degrees of freedom, got nq=7"):
-        SpaceManipulatorEnv(xml_file=seven_dof)
-    five_dof = _mjcf_variant(tmp_path, "five.xml", '<joint name="base_y" type="slide" axis="0 1 0"/>', "")
-    with pytest.raises(ValueError, match="expected 6 degrees of freedom, got nq=5"):
-        SpaceManipulatorEnv(xml_file=five_dof)
-    gravity = _mjcf_variant(tmp_path, "gravity.xml", 'gravity="0 0 0"', 'gravity="0 -9.81 0"')
-    with pytest.raises(ValueError, match="gravity"):
-        SpaceManipulatorEnv(xml_file=gravity)
-    damped = _mjcf_variant(tmp_path, "damped.xml", '<joint name="q2" type="hinge" axis="0 0 1"/>',
-                           '<joint name="q2" type="hinge" axis="0 0 1" damping="1"/>')
-    with pytest.raises(ValueError, match="damping"):
-        SpaceManipulatorEnv(xml_file=damped)
-    two_motors = _mjcf_variant(tmp_path, "motors.xml", '<motor name="tau3" joint="q3"/>', "")
-    with pytest.raises(ValueError, match="expected 3 actuators"):
-        SpaceManipulatorEnv(xml_file=two_motors)
-    no_hand = _mjcf_variant(tmp_path, "nohand.xml", 'name="hand"', 'name="tip"')
-    with pytest.raises(ValueError, match="site 'hand' missing"):
-        SpaceManipulatorEnv(xml_file=no_hand)
+_HAND_SITE = '<site name="hand" pos="2.5 0 0" size="0.15" rgba="1 0.2 0.2 1"/>'
+BAD_MODELS = {  # name: (text to replace, replacement, expected message)
+    "seven_dof": (_HAND_SITE, _HAND_SITE + '<body name="link4" pos="2.5 0 0"><joint name="q4" type="hinge" axis="0 0 1"/>'
+                  '<inertial pos="0.5 0 0" mass="5" diaginertia="0.1 1 1"/></body>',
+                  "expected 6 degrees of freedom, got nq=7"),
+    "five_dof": ('<joint name="base_y" type="slide" axis="0 1 0"/>', "", "expected 6 degrees of freedom, got nq=5"),
+    "gravity": ('gravity="0 0 0"', 'gravity="0 -9.81 0"', "gravity"),
+    "damped": ('<joint name="q2" type="hinge" axis="0 0 1"/>', '<joint name="q2" type="hinge" axis="0 0 1" damping="1"/>',
+               "damping"),
+    "two_motors": ('<motor name="tau3" joint="q3"/>', "", "expected 3 actuators"),
+    "no_hand": ('name="hand"', 'name="tip"', "site 'hand' missing"),
+}
+
+
+@pytest.mark.parametrize("variant", list(BAD_MODELS))
+def test_bad_models_are_refused_with_a_message(tmp_path, variant):
+    old, new, match = BAD_MODELS[variant]
+    with pytest.raises(ValueError, match=match):
+        SpaceManipulatorEnv(xml_file=_mjcf_variant(tmp_path, f"{variant}.xml", old, new))
+
+
+def test_bad_model_paths_are_refused_with_a_message(tmp_path):
     with pytest.raises(FileNotFoundError, match="MJCF file not found"):
         SpaceManipulatorEnv(xml_file=str(tmp_path / "missing.xml"))
     with pytest.raises(FileNotFoundError, match="MJCF file not found"):
