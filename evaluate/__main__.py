@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, description="Score policies of SpaceManipulator-v0 on the reference task and held-out random "
                                "tasks; write results.json/.csv and the paper's figures.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
-                        help="pinv | dme | dme-gradient | rns | optimal | ppo[:PATH]; repeatable "
+                        help="pinv | dme | dme-gradient | rns | optimal[:CACHE] | ppo[:PATH]; repeatable "
                              f"(default: {', '.join(DEFAULT_POLICIES)}; ppo skipped if not shipped yet). "
                              f"{BASELINE} is added as the ratio baseline if missing.")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",

@@ -80,6 +80,7 @@ class EpisodeResult:
         task: the env's task name ("reference" or "random").
         q0: [3] initial joint angles [rad]; start, target: [2] hand positions [m].
         clipped_actions: actions the policy had to clip to [−1, 1] in this episode.
+        q_final: [3] joint angles at the end [rad] (shows a reconfigured arm, e.g. a flipped elbow).
         trace: per-step record when ``record=True``.
     """
 
@@ -91,6 +92,7 @@ class EpisodeResult:
     start: np.ndarray
     target: np.ndarray
     clipped_actions: int
+    q_final: np.ndarray | None = None
     trace: EpisodeTrace | None = None
 
     def row(self) -> dict[str, Any]:
@@ -106,6 +108,8 @@ class EpisodeResult:
         out["base_attitude_change_deg"] = None if att is None else math.degrees(att)
         out["clipped_actions"] = self.clipped_actions
         out.update({f"q0_{i + 1}": float(v) for i, v in enumerate(self.q0)})
+        if self.q_final is not None:
+            out.update({f"q_end_{i + 1}": _finite_or_none(v) for i, v in enumerate(self.q_final)})
         out.update(start_x=float(self.start[0]), start_y=float(self.start[1]),
                    target_x=float(self.target[0]), target_y=float(self.target[1]))
         return out
@@ -214,7 +218,7 @@ def run_episode(policy: Policy, env: gym.Env, seed: int | None = None, options: 
             break
     return EpisodeResult(info=info, steps=steps, seed=seed, task=base.task_name, q0=base.task.q0.copy(),
                          start=base.task.start.copy(), target=base.task.target.copy(),
-                         clipped_actions=policy.clip_count - clipped_before,
+                         clipped_actions=policy.clip_count - clipped_before, q_final=base.data.qpos[3:].copy(),
                          trace=None if recorder is None else recorder.trace())
 
 

@@ -288,7 +288,7 @@ def format_scoreboard(aggregates: dict[str, dict[str, dict[str, Any]]], task_set
 CSV_COLUMNS = ("policy", "spec", "task", "seed", "status", "success", "diverged", "episode_torque",
                "episode_torque_l2", "final_hand_error", "max_hand_error", "base_attitude_change",
                "base_attitude_change_deg", "mean_dme_deviation", "mean_dme_deviation_deg", "steps",
-               "clipped_actions", "q0_1", "q0_2", "q0_3", "start_x", "start_y", "target_x", "target_y", "reason")
+               "clipped_actions", "q0_1", "q0_2", "q0_3", "q_end_1", "q_end_2", "q_end_3", "start_x", "start_y", "target_x", "target_y", "reason")
 
 
 def write_csv(path: str, rows: Sequence[dict[str, Any]]) -> None:

@@ -8,12 +8,13 @@
 | `dme`           | :class:`DMEExpert`: the paper's DME task-priority law         |
 | `dme-gradient`  | :class:`DMEGradient`: gradient projection on dᵀGd             |
 | `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
-| `optimal`       | :class:`OptimalControl`: cached off-line optimum per task     |
+| `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 from policies.base import Policy, unwrap
@@ -37,12 +38,16 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
     name = name.strip().lower()
     if name == "ppo":
         return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
+    if name == "optimal" and path:
+        if not os.path.isfile(os.path.expanduser(path)):
+            raise FileNotFoundError(f"optimal-control cache not found: {path}")
+        return OptimalControl(cache_path=os.path.expanduser(path), **kwargs)
     if path:
         raise ValueError(f"policy {name!r} takes no path (got {spec!r})")
     classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-gradient": DMEGradient, "rns": ReactionNullSpace,
                "optimal": OptimalControl}
     if name not in classes:
-        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH])")
+        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE])")
     return classes[name](**kwargs)
 
 

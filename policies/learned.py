@@ -37,6 +37,12 @@ def integrate_null_speed(speed: float, rate: float, step: float) -> float:
     return float(np.clip(speed + step * np.clip(rate, -1.0, 1.0), -1.0, 1.0))
 
 
+def knot_speed(start: float, knot: float, i: int, hold: int) -> float:
+    """Null speed at env step i (1…hold) of a segment ramping linearly from ``start`` to ``knot``
+    (the "null_knots" action mode)."""
+    return start + (knot - start) * i / hold
+
+
 def append_null_speed(observation: np.ndarray, speed: float) -> np.ndarray:
     """The "null_accel" observation: the env's observation plus the integrator state s."""
     return np.append(observation, np.float32(speed)).astype(np.float32)
@@ -103,6 +109,8 @@ class LearnedPolicy(Policy):
         self.action_mode = str(self.meta.get("action_mode", "joint"))
         self.null_accel_step = float(self.meta.get("null_accel_step", 0.03))
         self.null_speed = 0.0
+        self.knot_hold = int(self.meta.get("knot_hold", 10))
+        self._knot = (0.0, 0.0)  # (segment start speed, knot) of the "null_knots" mode
         self.residual_scale = float(self.meta.get("residual_scale", 1.0))
         self.expert: Policy | None = None
         if self.residual:
@@ -114,6 +122,7 @@ class LearnedPolicy(Policy):
     def reset(self, env: gym.Env) -> None:
         super().reset(env)
         self.null_speed = 0.0
+        self._knot = (0.0, 0.0)
         if self.expert is not None:
             self.expert.reset(env)
 
@@ -124,6 +133,28 @@ class LearnedPolicy(Policy):
         return np.clip(scaled, -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
+        if self.action_mode == "null_knots":  # as train.wrappers.NullSpeedKnotWrapper
+            action = self._knot_action(observation)
+        else:
+            action = self._step_action(observation)
+        if self.expert is not None:
+            # float32 first, as the training wrappers hand the residual wrapper a float32 action
+            action = np.asarray(action, dtype=np.float32).astype(np.float64)
+            expert_action, _ = self.expert.predict(observation)
+            action = expert_action + self.residual_scale * np.clip(action, -1.0, 1.0)
+        return action
+
+    def _knot_action(self, observation: np.ndarray) -> np.ndarray:
+        env = self._bound_env()
+        phase = env.step_count % self.knot_hold
+        if phase == 0:  # a new segment: the model picks its knot
+            knot, _ = self.model.predict(self.normalize(append_null_speed(observation, self.null_speed)),
+                                         deterministic=True)
+            self._knot = (self.null_speed, float(np.clip(np.asarray(knot).reshape(-1)[0], -1.0, 1.0)))
+        self.null_speed = knot_speed(*self._knot, phase + 1, self.knot_hold)
+        return self.null_speed * env.null_vector()
+
+    def _step_action(self, observation: np.ndarray) -> np.ndarray:
         agent_obs = append_null_speed(observation, self.null_speed) if self.action_mode == "null_accel" else observation
         action, _ = self.model.predict(self.normalize(agent_obs), deterministic=True)
         action = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -132,7 +163,4 @@ class LearnedPolicy(Policy):
         elif self.action_mode == "null_accel":  # as train.wrappers.NullAccelerationActionWrapper
             self.null_speed = integrate_null_speed(self.null_speed, action[0], self.null_accel_step)
             action = self.null_speed * self._bound_env().null_vector()
-        if self.expert is not None:
-            expert_action, _ = self.expert.predict(observation)
-            action = expert_action + self.residual_scale * np.clip(action, -1.0, 1.0)
         return action

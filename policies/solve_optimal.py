@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401
-from policies.optimal import DEFAULT_CACHE, ProfileOptimizer, load_cache, store_result, task_key
+from policies.optimal import DEFAULT_CACHE, ProfileOptimizer, load_cache, spline_basis, store_result, task_key
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -49,8 +49,15 @@ def solve_one(env: gym.Env, n_coef: int, budget: float, cache: str | None, force
     return row
 
 
+def peak_null_speed(entry: dict, duration: float = 10.0, samples: int = 201) -> float:
+    """Largest |s(t)| [rad/s] of a cached profile (its B-spline sampled on [0, duration])."""
+    times = np.linspace(0.0, duration, samples)
+    return float(np.max(np.abs(spline_basis(entry["n_coef"], duration, times) @ np.asarray(entry["coefficients"]))))
+
+
 def report(cache_path: str) -> int:
-    """One line per cached task plus medians: torque ratio, evaluations, seconds, last-iteration gain."""
+    """One line per cached task plus medians: torque ratio, peak null speed, evaluations, seconds,
+    last-iteration gain."""
     cache = load_cache(cache_path)
     if not cache:
         print(f"no cache at {cache_path}")
@@ -59,11 +66,14 @@ def report(cache_path: str) -> int:
     for key, entry in sorted(cache.items()):
         history = entry["history"]
         last_gain = (history[-2] - history[-1]) / abs(history[-2]) if len(history) > 1 else float("nan")
-        rows.append((entry["episode_torque"] / entry["pinv_torque"], entry["evaluations"], entry["seconds"], last_gain))
-        print(f"{key} ratio={rows[-1][0]:.3f} evals={entry['evaluations']} iters={entry['iterations']} "
-              f"{entry['seconds']:.0f}s last-iteration gain={last_gain:.2e} {entry['message']}")
-    ratio, evals, secs, gain = (np.array(col, dtype=float) for col in zip(*rows))
-    print(f"{len(rows)} tasks: median ratio {np.median(ratio):.3f}, evaluations median {np.median(evals):.0f} "
+        peak = peak_null_speed(entry)
+        rows.append((entry["episode_torque"] / entry["pinv_torque"], entry["evaluations"], entry["seconds"], last_gain,
+                     peak))
+        print(f"{key} ratio={rows[-1][0]:.3f} peak|s|={peak:.2f}rad/s evals={entry['evaluations']} "
+              f"iters={entry['iterations']} {entry['seconds']:.0f}s last-iteration gain={last_gain:.2e} {entry['message']}")
+    ratio, evals, secs, gain, peaks = (np.array(col, dtype=float) for col in zip(*rows))
+    print(f"{len(rows)} tasks: median ratio {np.median(ratio):.3f}, peak null speed median {np.median(peaks):.2f} "
+          f"(max {peaks.max():.2f}) rad/s, evaluations median {np.median(evals):.0f} "
           f"[{evals.min():.0f}–{evals.max():.0f}], seconds median {np.median(secs):.0f} (max {secs.max():.0f}), "
           f"last-iteration gain median {np.nanmedian(gain):.1e} (max {np.nanmax(gain):.1e}), "
           f"{sum(1 for e in cache.values() if e['message'].startswith('CONVERGENCE'))} converged")

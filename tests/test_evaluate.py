@@ -105,6 +105,7 @@ def test_json_numbers_equal_a_direct_rollout(cli_run):
                 assert row[key] == result.info[key], (spec, seed, key)
             assert row["success"] is bool(result.info["success"])
             assert row["q0_1"] == result.q0[0] and row["target_y"] == result.target[1]
+            assert row["q_end_3"] == env.unwrapped.data.qpos[5] == result.q_final[2]  # the arm's final pose
     env.close()
 
 
@@ -153,6 +154,7 @@ def test_aggregate_counts_torque_only_on_successes():
     ("no-such-policy", "unknown policy 'no-such-policy'"),
     ("ppo:/definitely/missing/model", "model path not found"),
     ("pinv:extra", "takes no path"),
+    ("optimal:/definitely/missing/cache.json", "optimal-control cache not found"),
 ])
 def test_bad_policy_exits_2_with_one_line(spec, message, tmp_path):
     code, stdout, stderr = _run_main(["--policy", spec, "--out", str(tmp_path)])

@@ -145,3 +145,14 @@ def test_solve_optimal_report_and_seed_parsing(capsys, tmp_path):
     summary = capsys.readouterr().out.strip().splitlines()[-1]
     assert summary.startswith(f"{len(load_cache(OptimalControl().cache_path))} tasks: median ratio 0.")
     assert main(["--report", "--cache", str(tmp_path / "none.json")]) == 1
+
+
+def test_peak_null_speed_of_a_cached_profile():
+    from policies.solve_optimal import peak_null_speed
+
+    # A clamped B-spline with equal coefficients is that constant; a single bump peaks below its coefficient.
+    assert peak_null_speed({"n_coef": 8, "coefficients": [-0.3] * 8}) == pytest.approx(0.3)
+    bump = peak_null_speed({"n_coef": 8, "coefficients": [0, 0, 0, 0.5, 0, 0, 0, 0]})
+    assert 0.1 < bump < 0.5
+    entry = next(iter(load_cache(OptimalControl().cache_path).values()))
+    assert 0.0 < peak_null_speed(entry) <= 1.0  # the optimizer's bounds are ±ν_max = 1 rad/s

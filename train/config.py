@@ -12,12 +12,16 @@ import yaml
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 #: Keys of a config block that configure the run, not ``stable_baselines3.PPO``.
 RUN_KEYS = ("n_timesteps", "n_envs", "task", "residual", "residual_expert", "residual_scale", "bc_warmstart",
-            "bc_expert", "normalize", "env_kwargs", "eval_seeds", "action_mode", "null_accel_step", "relative_reward")
+            "bc_expert", "normalize", "env_kwargs", "eval_seeds", "action_mode", "null_accel_step", "relative_reward",
+            "relative_baseline", "relative_per_step", "relative_normalizer", "knot_hold",
+            "bc_expert_kwargs", "bc_seeds", "bc_noise", "bc_epochs", "bc_learning_rate")
 DEFAULT_RUN = {"n_timesteps": 100_000, "n_envs": 1, "task": "random", "residual": False, "residual_expert": "dme",
                "residual_scale": 0.5, "bc_warmstart": 0, "bc_expert": "dme",
                "normalize": {"norm_obs": True, "norm_reward": True}, "env_kwargs": {},
                "eval_seeds": list(range(900, 910)), "action_mode": "joint", "null_accel_step": 0.03,
-               "relative_reward": 0.0}
+               "relative_reward": 0.0, "relative_baseline": "pinv", "relative_per_step": False,
+               "relative_normalizer": None, "knot_hold": 10, "bc_expert_kwargs": {}, "bc_seeds": [], "bc_noise": 0.0,
+               "bc_epochs": 30, "bc_learning_rate": 1e-3}
 
 
 def parse_value(text: str) -> Any:
@@ -109,8 +113,9 @@ def resolve(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
         run["bc_warmstart"] = args.bc_warmstart
     run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **args.env_kwargs}
     ppo = {**block, **args.hyperparams}
-    if run["n_timesteps"] <= 0:
-        raise ValueError(f"timesteps must be positive, got {run['n_timesteps']}")
+    if run["n_timesteps"] < 0 or (run["n_timesteps"] == 0 and run["bc_warmstart"] <= 0):
+        raise ValueError(f"timesteps must be positive (0 only with --bc-warmstart: imitation only), "
+                         f"got {run['n_timesteps']}")
     if run["n_envs"] < 1:
         raise ValueError(f"n_envs must be at least 1, got {run['n_envs']}")
     if run["bc_warmstart"] < 0:

@@ -34,16 +34,18 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 import envs  # noqa: F401  (registers the env in this and in worker processes)
-from policies import make_policy
+from policies import Policy, make_policy
+from policies.solve_optimal import parse_seeds
 from policies.learned import META_FILE, MODEL_FILE, NORMALIZE_FILE
 from train.wrappers import (
     NullAccelerationActionWrapper,
     NullSpeedActionWrapper,
+    NullSpeedKnotWrapper,
     RelativeTorqueReward,
     ResidualActionWrapper,
 )
 
-ACTION_MODES = ("joint", "null_speed", "null_accel")
+ACTION_MODES = ("joint", "null_speed", "null_accel", "null_knots")
 
 
 class FixedSeedCycle(gym.Wrapper):
@@ -87,6 +89,8 @@ def env_wrapper(run: dict[str, Any]) -> Callable[[gym.Env], gym.Env] | None:
             env = NullSpeedActionWrapper(env)
         elif mode == "null_accel":
             env = NullAccelerationActionWrapper(env, step=run["null_accel_step"])
+        elif mode == "null_knots":
+            env = NullSpeedKnotWrapper(env, hold=run["knot_hold"])
         return env
 
     return wrap
@@ -95,26 +99,38 @@ def env_wrapper(run: dict[str, Any]) -> Callable[[gym.Env], gym.Env] | None:
 def loader_metadata(run: dict[str, Any]) -> dict[str, Any]:
     """``policy.json``: how ``policies.LearnedPolicy`` must rebuild the env action."""
     meta: dict[str, Any] = {"residual": bool(run["residual"]), "action_mode": run["action_mode"],
-                            "null_accel_step": run["null_accel_step"], "env_kwargs": run["env_kwargs"],
+                            "null_accel_step": run["null_accel_step"], "knot_hold": run["knot_hold"],
+                            "env_kwargs": run["env_kwargs"],
                             "task": run["task"]}
     if run["residual"]:
         meta.update(residual_scale=run["residual_scale"], expert={"name": run["residual_expert"]})
     return meta
 
 
-def _make_env(env_id: str, relative_reward: float = 0.0, **env_kwargs: Any) -> gym.Env:
+def reward_settings(run: dict[str, Any]) -> dict[str, Any]:
+    """The :class:`RelativeTorqueReward` arguments of a run (scale 0: the env's own reward)."""
+    return {"relative_reward": float(run["relative_reward"] or 0.0), "relative_baseline": run["relative_baseline"],
+            "relative_per_step": bool(run["relative_per_step"]), "relative_normalizer": run["relative_normalizer"]}
+
+
+def _make_env(env_id: str, relative_reward: float = 0.0, relative_baseline: str = "pinv",
+              relative_per_step: bool = False, relative_normalizer: float | None = None,
+              **env_kwargs: Any) -> gym.Env:
     """gym.make after registering the env (also inside a SubprocVecEnv worker), with the
     relative-torque reward when ``relative_reward`` > 0."""
     import envs  # noqa: F401
 
     env = gym.make(env_id, **env_kwargs)
-    return RelativeTorqueReward(env, scale=relative_reward) if relative_reward else env
+    if not relative_reward:
+        return env
+    return RelativeTorqueReward(env, scale=relative_reward, baseline=relative_baseline, per_step=relative_per_step,
+                                normalizer=relative_normalizer)
 
 
 def make_train_env(env_id: str, run: dict[str, Any], seed: int) -> VecEnv:
     env_kwargs = {"task": run["task"], **run["env_kwargs"]}
     vec_cls = SubprocVecEnv if run["n_envs"] > 1 else DummyVecEnv
-    factory = functools.partial(_make_env, env_id, float(run["relative_reward"] or 0.0))
+    factory = functools.partial(_make_env, env_id, **reward_settings(run))
     return make_vec_env(factory, n_envs=run["n_envs"], seed=seed, vec_env_cls=vec_cls,
                         env_kwargs=env_kwargs,
                         wrapper_class=env_wrapper(run),
@@ -127,7 +143,7 @@ def make_eval_env(env_id: str, run: dict[str, Any]) -> VecEnv:
     seeds = run["eval_seeds"]
 
     def factory() -> gym.Env:
-        env = _make_env(env_id, float(run["relative_reward"] or 0.0), **env_kwargs)
+        env = _make_env(env_id, **reward_settings(run), **env_kwargs)
         if wrap is not None:
             env = wrap(env)
         return FixedSeedCycle(env, seeds)
@@ -187,45 +203,84 @@ def _find_wrapper(env: gym.Env, cls: type) -> gym.Wrapper | None:
     return None
 
 
-def behaviour_cloning(model: PPO, env_id: str, run: dict[str, Any], samples: int, seed: int) -> dict[str, float]:
-    """Pretrain the actor's mean action to imitate the expert on ``samples`` states.
+def parse_seed_list(value: Any) -> list[int]:
+    """Seeds from a list, an int, or text such as '100-139' or '1,5,9'."""
+    if value is None or value == "":
+        return []
+    if isinstance(value, int):
+        return [value]
+    if isinstance(value, (list, tuple)):
+        return [int(v) for v in value]
+    return parse_seeds(str(value))
 
-    States come from rollouts of the training env (same wrappers) driven by the agent
-    action that reproduces the expert: in residual mode that is zero; otherwise the
-    expert's action expressed in the agent's action mode (joint ν, null speed, or the
-    null-speed rate that tracks it). VecNormalize's observation statistics are updated
-    with the collected states first, so PPO starts from the normalization the actor was
-    fitted on.
+
+def imitation_label(env: gym.Env, expert: Policy, mode: str) -> np.ndarray:
+    """The agent action [action-space shape] that makes ``env`` (the training wrappers)
+    apply ``expert``'s action at the current state.
+
+    Residual mode: (expert − residual expert) / residual scale. Then, by action mode:
+    joint ν as is; "null_speed": its component along the null vector n; "null_accel":
+    the clipped rate that moves the integrator's s to that speed in one step.
     """
-    expert = make_policy(run["bc_expert"])
-    wrap = env_wrapper(run)
-    env = _make_env(env_id, float(run["relative_reward"] or 0.0), task=run["task"], **run["env_kwargs"])
-    env = wrap(env) if wrap is not None else env
+    action = expert.predict(np.zeros(0))[0].astype(np.float64)  # analytic experts read the env state
+    residual = _find_wrapper(env, ResidualActionWrapper)
+    if residual is not None:
+        action = (action - residual.expert.predict(residual._obs)[0]) / residual.scale
+    if mode == "joint":
+        return np.clip(action, -1.0, 1.0)
+    speed = float(env.unwrapped.null_vector() @ action)
+    if mode in ("null_speed", "null_knots"):  # a knot: the expert's speed now (segments are short)
+        return np.array([np.clip(speed, -1.0, 1.0)])
     accel = _find_wrapper(env, NullAccelerationActionWrapper)
-    mode = run["action_mode"]
+    return np.array([np.clip((speed - accel.speed) / accel.step_size, -1.0, 1.0)])
 
-    def target() -> np.ndarray:
-        if run["residual"]:
-            return np.zeros(env.action_space.shape)
-        action, _ = expert.predict(np.zeros(0))  # analytic experts read the env state
-        if mode == "joint":
-            return action
-        speed = float(env.unwrapped.null_vector() @ action)
-        if mode == "null_speed":
-            return np.array([speed])
-        return np.array([np.clip((speed - accel.speed) / accel.step_size, -1.0, 1.0)])
+
+def behaviour_cloning(model: PPO, env_id: str, run: dict[str, Any], samples: int, seed: int) -> dict[str, float]:
+    """Pretrain the actor's mean action to imitate ``run["bc_expert"]`` on ``samples`` states.
+
+    States come from rollouts of the training env (same wrappers). At every state the
+    label is the agent action that makes the env action equal the expert's: the expert's
+    action minus the residual expert's (in residual mode), expressed in the agent's
+    action mode (joint ν, null speed, or the clipped null-speed rate that reaches the
+    expert's speed, which also steers a drifted integrator back). The rollouts are
+    driven by that label plus Gaussian noise of ``bc_noise`` (DART), so the actor also
+    sees, and learns to recover from, states slightly off the expert's path.
+
+    Tasks: ``bc_seeds`` when given (cycled; e.g. the training tasks that an
+    ``optimal`` expert has in its cache), otherwise random draws. Seeds ≥ 1000 are
+    refused. VecNormalize's observation statistics are updated with the collected
+    states first, so PPO starts from the normalization the actor was fitted on.
+    """
+    seeds = parse_seed_list(run.get("bc_seeds"))
+    if any(s >= 1000 for s in seeds):
+        raise ValueError("bc_seeds must be training seeds below 1000 (1000+ are evaluation seeds)")
+    expert = make_policy(run["bc_expert"], **dict(run.get("bc_expert_kwargs") or {}))
+    wrap = env_wrapper(run)
+    env = _make_env(env_id, **reward_settings(run), task=run["task"], **run["env_kwargs"])
+    env = wrap(env) if wrap is not None else env
+    mode = run["action_mode"]
+    noise = float(run.get("bc_noise") or 0.0)
+    rng = np.random.default_rng(seed)
+
+    def reset(episode: int) -> np.ndarray:
+        options = {"seed": seeds[episode % len(seeds)]} if seeds else ({"seed": seed + 10_000} if episode == 0 else {})
+        obs, _ = env.reset(**options)
+        expert.reset(env)
+        return obs
 
     observations, targets = [], []
-    obs, _ = env.reset(seed=seed + 10_000)
-    expert.reset(env)
+    episode = episode_start = 0
+    obs = reset(episode)
     while len(observations) < samples:
-        action = target()
+        target = imitation_label(env, expert, mode)
         observations.append(obs)
-        targets.append(action)
-        obs, _, terminated, truncated, _ = env.step(action.astype(np.float32))
+        targets.append(target)
+        drive = np.clip(target + rng.normal(0.0, noise, target.shape), -1.0, 1.0) if noise else target
+        obs, _, terminated, truncated, _ = env.step(drive.astype(np.float32))
         if terminated or truncated:
-            obs, _ = env.reset()
-            expert.reset(env)
+            episode += 1
+            episode_start = len(observations)
+            obs = reset(episode)
     env.close()
     raw = np.asarray(observations, dtype=np.float32)
     vec_normalize = model.get_vec_normalize_env()
@@ -234,10 +289,10 @@ def behaviour_cloning(model: PPO, env_id: str, run: dict[str, Any], samples: int
         raw = vec_normalize.normalize_obs(raw)
     obs_t = torch.as_tensor(raw, device=model.device)
     target_t = torch.as_tensor(np.asarray(targets, dtype=np.float32), device=model.device)
-    optimizer = torch.optim.Adam(model.policy.parameters(), lr=1e-3)
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=float(run.get("bc_learning_rate", 1e-3)))
     losses = []
     generator = torch.Generator().manual_seed(seed)
-    for _ in range(30):
+    for _ in range(int(run.get("bc_epochs", 30))):
         order = torch.randperm(len(obs_t), generator=generator)
         for start in range(0, len(obs_t), 256):
             idx = order[start:start + 256]
@@ -247,8 +302,8 @@ def behaviour_cloning(model: PPO, env_id: str, run: dict[str, Any], samples: int
             loss.backward()
             optimizer.step()
             losses.append(loss.item())
-    return {"bc_samples": float(len(obs_t)), "bc_final_loss": float(np.mean(losses[-10:])),
-            "bc_target_mean_square": float((target_t**2).mean())}
+    return {"bc_samples": float(len(obs_t)), "bc_episodes": float(episode + (len(observations) > episode_start)),
+            "bc_final_loss": float(np.mean(losses[-10:])), "bc_target_mean_square": float((target_t**2).mean())}
 
 
 def train(args, run: dict[str, Any], ppo_kwargs: dict[str, Any]) -> str:
@@ -308,8 +363,10 @@ def train(args, run: dict[str, Any], ppo_kwargs: dict[str, Any]) -> str:
                                       log_path=folder, deterministic=True, verbose=args.verbose))
     interrupted = False
     try:
-        model.learn(total_timesteps=run["n_timesteps"], callback=CallbackList(callbacks),
-                    reset_num_timesteps=not args.resume, progress_bar=not args.no_progress_bar, tb_log_name="PPO")
+        if run["n_timesteps"] > 0:  # 0: imitation only (validated in train.config)
+            model.learn(total_timesteps=run["n_timesteps"], callback=CallbackList(callbacks),
+                        reset_num_timesteps=not args.resume, progress_bar=not args.no_progress_bar,
+                        tb_log_name="PPO")
     except KeyboardInterrupt:
         interrupted = True
         checkpoint = os.path.join(folder, "checkpoints", f"interrupted_{model.num_timesteps}_steps")

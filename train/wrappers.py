@@ -8,8 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from policies import PseudoInverse, make_policy
-from policies.base import rollout
-from policies.learned import append_null_speed, integrate_null_speed
+from policies.learned import append_null_speed, integrate_null_speed, knot_speed
 
 
 class ResidualActionWrapper(gym.ActionWrapper):
@@ -79,40 +78,98 @@ class NullSpeedActionWrapper(gym.ActionWrapper):
 
 
 class RelativeTorqueReward(gym.Wrapper):
-    """Torque reward relative to the pseudo-inverse on the same task.
+    """Torque reward relative to a baseline policy on the same task.
 
-    At every reset a private copy of the env replays the task with the zero action
-    (pinv) and records its ``episode_torque`` T₀. The torque term then becomes
-    ``−scale · torque_integral / T₀``, so an episode's torque return is −scale × (torque
-    ratio to pinv): the evaluation metric itself, comparable across tasks of very
-    different size. Tracking and failure terms are kept, and the new term is in
-    ``info["reward_torque"]``.
+    At every reset a private copy of the env replays the task with the baseline policy
+    (default the zero action, pinv) and records its per-step torque τᵇ_k and its
+    ``episode_torque`` Tᵇ. The torque term then becomes
+
+    * ``per_step=False``: ``−scale · torque_integral_k / Tᵇ``, so an episode's torque
+      return is −scale × (torque ratio to the baseline);
+    * ``per_step=True``: ``−scale · (torque_integral_k − τᵇ_k) / Tᵇ``, the torque saved
+      against the baseline at the same agent step. The episode sum differs from the
+      first form only by the task's constant ``scale``, so the optimum is the same, but
+      the baseline's own cost-to-go is zero everywhere: the critic need not learn how
+      expensive each random task is, and the advantage carries only what the agent
+      changed (a counterfactual baseline).
+
+    ``normalizer`` replaces Tᵇ in the denominator by a constant [N·m·s]. Dividing by Tᵇ
+    magnifies exploration on cheap tasks: rate noise of σ = 0.3 on the ``rns`` expert costs
+    ×15 on random task 0 (Tᵇ = 12.6 N·m·s) but ×1.15 on task 7 (Tᵇ = 352), as
+    ``python -m train.noise_cost --expert rns --task-seeds 0-7 --sigmas 0.3 --rate-only``
+    shows, so a few cheap tasks dominate the gradient. A constant keeps every task's torque
+    on one absolute scale.
+
+    Tracking and failure terms are kept, and the new term is in ``info["reward_torque"]``.
+    ``info["baseline_torque"]`` is Tᵇ (also ``info["pinv_torque"]`` when the baseline is pinv).
 
     Args:
         env: a ``SpaceManipulator-v0`` env (any wrappers).
-        scale: return of a pinv-equivalent episode's torque [unitless].
+        scale: return of a baseline-equivalent episode's torque [unitless].
+        baseline: policy spec for :func:`policies.make_policy` (``pinv``, ``rns``, … or ``ppo:PATH``).
+        per_step: subtract the baseline's torque at the same step.
+        normalizer: constant denominator [N·m·s] instead of Tᵇ (None: Tᵇ).
     """
 
-    def __init__(self, env: gym.Env, scale: float = 100.0) -> None:
+    def __init__(self, env: gym.Env, scale: float = 100.0, baseline: str = "pinv", per_step: bool = False,
+                 normalizer: float | None = None) -> None:
         super().__init__(env)
+        if not np.isfinite(scale) or scale <= 0:
+            raise ValueError(f"relative reward scale must be positive, got {scale!r}")
+        if normalizer is not None and (not np.isfinite(normalizer) or normalizer <= 0):
+            raise ValueError(f"relative reward normalizer must be positive, got {normalizer!r}")
         base = env.unwrapped
         self.scale = float(scale)
+        self.normalizer = None if normalizer is None else float(normalizer)
+        self.baseline_spec = baseline
+        self.baseline = PseudoInverse() if baseline == "pinv" else make_policy(baseline)
+        self.per_step = bool(per_step)
         self._shadow = type(base)(**{**base.constructor_kwargs, "render_mode": None})
-        self.pinv_torque = 1.0
+        self.baseline_torque = 1.0
+        self.baseline_steps: list[float] = []
+        self._step = 0
+
+    @property
+    def pinv_torque(self) -> float:
+        if self.baseline_spec != "pinv":
+            raise AttributeError("pinv_torque: the baseline is not pinv; use baseline_torque")
+        return self.baseline_torque
+
+    def _replay_baseline(self, options: dict[str, Any]) -> None:
+        obs, _ = self._shadow.reset(options=options)
+        self.baseline.reset(self._shadow)
+        steps = []
+        while True:
+            obs, _, terminated, truncated, info = self._shadow.step(self.baseline.predict(obs)[0])
+            steps.append(float(info["torque_integral"]))
+            if terminated or truncated:
+                break
+        self.baseline_steps = steps
+        self.baseline_torque = max(float(info["episode_torque"]), 1e-9)
+
+    def _extra_info(self) -> dict[str, float]:
+        extra = {"baseline_torque": self.baseline_torque}
+        if self.baseline_spec == "pinv":
+            extra["pinv_torque"] = self.baseline_torque
+        return extra
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
         task = self.env.unwrapped.task
-        shadow_info = rollout(self._shadow, PseudoInverse(), {"q0": task.q0, "target": task.target})
-        self.pinv_torque = max(float(shadow_info["episode_torque"]), 1e-9)
-        info["pinv_torque"] = self.pinv_torque
+        self._replay_baseline({"q0": task.q0, "target": task.target})
+        self._step = 0
+        info.update(self._extra_info())
         return obs, info
 
     def step(self, action: np.ndarray):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        relative = -self.scale * info["torque_integral"] / self.pinv_torque
+        torque = info["torque_integral"]
+        if self.per_step and self._step < len(self.baseline_steps):
+            torque = torque - self.baseline_steps[self._step]
+        self._step += 1
+        relative = -self.scale * torque / (self.normalizer or self.baseline_torque)
         reward = reward - info["reward_torque"] + relative
-        info = {**info, "reward_torque": relative, "pinv_torque": self.pinv_torque}
+        info = {**info, "reward_torque": relative, **self._extra_info()}
         return obs, reward, terminated, truncated, info
 
     def close(self) -> None:
@@ -162,3 +219,62 @@ class NullAccelerationActionWrapper(gym.Wrapper):
         env_action = (self.speed * self.env.unwrapped.null_vector()).astype(np.float32)
         obs, reward, terminated, truncated, info = self.env.step(env_action)
         return self._observe(obs), reward, terminated, truncated, info
+
+
+class NullSpeedKnotWrapper(gym.Wrapper):
+    """A 1-D action every ``hold`` env steps: the next knot of a piecewise-linear null speed.
+
+    The agent picks κ ∈ [−1, 1] (env-action units, × ν_max rad/s); over the next ``hold``
+    env steps the null speed ramps linearly from its current value s to κ, and the env
+    action is s·n at each step. So the agent chooses a linear spline of the null speed
+    on-line, one knot per ``hold × agent_dt`` seconds, the same family as the off-line
+    optimum's profile; exploration noise on a knot perturbs a whole segment smoothly,
+    and segments of one episode can explore the large (≈ 0.5 rad/s), sustained null
+    motions that reconfigure the arm, which per-step noise on a rate cannot reach.
+
+    One wrapper step runs up to ``hold`` env steps (fewer if the episode ends): rewards,
+    their ``reward_*`` terms and ``torque_integral`` are summed, other info keys are the
+    last step's. The integrator state s is appended to the observation.
+    ``Box(-1, 1, (1,))``; s starts at 0 on every reset.
+
+    Args:
+        env: a ``SpaceManipulator-v0`` env (any wrappers).
+        hold: env steps per knot (≥ 1).
+    """
+
+    SUMMED = ("torque_integral", "reward_torque", "reward_tracking", "reward_failure")
+
+    def __init__(self, env: gym.Env, hold: int = 10) -> None:
+        super().__init__(env)
+        if int(hold) != hold or hold < 1:
+            raise ValueError(f"knot hold must be a positive integer number of env steps, got {hold!r}")
+        self.hold = int(hold)
+        self.speed = 0.0
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        low, high = env.observation_space.low, env.observation_space.high
+        self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
+                                                np.append(high, 1.0).astype(np.float32), dtype=np.float32)
+
+    def reset(self, **kwargs: Any):
+        self.speed = 0.0
+        obs, info = self.env.reset(**kwargs)
+        return append_null_speed(obs, self.speed), info
+
+    def step(self, action: np.ndarray):
+        knot = np.asarray(action, dtype=np.float64).reshape(-1)[0]
+        if not np.isfinite(knot):
+            raise ValueError(f"action contains NaN or inf: {action!r}")
+        knot, start = float(np.clip(knot, -1.0, 1.0)), self.speed
+        total = 0.0
+        sums = dict.fromkeys(self.SUMMED, 0.0)
+        for i in range(1, self.hold + 1):
+            self.speed = knot_speed(start, knot, i, self.hold)
+            obs, reward, terminated, truncated, info = self.env.step(
+                (self.speed * self.env.unwrapped.null_vector()).astype(np.float32))
+            total += float(reward)
+            for key in sums:
+                sums[key] += float(info.get(key, 0.0))
+            if terminated or truncated:
+                break
+        info = {**info, **sums}
+        return append_null_speed(obs, self.speed), total, terminated, truncated, info
