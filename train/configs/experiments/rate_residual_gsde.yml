@@ -1,0 +1,46 @@
+# Exploratory PPO config (README "Training", what else was tried).
+# Residual on rns, null acceleration, gSDE (state-dependent noise resampled once per 100-step episode,
+# log_std_init −2), per-step rns baseline on a constant scale. Stopped at 30k steps.
+# python -m train --config train/configs/experiments/rate_residual_gsde.yml --seed 1 -f runs --name rate_residual_gsde --eval-freq 10000 --save-freq 0
+SpaceManipulator-v0:
+  action_mode: null_accel
+  batch_size: 250
+  bc_warmstart: 0
+  clip_range: 0.2
+  ent_coef: 0.0
+  env_kwargs: {}
+  gae_lambda: 0.95
+  gamma: 0.995
+  learning_rate: 0.0001
+  n_envs: 1
+  n_epochs: 5
+  n_steps: 2000
+  n_timesteps: 100000
+  normalize:
+    clip_obs: 10.0
+    gamma: 0.995
+    norm_obs: true
+    norm_reward: true
+  null_accel_step: 0.03
+  policy: MlpPolicy
+  policy_kwargs:
+    log_std_init: -2.0
+    net_arch:
+      pi:
+      - 64
+      - 64
+      vf:
+      - 64
+      - 64
+    ortho_init: true
+  relative_baseline: rns
+  relative_normalizer: 150.0
+  relative_per_step: true
+  relative_reward: 100.0
+  residual: true
+  residual_expert: rns
+  residual_scale: 1.0
+  sde_sample_freq: 100
+  target_kl: 0.02
+  task: random
+  use_sde: true
