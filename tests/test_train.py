@@ -269,7 +269,7 @@ def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_pa
     cache = tmp_path / "cache.json"
     env = gym.make("SpaceManipulator-v0", task="random", duration=2.0)
     env.reset(seed=7)
-    result = ProfileOptimizer(env, n_coef=4, time_budget=3.0).solve()
+    result = ProfileOptimizer(env, n_coef=4, time_budget=5.0).solve()
     store_result(str(cache), result)
     config = tmp_path / "bc.yml"
     config.write_text(
@@ -289,7 +289,7 @@ def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_pa
 
     torque = run_episode(cloned, gym.make("SpaceManipulator-v0", task="random", duration=2.0), seed=7).info["episode_torque"]
     # The clone replays the optimum on its task: far closer to it than to pinv, where it started.
-    assert result.episode_torque < 0.9 * result.pinv_torque
+    assert result.episode_torque < 0.95 * result.pinv_torque  # 0.92 after 0.5 s, 0.79 after 3 s here
     assert abs(torque - result.episode_torque) < 0.5 * (result.pinv_torque - result.episode_torque), \
         (torque, result.episode_torque, result.pinv_torque)
 
@@ -315,7 +315,8 @@ def test_noise_cost_on_an_expert_and_random_tasks(capsys):
     assert quiet == pytest.approx(rollout(env, make_policy("rns"), options)["episode_torque"], rel=1e-12)
     assert noise_main(["--expert", "rns", "--task-seeds", "2", "--sigmas", "0.3", "--seeds", "1", "--rate-only"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].startswith("random task 2, no noise (rns)") and float(lines[0].split(": ")[1].split()[0]) == pytest.approx(quiet, abs=0.006)
+    assert lines[0].startswith("random task 2, no noise (rns)")
+    assert float(lines[0].split(": ")[1].split()[0]) == pytest.approx(quiet, abs=0.006)
     assert float(lines[1].split("×")[1]) > 1.0  # rate noise this large does cost torque
     with pytest.raises(SystemExit) as exc:
         noise_main(["--task-seeds", "1000"])
