@@ -14,7 +14,7 @@ the observation.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
@@ -78,12 +78,18 @@ class Policy(ABC):
         return state
 
 
-def rollout(env: gym.Env, policy: Policy, options: dict[str, Any]) -> dict[str, Any]:
-    """One episode on the env's task given by ``options`` (``{}``: the env's own draw); final info."""
+def rollout(env: gym.Env, policy: Policy, options: dict[str, Any],
+            on_step: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """One episode on the env's task given by ``options`` (``{}``: the env's own draw); final info.
+
+    ``on_step`` is called with every step's info (e.g. to record per-step torque).
+    """
     obs, _ = env.reset(options=options)
     policy.reset(env)
     while True:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
+        if on_step is not None:
+            on_step(info)
         if terminated or truncated:
             return info

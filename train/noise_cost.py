@@ -22,7 +22,7 @@ import numpy as np
 
 import envs  # noqa: F401
 from policies import make_policy
-from policies.base import Policy
+from policies.base import Policy, rollout
 from policies.learned import integrate_null_speed
 from policies.solve_optimal import parse_seeds
 
@@ -48,12 +48,8 @@ class NoisyNullSpeed(Policy):
 
 
 def episode_torque(env: gym.Env, policy: Policy, options: dict) -> float:
-    obs, _ = env.reset(options=options)
-    policy.reset(env)
-    while True:
-        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
-        if terminated or truncated:
-            return float(info["episode_torque"])
+    """``episode_torque`` [N·m·s] of one episode of ``policy`` on the task ``options``."""
+    return float(rollout(env, policy, options)["episode_torque"])
 
 
 def noise_speeds(n_steps: int, sigma: float, seed: int, on_rate: bool, step: float = 0.03) -> np.ndarray:

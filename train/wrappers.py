@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from policies import PseudoInverse, make_policy
+from policies.base import rollout
 from policies.learned import append_null_speed, integrate_null_speed, knot_speed
 
 
@@ -136,14 +137,9 @@ class RelativeTorqueReward(gym.Wrapper):
         return self.baseline_torque
 
     def _replay_baseline(self, options: dict[str, Any]) -> None:
-        obs, _ = self._shadow.reset(options=options)
-        self.baseline.reset(self._shadow)
-        steps = []
-        while True:
-            obs, _, terminated, truncated, info = self._shadow.step(self.baseline.predict(obs)[0])
-            steps.append(float(info["torque_integral"]))
-            if terminated or truncated:
-                break
+        steps: list[float] = []
+        info = rollout(self._shadow, self.baseline, options,
+                       on_step=lambda step_info: steps.append(float(step_info["torque_integral"])))
         self.baseline_steps = steps
         self.baseline_torque = max(float(info["episode_torque"]), 1e-9)
 
@@ -177,7 +173,35 @@ class RelativeTorqueReward(gym.Wrapper):
         super().close()
 
 
-class NullAccelerationActionWrapper(gym.Wrapper):
+class _NullSpeedStateWrapper(gym.Wrapper):
+    """Shared part of the 1-D null-space actions that keep a null speed s [env-action units]:
+    ``Box(-1, 1, (1,))`` actions, s reset to 0, and s appended to the observation."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.speed = 0.0
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        low, high = env.observation_space.low, env.observation_space.high
+        self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
+                                                np.append(high, 1.0).astype(np.float32), dtype=np.float32)
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        return append_null_speed(obs, self.speed)
+
+    @staticmethod
+    def _scalar(action: np.ndarray) -> float:
+        value = np.asarray(action, dtype=np.float64).reshape(-1)[0]
+        if not np.isfinite(value):
+            raise ValueError(f"action contains NaN or inf: {action!r}")
+        return float(value)
+
+    def reset(self, **kwargs: Any):
+        self.speed = 0.0
+        obs, info = self.env.reset(**kwargs)
+        return self._observe(obs), info
+
+
+class NullAccelerationActionWrapper(_NullSpeedStateWrapper):
     """A 1-D action that *changes* the null-space speed: s ← clip(s + step·a, ±1).
 
     Env action = s·n. Exploration noise then perturbs the null acceleration, not the
@@ -197,31 +221,15 @@ class NullAccelerationActionWrapper(gym.Wrapper):
         if not np.isfinite(step) or step <= 0:
             raise ValueError(f"null acceleration step must be positive, got {step!r}")
         self.step_size = float(step)
-        self.speed = 0.0
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = env.observation_space.low, env.observation_space.high
-        self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
-                                                np.append(high, 1.0).astype(np.float32), dtype=np.float32)
-
-    def _observe(self, obs: np.ndarray) -> np.ndarray:
-        return append_null_speed(obs, self.speed)
-
-    def reset(self, **kwargs: Any):
-        self.speed = 0.0
-        obs, info = self.env.reset(**kwargs)
-        return self._observe(obs), info
 
     def step(self, action: np.ndarray):
-        rate = np.asarray(action, dtype=np.float64).reshape(-1)[0]
-        if not np.isfinite(rate):
-            raise ValueError(f"action contains NaN or inf: {action!r}")
-        self.speed = integrate_null_speed(self.speed, rate, self.step_size)
+        self.speed = integrate_null_speed(self.speed, self._scalar(action), self.step_size)
         env_action = (self.speed * self.env.unwrapped.null_vector()).astype(np.float32)
         obs, reward, terminated, truncated, info = self.env.step(env_action)
         return self._observe(obs), reward, terminated, truncated, info
 
 
-class NullSpeedKnotWrapper(gym.Wrapper):
+class NullSpeedKnotWrapper(_NullSpeedStateWrapper):
     """A 1-D action every ``hold`` env steps: the next knot of a piecewise-linear null speed.
 
     The agent picks κ ∈ [−1, 1] (env-action units, × ν_max rad/s); over the next ``hold``
@@ -249,22 +257,9 @@ class NullSpeedKnotWrapper(gym.Wrapper):
         if int(hold) != hold or hold < 1:
             raise ValueError(f"knot hold must be a positive integer number of env steps, got {hold!r}")
         self.hold = int(hold)
-        self.speed = 0.0
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = env.observation_space.low, env.observation_space.high
-        self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
-                                                np.append(high, 1.0).astype(np.float32), dtype=np.float32)
-
-    def reset(self, **kwargs: Any):
-        self.speed = 0.0
-        obs, info = self.env.reset(**kwargs)
-        return append_null_speed(obs, self.speed), info
 
     def step(self, action: np.ndarray):
-        knot = np.asarray(action, dtype=np.float64).reshape(-1)[0]
-        if not np.isfinite(knot):
-            raise ValueError(f"action contains NaN or inf: {action!r}")
-        knot, start = float(np.clip(knot, -1.0, 1.0)), self.speed
+        knot, start = float(np.clip(self._scalar(action), -1.0, 1.0)), self.speed
         total = 0.0
         sums = dict.fromkeys(self.SUMMED, 0.0)
         for i in range(1, self.hold + 1):
@@ -277,4 +272,4 @@ class NullSpeedKnotWrapper(gym.Wrapper):
             if terminated or truncated:
                 break
         info = {**info, **sums}
-        return append_null_speed(obs, self.speed), total, terminated, truncated, info
+        return self._observe(obs), total, terminated, truncated, info
