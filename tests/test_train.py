@@ -294,35 +294,6 @@ def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_pa
         (torque, result.episode_torque, result.pinv_torque)
 
 
-def test_noise_cost_report(capsys):
-    from train.noise_cost import main as noise_main
-
-    assert noise_main(["--sigmas", "0.03", "--seeds", "1"]) == 0
-    line = capsys.readouterr().out.strip().splitlines()[-1]
-    speed = float(line.split("speed: ×")[1].split()[0])
-    rate = float(line.split("): ×")[1])
-    assert speed > 1.5 and rate < 1.05  # white speed noise is costly, rate noise is not
-
-
-def test_noise_cost_on_an_expert_and_random_tasks(capsys):
-    from train.noise_cost import NoisyNullSpeed, episode_torque, main as noise_main
-
-    # Zero noise on top of an expert is the expert itself.
-    env = gym.make("SpaceManipulator-v0", task="random")
-    env.reset(seed=2)
-    options = {"q0": env.unwrapped.task.q0, "target": env.unwrapped.task.target}
-    quiet = episode_torque(env, NoisyNullSpeed(make_policy("rns"), np.zeros(100)), options)
-    assert quiet == pytest.approx(rollout(env, make_policy("rns"), options)["episode_torque"], rel=1e-12)
-    assert noise_main(["--expert", "rns", "--task-seeds", "2", "--sigmas", "0.3", "--seeds", "1", "--rate-only"]) == 0
-    lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0].startswith("random task 2, no noise (rns)")
-    assert float(lines[0].split(": ")[1].split()[0]) == pytest.approx(quiet, abs=0.006)
-    assert float(lines[1].split("×")[1]) > 1.0  # rate noise this large does cost torque
-    with pytest.raises(SystemExit) as exc:
-        noise_main(["--task-seeds", "1000"])
-    assert exc.value.code == 2
-
-
 @pytest.mark.parametrize("config", sorted(
     glob.glob(os.path.join(os.path.dirname(__file__), "..", "train", "configs", "**", "*.yml"), recursive=True)))
 def test_every_shipped_config_resolves_to_valid_settings(config):

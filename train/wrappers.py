@@ -95,11 +95,9 @@ class RelativeTorqueReward(gym.Wrapper):
       changed (a counterfactual baseline).
 
     ``normalizer`` replaces Tᵇ in the denominator by a constant [N·m·s]. Dividing by Tᵇ
-    magnifies exploration on cheap tasks: rate noise of σ = 0.3 on the ``rns`` expert costs
-    ×15 on random task 0 (Tᵇ = 12.6 N·m·s) but ×1.15 on task 7 (Tᵇ = 352), as
-    ``python -m train.noise_cost --expert rns --task-seeds 0-7 --sigmas 0.3 --rate-only``
-    shows, so a few cheap tasks dominate the gradient. A constant keeps every task's torque
-    on one absolute scale.
+    magnifies exploration on cheap tasks (rate noise of σ = 0.3 on the ``rns`` expert cost
+    ×15 on random task 0, Tᵇ = 12.6 N·m·s, but ×1.15 on task 7, Tᵇ = 352), so a few cheap
+    tasks dominate the gradient; a constant keeps every task's torque on one absolute scale.
 
     Tracking and failure terms are kept, and the new term is in ``info["reward_torque"]``.
     ``info["baseline_torque"]`` is Tᵇ (also ``info["pinv_torque"]`` when the baseline is pinv).
