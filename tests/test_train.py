@@ -1,40 +1,50 @@
-"""The training CLI: a tiny run, resume, wrappers, bad flags and bad model paths."""
+"""The training CLI: a tiny run, resume, Ctrl-C, bad flags and settings, wrappers, imitation."""
 
 from __future__ import annotations
 
 import glob
 import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from policies import DEFAULT_MODEL_DIR, ModelLoadError, PseudoInverse, make_policy
+from policies.action_modes import ActionSpec
 from policies.base import rollout
 from train.__main__ import main as train_main
-from train.wrappers import NullSpeedActionWrapper, RelativeTorqueReward, ResidualActionWrapper
+from train.config import RunConfig
+from train.wrappers import ActionModeWrapper, RelativeTorqueReward
 
-TINY = ["--timesteps", "512", "--n-envs", "1", "--eval-freq", "256", "--save-freq", "256", "--no-progress-bar",
-        "-v", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:2",
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = ["--timesteps", "128", "--n-envs", "1", "--eval-freq", "64", "--save-freq", "64", "--no-progress-bar",
+        "-v", "0", "--hyperparams", "n_steps:64", "batch_size:32", "n_epochs:2",
         "--env-kwargs", "duration:2.0"]
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
+    """A tiny run of the shipped config in "null_knots" mode, seed 7, verbosity 0."""
     folder = tmp_path_factory.mktemp("logs")
-    assert train_main([*TINY, "-f", str(folder), "--name", "tiny"]) == 0
+    argv = [*TINY, "--hyperparams", "action_mode:null_knots", "knot_hold:5", "--seed", "7", "-f", str(folder),
+            "--name", "tiny"]
+    assert train_main(argv) == 0
     return os.path.join(folder, "ppo", "tiny")
 
 
 def test_tiny_run_writes_a_loadable_model(tiny_run):
     for name in ("model.zip", "vecnormalize.pkl", "policy.json", "config.yml", "command.txt", "metadata.json",
-                 "best/model.zip", "best/vecnormalize.pkl"):
+                 "best/model.zip", "best/vecnormalize.pkl", "evaluations.npz"):
         assert os.path.isfile(os.path.join(tiny_run, name)), name
     meta = json.load(open(os.path.join(tiny_run, "metadata.json")))
-    assert meta["num_timesteps"] >= 512 and meta["package_version"]
+    assert meta["num_timesteps"] >= 128 and meta["package_version"] and meta["seed"] == 7
+    assert json.load(open(os.path.join(tiny_run, "policy.json")))["schema_version"] == 1
     assert any(f.endswith("_steps.zip") for f in os.listdir(os.path.join(tiny_run, "checkpoints")))
     from evaluate.rollout import run_episode
 
@@ -43,29 +53,127 @@ def test_tiny_run_writes_a_loadable_model(tiny_run):
     assert np.isfinite(result.info["episode_torque"])
 
 
-def test_resume_continues_timesteps_and_normalization(tiny_run, tmp_path):
+def test_resume_uses_the_runs_own_settings_and_folder(tiny_run, tmp_path, capsys):
+    """--resume RUN -n N: the run's config (mode, seed, env kwargs, verbosity), its folder, N more steps."""
     import pickle
 
-    before = pickle.load(open(os.path.join(tiny_run, "vecnormalize.pkl"), "rb"))
-    assert train_main([*TINY, "-f", str(tmp_path), "--name", "resumed", "--resume", tiny_run]) == 0
-    folder = tmp_path / "ppo" / "resumed"
-    meta = json.load(open(folder / "metadata.json"))
-    assert meta["resumed_at_timesteps"] >= 512
-    assert meta["num_timesteps"] >= meta["resumed_at_timesteps"] + 512
-    after = pickle.load(open(folder / "vecnormalize.pkl", "rb"))
+    run = str(tmp_path / "ppo" / "tiny")
+    shutil.copytree(tiny_run, run)
+    before = pickle.load(open(os.path.join(run, "vecnormalize.pkl"), "rb"))
+    first = json.load(open(os.path.join(run, "metadata.json")))
+    evaluations = len(np.load(os.path.join(run, "evaluations.npz"))["timesteps"])
+    capsys.readouterr()
+    assert train_main(["--resume", run, "-n", "64", "--no-progress-bar"]) == 0
+    assert sorted(os.listdir(tmp_path / "ppo")) == ["tiny"]  # no new run folder
+    assert "rollout/" not in capsys.readouterr().out  # verbosity 0, from the run's config
+    cfg = RunConfig.from_run_folder(run)
+    assert (cfg.action_mode, cfg.knot_hold, cfg.seed, cfg.verbose, cfg.env_kwargs) == (
+        "null_knots", 5, 7, 0, {"duration": 2.0})
+    assert cfg.n_timesteps == 64  # the override applied
+    assert ActionSpec.from_json(json.load(open(os.path.join(run, "policy.json")))).action_mode == "null_knots"
+    meta = json.load(open(os.path.join(run, "metadata.json")))
+    assert meta["resumed_at_timesteps"] == first["num_timesteps"]
+    assert meta["num_timesteps"] >= first["num_timesteps"] + 64 and meta["seed"] == 7
+    assert meta["history"] == [first]
+    assert len(open(os.path.join(run, "command.txt")).read().splitlines()) == 2
+    # the evaluation log goes on from the first invocation's
+    assert len(np.load(os.path.join(run, "evaluations.npz"))["timesteps"]) == evaluations + 1
+    after = pickle.load(open(os.path.join(run, "vecnormalize.pkl"), "rb"))
     assert after.obs_rms.count > before.obs_rms.count  # statistics carried on, not restarted
 
 
+def test_resume_refuses_flags_that_would_change_the_run(tiny_run, tmp_path, capsys):
+    for flags, named in ((["--config", os.path.join(ROOT, "train", "configs", "ppo.yml")], "--config"),
+                         (["--hyperparams", "learning_rate:0.1"], "--hyperparams"),
+                         (["-f", str(tmp_path)], "-f/--log-folder"), (["--task", "reference"], "--task")):
+        assert train_main(["--resume", tiny_run, *flags]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("python -m train: error: --resume continues the run") \
+            and named in err[0], err
+    assert train_main(["--resume", str(tmp_path / "nothing")]) == 2
+    assert "--resume path not found" in capsys.readouterr().err
+    (tmp_path / "model.zip").write_bytes(b"")
+    assert train_main(["--resume", str(tmp_path / "model.zip")]) == 2
+    assert "no config.yml in or above" in capsys.readouterr().err
+
+
 def test_bad_flags_exit_2_with_usage(capsys):
-    for argv in (["--algo", "sac"], ["--timesteps", "many"], ["--task", "orbit"], ["--env-kwargs", "novalue"],
-                 ["--seed", "1005"], ["--timesteps", "0"]):
+    for argv in (["--algo", "sac"], ["--timesteps", "many"], ["--task", "orbit"], ["--env-kwargs", "novalue"]):
         with pytest.raises(SystemExit) as exc:
             train_main(argv)
         assert exc.value.code == 2
         assert "usage:" in capsys.readouterr().err
 
 
-def test_missing_or_corrupt_model_paths_give_clear_errors(tmp_path, capsys):
+@pytest.mark.parametrize("argv, message", [
+    (["--hyperparams", "foo:1"], "--hyperparams: unknown key(s) 'foo'"),
+    (["--env-kwargs", "nu_max:abc"], "env_kwargs nu_max must be a number, got 'abc'"),
+    (["--env-kwargs", "nu_max:-1"], "nu_max must be a positive finite number"),
+    (["--hyperparams", "n_steps:abc"], "PPO hyperparameter n_steps must be a number"),
+    (["--hyperparams", "residual_expert:oracle"], "unknown policy 'oracle'"),
+    (["--hyperparams", "action_mode:knots"], "action_mode must be one of"),
+    (["--seed", "1005"], "seed must not be evaluation seeds"),
+    (["--timesteps", "0"], "n_timesteps must be positive"),
+    (["--hyperparams", "eval_seeds:1000-1009"], "eval_seeds must be validation seeds"),
+    (["--config", "UNKNOWN_KEY"], "unknown key(s) 'n_timestep'"),
+])
+def test_bad_settings_exit_2_with_one_line_and_write_nothing(argv, message, tmp_path, capsys):
+    if argv == ["--config", "UNKNOWN_KEY"]:
+        (tmp_path / "typo.yml").write_text("SpaceManipulator-v0:\n  n_timestep: 100\n")
+        argv = ["--config", str(tmp_path / "typo.yml")]
+    logs = tmp_path / "logs"
+    assert train_main([*argv, "-f", str(logs), "--no-progress-bar"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("python -m train: error: ") and message in err[0], err
+    assert not logs.exists()  # no stub run folder
+
+
+def test_a_new_run_does_not_overwrite_an_existing_one(tiny_run, capsys):
+    logs = os.path.dirname(os.path.dirname(tiny_run))
+    assert train_main([*TINY, "-f", logs, "--name", "tiny"]) == 2
+    assert "already holds a run; continue it with --resume" in capsys.readouterr().err
+
+
+def _wait_for(path: str, process: subprocess.Popen, timeout: float = 120.0) -> None:
+    deadline = time.time() + timeout
+    while not os.path.exists(path):
+        assert process.poll() is None, process.communicate()
+        assert time.time() < deadline, f"{path} did not appear"
+        time.sleep(0.2)
+
+
+def test_ctrl_c_with_two_workers_saves_everything_and_exits_130(tmp_path):
+    """SIGINT to the whole process group, as a terminal's Ctrl-C: the main process, both
+    SubprocVecEnv workers, and the ``tee`` its output is piped through, which dies too."""
+    train = [sys.executable, "-m", "train", "-n", "1000000", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0",
+             "--env-kwargs", "duration:2.0", "--hyperparams", "n_steps:64", "batch_size:64", "n_epochs:1",
+             "relative_reward:0", "-f", str(tmp_path), "--name", "run"]
+    line = (f"{' '.join(train)} 2> {tmp_path / 'err.txt'} | tee {tmp_path / 'out.txt'}; "
+            f"echo ${{PIPESTATUS[0]}} > {tmp_path / 'status.txt'}")  # train's own exit status
+    process = subprocess.Popen(["bash", "-c", line], env={**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"},
+                               cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        _wait_for(str(tmp_path / "ppo" / "run" / "tb" / "PPO_1"), process)  # learning has begun
+        time.sleep(2.0)
+        os.killpg(process.pid, signal.SIGINT)
+        process.wait(timeout=120)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    err = (tmp_path / "err.txt").read_text()
+    assert (tmp_path / "status.txt").read_text().strip() == "130", err
+    assert "Traceback" not in err and "Error" not in err and "Interrupted at" in err, err
+    run = tmp_path / "ppo" / "run"
+    meta = json.load(open(run / "metadata.json"))
+    assert meta["interrupted"] and meta["num_timesteps"] > 0
+    for folder in (run, run / "checkpoints" / f"interrupted_{meta['num_timesteps']}_steps"):
+        for name in ("model.zip", "vecnormalize.pkl", "policy.json"):
+            assert (folder / name).is_file(), folder / name
+    make_policy(f"ppo:{run}")
+
+
+def test_missing_or_corrupt_model_paths_give_clear_errors(tiny_run, tmp_path):
     with pytest.raises(FileNotFoundError, match="model path not found"):
         make_policy(f"ppo:{tmp_path / 'nothing'}")
     bad = tmp_path / "bad"
@@ -73,22 +181,32 @@ def test_missing_or_corrupt_model_paths_give_clear_errors(tmp_path, capsys):
     (bad / "model.zip").write_bytes(b"not a zip file")
     with pytest.raises(ModelLoadError, match="not a valid SB3 model"):
         make_policy(f"ppo:{bad}")
-    assert train_main([*TINY, "-f", str(tmp_path), "--resume", str(tmp_path / "nothing")]) == 2
-    assert "--resume path not found" in capsys.readouterr().err
+    future = tmp_path / "future"
+    shutil.copytree(tiny_run, future)
+    meta = json.load(open(future / "policy.json"))
+    (future / "policy.json").write_text(json.dumps({**meta, "schema_version": 2}))
+    with pytest.raises(ModelLoadError, match="schema_version 2, newer than this code reads"):
+        make_policy(f"ppo:{future}")
+    (future / "policy.json").write_text(json.dumps({**meta, "action_mode": "null_accel"}))  # a 32-obs, 1-action model
+    make_policy(f"ppo:{future}")
+    (future / "policy.json").write_text(json.dumps({**meta, "action_mode": "joint"}))
+    with pytest.raises(ModelLoadError, match="observation/action shapes"):
+        make_policy(f"ppo:{future}")
 
 
-def test_residual_wrapper_with_zero_residual_is_the_expert():
+def test_residual_with_zero_action_is_the_expert():
     base = gym.make("SpaceManipulator-v0")
     base.reset()
     expert_info = rollout(base, make_policy("dme-gradient", gain=0.2), {})
-    env = ResidualActionWrapper(gym.make("SpaceManipulator-v0"), expert="dme-gradient",
-                                expert_kwargs={"gain": 0.2})
-    env.reset()
-    while True:
-        _, _, terminated, truncated, info = env.step(np.zeros(3))
-        if terminated or truncated:
-            break
-    assert info["episode_torque"] == pytest.approx(expert_info["episode_torque"], rel=1e-12)
+    for mode in ("joint", "null_accel"):
+        spec = ActionSpec(mode, residual=True, expert="dme-gradient", expert_kwargs={"gain": 0.2})
+        env = ActionModeWrapper(gym.make("SpaceManipulator-v0"), spec)
+        env.reset()
+        while True:
+            _, _, terminated, truncated, info = env.step(np.zeros(spec.agent_dim))
+            if terminated or truncated:
+                break
+        assert info["episode_torque"] == pytest.approx(expert_info["episode_torque"], rel=1e-12)
 
 
 def test_null_speed_and_relative_reward_wrappers():
@@ -101,22 +219,30 @@ def test_null_speed_and_relative_reward_wrappers():
     while True:
         _, reward, terminated, truncated, step_info = env.step(np.zeros(3))
         total += step_info["reward_torque"]
-        assert reward == pytest.approx(step_info["reward_torque"] + step_info["reward_tracking"] + step_info["reward_failure"])
+        assert reward == pytest.approx(step_info["reward_torque"] + step_info["reward_tracking"]
+                                       + step_info["reward_failure"])
         if terminated or truncated:
             break
     assert total == pytest.approx(-100.0)  # pinv's own torque ratio is 1
-    wrapped = NullSpeedActionWrapper(gym.make("SpaceManipulator-v0"))
-    wrapped.reset()
-    assert wrapped.action_space.shape == (1,)
+    class Spy(gym.Wrapper):
+        def step(self, action):
+            self.last_action = action
+            return self.env.step(action)
+
+    wrapped = ActionModeWrapper(Spy(gym.make("SpaceManipulator-v0")), ActionSpec("null_speed"))
+    obs, _ = wrapped.reset()
+    assert wrapped.action_space.shape == (1,) and obs.shape == (31,)
     n = wrapped.unwrapped.null_vector()
-    np.testing.assert_allclose(wrapped.action(np.array([0.5])), 0.5 * n, rtol=1e-6)
+    wrapped.step(np.array([1.5]))
+    np.testing.assert_allclose(wrapped.env.last_action, n, rtol=1e-6)  # clip(a)·n
+    assert wrapped.speed == 1.0
 
 
 def test_per_step_baseline_reward_is_zero_for_the_baseline_and_keeps_the_episode_ratio():
     def torque_return(policy_action, per_step: bool, residual: bool) -> tuple[float, list[float], float]:
         env = RelativeTorqueReward(gym.make("SpaceManipulator-v0", task="random"), baseline="rns", per_step=per_step)
         if residual:
-            env = ResidualActionWrapper(env, expert="rns")
+            env = ActionModeWrapper(env, ActionSpec("joint", residual=True, expert="rns"))
         _, info = env.reset(seed=3)
         terms = []
         while True:
@@ -142,12 +268,28 @@ def test_per_step_baseline_reward_is_zero_for_the_baseline_and_keeps_the_episode
         RelativeTorqueReward(gym.make("SpaceManipulator-v0"), scale=0.0)
 
 
-def test_shipped_checkpoint_succeeds_on_reference_task():
+def test_shipped_checkpoint_scores_its_reference_torque_through_loader_and_wrapper():
+    """The shipped model replays through the loader as through the training wrapper it was
+    trained in, and scores the reference torque of results/results.csv."""
+    from stable_baselines3 import PPO
+
     from evaluate.rollout import run_episode
+    from train.environments import wrap_action
 
     assert os.path.isfile(os.path.join(DEFAULT_MODEL_DIR, "model.zip")), "ship policies/pretrained/ppo"
-    result = run_episode(make_policy("ppo"), gym.make("SpaceManipulator-v0"))
+    policy = make_policy("ppo")
+    result = run_episode(policy, gym.make("SpaceManipulator-v0"))
     assert result.info["success"]
+    assert result.info["episode_torque"] == pytest.approx(147.144, abs=1e-3)  # N·m·s; pinv 184.62
+    env = wrap_action(gym.make("SpaceManipulator-v0"), RunConfig.from_run_folder(DEFAULT_MODEL_DIR))
+    model = PPO.load(os.path.join(DEFAULT_MODEL_DIR, "model.zip"))
+    obs, _ = env.reset()
+    while True:
+        action, _ = model.predict(policy.normalize(obs), deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert info["episode_torque"] == result.info["episode_torque"]
 
 
 def test_console_help_runs():
@@ -174,45 +316,28 @@ def test_bc_warmstart_imitates_the_expert(tmp_path):
 
 
 @pytest.mark.parametrize("residual, expert_spec", [(False, "rns"), (True, "pinv")])
-def test_imitation_labels_reproduce_the_expert(residual, expert_spec):
-    from train.trainer import imitation_label
-    from train.wrappers import NullAccelerationActionWrapper
-
+def test_imitation_targets_reproduce_the_expert(residual, expert_spec):
     def expert_torque() -> float:
         plain = gym.make("SpaceManipulator-v0", task="random")
         plain.reset(seed=11)
         task = plain.unwrapped.task
         return rollout(plain, make_policy(expert_spec), {"q0": task.q0, "target": task.target})["episode_torque"]
 
-    env = gym.make("SpaceManipulator-v0", task="random")
-    if residual:
-        env = ResidualActionWrapper(env, expert="rns", scale=1.0)
-    env = NullAccelerationActionWrapper(env, step=0.5)  # a step large enough that no label clips
+    # a step large enough that no label clips
+    spec = ActionSpec("null_accel", residual=residual, expert="rns", residual_scale=1.0, null_accel_step=0.5)
+    env = ActionModeWrapper(gym.make("SpaceManipulator-v0", task="random"), spec)
     expert = make_policy(expert_spec)
     env.reset(seed=11)
     expert.reset(env)
     while True:
-        _, _, terminated, truncated, info = env.step(imitation_label(env, expert, "null_accel").astype(np.float32))
+        _, _, terminated, truncated, info = env.step(env.imitation_target(expert))
         if terminated or truncated:
             break
     assert info["episode_torque"] == pytest.approx(expert_torque(), rel=1e-4)
 
 
-def test_bc_seeds_refuse_evaluation_seeds():
-    from train.trainer import parse_seed_list
-
-    assert parse_seed_list("100-102,7") == [100, 101, 102, 7]
-    assert parse_seed_list([3, 4]) == [3, 4] and parse_seed_list(5) == [5] and parse_seed_list("") == []
-    with pytest.raises(ValueError, match="below 1000"):
-        from train.trainer import behaviour_cloning
-
-        behaviour_cloning(None, "SpaceManipulator-v0", {"bc_seeds": "998-1001"}, 10, 0)
-
-
 def test_knot_wrapper_ramps_the_null_speed_and_sums_the_rewards():
-    from train.wrappers import NullSpeedKnotWrapper
-
-    env = NullSpeedKnotWrapper(gym.make("SpaceManipulator-v0", duration=2.0), hold=5)
+    env = ActionModeWrapper(gym.make("SpaceManipulator-v0", duration=2.0), ActionSpec("null_knots", knot_hold=5))
     obs, _ = env.reset()
     assert obs.shape == (32,) and obs[-1] == 0.0
     _, reward, _, _, info = env.step(np.array([0.5]))
@@ -226,41 +351,26 @@ def test_knot_wrapper_ramps_the_null_speed_and_sums_the_rewards():
         if terminated or truncated:
             break
     assert steps == 4 and info["success"]  # 20 env steps in knots of 5
-    with pytest.raises(ValueError, match="positive integer"):
-        NullSpeedKnotWrapper(gym.make("SpaceManipulator-v0"), hold=0)
 
 
-def test_knot_mode_model_replays_identically_through_the_loader(tmp_path):
+def test_knot_mode_model_replays_identically_through_the_loader(tiny_run):
     from stable_baselines3 import PPO
 
     from evaluate.rollout import run_episode
-    from train.trainer import env_wrapper
+    from train.environments import wrap_action
 
-    config = tmp_path / "knots.yml"
-    config.write_text(
-        "SpaceManipulator-v0:\n"
-        "  residual: true\n  residual_expert: rns\n  residual_scale: 1.0\n  action_mode: null_knots\n  knot_hold: 5\n"
-        "  relative_reward: 100.0\n  relative_per_step: true\n  relative_normalizer: 150.0\n"
-        "  normalize: {norm_obs: true, norm_reward: true}\n"
-        "  n_steps: 32\n  batch_size: 16\n  n_epochs: 2\n  policy_kwargs: {log_std_init: -1.0}\n")
-    argv = ["--config", str(config), "--timesteps", "64", "--n-envs", "1", "--eval-freq", "0", "--save-freq", "0",
-            "--no-progress-bar", "-v", "0", "--env-kwargs", "duration:2.0", "-f", str(tmp_path), "--name", "knots"]
-    assert train_main(argv) == 0
-    folder = tmp_path / "ppo" / "knots"
-    policy = make_policy(f"ppo:{folder}")
+    policy = make_policy(f"ppo:{tiny_run}")
     loaded = run_episode(policy, gym.make("SpaceManipulator-v0", duration=2.0), seed=4)
     # The same model driving the training wrappers directly.
-    run = {"residual": True, "residual_expert": "rns", "residual_scale": 1.0, "action_mode": "null_knots",
-           "knot_hold": 5, "null_accel_step": 0.03}
-    env = env_wrapper(run)(gym.make("SpaceManipulator-v0", duration=2.0))
-    model = PPO.load(folder / "model.zip")
+    env = wrap_action(gym.make("SpaceManipulator-v0", duration=2.0), RunConfig.from_run_folder(tiny_run))
+    model = PPO.load(os.path.join(tiny_run, "model.zip"))
     obs, _ = env.reset(seed=4)
     while True:
         action, _ = model.predict(policy.normalize(obs), deterministic=True)
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
-    assert loaded.info["episode_torque"] == pytest.approx(info["episode_torque"], rel=1e-9)
+    assert loaded.info["episode_torque"] == info["episode_torque"]
 
 
 def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_path):
@@ -287,24 +397,36 @@ def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_pa
     cloned = make_policy(f"ppo:{tmp_path / 'ppo' / 'bc'}")
     from evaluate.rollout import run_episode
 
-    torque = run_episode(cloned, gym.make("SpaceManipulator-v0", task="random", duration=2.0), seed=7).info["episode_torque"]
+    env = gym.make("SpaceManipulator-v0", task="random", duration=2.0)
+    torque = run_episode(cloned, env, seed=7).info["episode_torque"]
     # The clone replays the optimum on its task: far closer to it than to pinv, where it started.
     assert result.episode_torque < 0.95 * result.pinv_torque  # 0.92 after 0.5 s, 0.79 after 3 s here
     assert abs(torque - result.episode_torque) < 0.5 * (result.pinv_torque - result.episode_torque), \
         (torque, result.episode_torque, result.pinv_torque)
 
 
-@pytest.mark.parametrize("config", sorted(
-    glob.glob(os.path.join(os.path.dirname(__file__), "..", "train", "configs", "**", "*.yml"), recursive=True)))
+@pytest.mark.parametrize("config", sorted(glob.glob(os.path.join(ROOT, "train", "configs", "*.yml"))))
 def test_every_shipped_config_resolves_to_valid_settings(config):
-    import inspect
+    cfg = RunConfig.from_file(config)
+    assert cfg.action_spec().action_mode == cfg.action_mode
+    assert RunConfig.from_block(cfg.to_block()) == cfg  # config.yml round trip
 
-    from stable_baselines3 import PPO
 
-    from train.config import build_parser, resolve
-    from train.trainer import ACTION_MODES
-
-    run, ppo_kwargs = resolve(build_parser().parse_args(["--config", config]))
-    assert set(ppo_kwargs) <= set(inspect.signature(PPO.__init__).parameters), config
-    assert run["action_mode"] in ACTION_MODES
-    assert all(s < 1000 for s in run["eval_seeds"])
+def test_run_config_has_one_default_per_key_and_refuses_unknown_keys(tmp_path):
+    spec = ActionSpec()
+    cfg = RunConfig()
+    assert cfg.action_spec() == spec  # the action defaults are ActionSpec's, wherever they are read
+    assert (cfg.residual_scale, cfg.null_accel_step, cfg.knot_hold) == (spec.residual_scale, spec.null_accel_step,
+                                                                       spec.knot_hold)
+    with pytest.raises(ValueError, match="unknown key\\(s\\) 'residual_scal'"):
+        RunConfig.from_block({"residual_scal": 1.0})
+    with pytest.raises(ValueError, match="n_envs must be an integer, got 'two'"):
+        RunConfig.from_block({"n_envs": "two"})
+    assert RunConfig.from_block({"bc_seeds": "10000-10002", "residual_scale": 1}).bc_seeds == [10000, 10001, 10002]
+    with pytest.raises(ValueError, match="bc_seeds must not be evaluation seeds"):
+        RunConfig(bc_seeds=[998, 999, 1000])
+    # a run folder's config.yml reads back as the same settings, with PPO's kwargs apart
+    cfg = RunConfig.from_block({"action_mode": "null_speed", "seed": 3, "n_steps": 64})
+    cfg.save(str(tmp_path))
+    again = RunConfig.from_run_folder(str(tmp_path))
+    assert again == cfg and again.ppo_kwargs == {"n_steps": 64}

@@ -1,31 +1,62 @@
-"""``python -m train``: train PPO on SpaceManipulator-v0 (see ``--help``)."""
+"""``python -m train``: train PPO on SpaceManipulator-v0 (see ``--help``).
+
+Exit status: 0 when done, 2 for bad flags or settings (one line; nothing written),
+130 after Ctrl-C (model, normalization statistics and metadata saved first).
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 
-from train.config import build_parser, resolve
+from train.config import CONFIG_FILE, DEFAULT_ENV, DEFAULT_LOG_FOLDER, build_parser, resolve
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.seed >= 1000:
-        parser.error("--seed must be below 1000; seeds 1000+ are reserved for evaluation")
+
+    def fail(err: Exception) -> int:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        return 2
+
     try:
-        run, ppo_kwargs = resolve(args)
+        from train.run_folder import find_run_folder, next_run_folder
+
+        if args.resume:
+            folder = find_run_folder(args.resume)
+            cfg = resolve(args, run_folder=folder)
+        else:
+            cfg = resolve(args)
+            log_folder = args.log_folder or DEFAULT_LOG_FOLDER
+            folder = (os.path.join(log_folder, "ppo", args.name) if args.name
+                      else next_run_folder(log_folder, args.env or DEFAULT_ENV))
+            if os.path.isfile(os.path.join(folder, CONFIG_FILE)):
+                raise ValueError(f"run folder {folder} already holds a run; continue it with --resume {folder} "
+                                 f"or pick another --name")
     except (FileNotFoundError, ValueError) as err:
-        parser.error(str(err))
+        return fail(err)
+
+    from train.interrupt import flush_quietly, say
     from train.trainer import train  # heavy imports only after the flags are valid
 
     try:
-        folder = train(args, run, ppo_kwargs)
+        result = train(cfg, folder, resume=args.resume, device=args.device, tensorboard=args.tensorboard,
+                       progress_bar=not args.no_progress_bar)
     except (FileNotFoundError, ValueError) as err:
-        print(f"{parser.prog}: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+        return fail(err)
+    except KeyboardInterrupt:  # before training started: nothing was written
+        say("Interrupted before training started", sys.stderr)
         return 130
-    print(f"saved run to {folder}")
+    finally:
+        flush_quietly()
+    if result.interrupted:
+        say(f"Interrupted at {result.num_timesteps} steps: saved the run to {result.folder} "
+            f"(checkpoint {result.checkpoint})", sys.stderr)
+        flush_quietly()
+        return 130
+    say(f"saved run to {result.folder}")
+    flush_quietly()
     return 0
 
 

@@ -1,29 +1,281 @@
-"""Command line and hyperparameter resolution for ``python -m train`` (rl-zoo3 conventions)."""
+"""Run settings (:class:`RunConfig`) and the command line of ``python -m train`` (rl-zoo3 conventions).
+
+A config file holds one block per env id (rl-zoo3 style) of flat keys: the fields of
+:class:`RunConfig`, and ``stable_baselines3.PPO``'s own keyword arguments. A run folder's
+``config.yml`` is such a file with every setting spelled out, so ``--resume RUN``
+continues that run with its own settings, and ``--config RUN/config.yml`` starts a new
+run with them.
+"""
 
 from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
+import inspect
 import os
+import types
+import typing
+from dataclasses import dataclass, field
 from typing import Any
 
 import yaml
 
+from envs.tasks import VALIDATION_SEEDS, parse_seeds, require_not_evaluation
+from policies.action_modes import ActionSpec
+
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
-#: Keys of a config block that configure the run, not ``stable_baselines3.PPO``.
-RUN_KEYS = ("n_timesteps", "n_envs", "task", "residual", "residual_expert", "residual_scale", "bc_warmstart",
-            "bc_expert", "normalize", "env_kwargs", "eval_seeds", "action_mode", "null_accel_step", "relative_reward",
-            "relative_baseline", "relative_per_step", "relative_normalizer", "knot_hold",
-            "bc_expert_kwargs", "bc_seeds", "bc_noise", "bc_epochs", "bc_learning_rate")
-DEFAULT_RUN = {"n_timesteps": 100_000, "n_envs": 1, "task": "random", "residual": False, "residual_expert": "dme",
-               "residual_scale": 0.5, "bc_warmstart": 0, "bc_expert": "dme",
-               "normalize": {"norm_obs": True, "norm_reward": True}, "env_kwargs": {},
-               "eval_seeds": list(range(900, 910)), "action_mode": "joint", "null_accel_step": 0.03,
-               "relative_reward": 0.0, "relative_baseline": "pinv", "relative_per_step": False,
-               "relative_normalizer": None, "knot_hold": 10, "bc_expert_kwargs": {}, "bc_seeds": [], "bc_noise": 0.0,
-               "bc_epochs": 30, "bc_learning_rate": 1e-3}
+DEFAULT_ENV = "SpaceManipulator-v0"
+DEFAULT_LOG_FOLDER = "logs"
+CONFIG_FILE = "config.yml"
+#: PPO arguments that ``python -m train`` sets itself (from the run settings and flags).
+PPO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
+
+_ACTION = ActionSpec()  # the action settings' defaults live in policies.action_modes
 
 
+@dataclass
+class RunConfig:
+    """Settings of one training run; each key has its one default here.
+
+    To add a setting, add a typed field with its default (config files and ``config.yml``
+    pick it up, and unknown keys stay refused) and use it in ``train/trainer.py``.
+    Field types are checked on construction: ``int``, ``float``, ``bool``, ``str``,
+    ``dict``, ``X | None`` and ``list[int]`` (seed lists, also given as text "900-909").
+
+    Env:
+        env: Gymnasium env id (a config file's block key).
+        task: training task, "reference" or "random".
+        env_kwargs: extra env keyword arguments.
+        n_envs: parallel envs (SubprocVecEnv when > 1).
+        normalize: VecNormalize keyword arguments ({} or None: no normalization).
+    Action (see :class:`policies.action_modes.ActionSpec`):
+        action_mode, residual, residual_expert, residual_expert_kwargs, residual_scale,
+        null_accel_step, knot_hold.
+    Reward (see ``train.wrappers.RelativeTorqueReward``; relative_reward 0: the env's own):
+        relative_reward, relative_baseline, relative_per_step, relative_normalizer.
+    Behaviour cloning before PPO (``train.imitation``; bc_warmstart 0: none):
+        bc_warmstart (samples), bc_expert, bc_expert_kwargs, bc_seeds, bc_noise, bc_epochs,
+        bc_learning_rate.
+    Run:
+        seed: RNG seed of the model and the training envs (not an evaluation seed).
+        n_timesteps: PPO env steps of this invocation (0: imitation only).
+        eval_seeds: held-out validation tasks of EvalCallback, which picks ``best/``.
+        eval_freq, save_freq: evaluate / checkpoint every N total env steps (≤ 0: never).
+        verbose: SB3 verbosity.
+        ppo_kwargs: ``stable_baselines3.PPO`` keyword arguments (flat keys in a config file).
+    """
+
+    env: str = DEFAULT_ENV
+    task: str = "random"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    n_envs: int = 1
+    normalize: dict[str, Any] | None = field(default_factory=lambda: {"norm_obs": True, "norm_reward": True})
+
+    action_mode: str = _ACTION.action_mode
+    residual: bool = _ACTION.residual
+    residual_expert: str = _ACTION.expert
+    residual_expert_kwargs: dict[str, Any] = field(default_factory=dict)
+    residual_scale: float = _ACTION.residual_scale
+    null_accel_step: float = _ACTION.null_accel_step
+    knot_hold: int = _ACTION.knot_hold
+
+    relative_reward: float = 0.0
+    relative_baseline: str = "pinv"
+    relative_per_step: bool = False
+    relative_normalizer: float | None = None
+
+    bc_warmstart: int = 0
+    bc_expert: str = "dme"
+    bc_expert_kwargs: dict[str, Any] = field(default_factory=dict)
+    bc_seeds: list[int] = field(default_factory=list)
+    bc_noise: float = 0.0
+    bc_epochs: int = 30
+    bc_learning_rate: float = 1e-3
+
+    seed: int = 0
+    n_timesteps: int = 100_000
+    eval_seeds: list[int] = field(default_factory=lambda: list(range(900, 910)))
+    eval_freq: int = 20_000
+    save_freq: int = 50_000
+    verbose: int = 1
+    ppo_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, _checked(f.name, getattr(self, f.name), hints[f.name]))
+        self.action_spec()  # validates the action settings
+        if self.n_timesteps < 0 or (self.n_timesteps == 0 and self.bc_warmstart <= 0):
+            raise ValueError(f"n_timesteps must be positive (0 only with bc_warmstart: imitation only), "
+                             f"got {self.n_timesteps}")
+        if "task" in self.env_kwargs:
+            raise ValueError("env_kwargs must not set the task; use the task setting (--task)")
+        if self.n_envs < 1:
+            raise ValueError(f"n_envs must be at least 1, got {self.n_envs}")
+        if self.bc_warmstart < 0:
+            raise ValueError(f"bc_warmstart must be non-negative, got {self.bc_warmstart}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be non-negative, got {self.seed}")
+        require_not_evaluation([self.seed], "seed")
+        require_not_evaluation(self.bc_seeds, "bc_seeds")
+        if not self.eval_seeds or any(s not in VALIDATION_SEEDS for s in self.eval_seeds):
+            raise ValueError(f"eval_seeds must be validation seeds "
+                             f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {self.eval_seeds}")
+        check_ppo_keys(self.ppo_kwargs)
+
+    def action_spec(self) -> ActionSpec:
+        """What the agent's action means (stored in the model's ``policy.json``)."""
+        return ActionSpec(action_mode=self.action_mode, residual=self.residual, residual_scale=self.residual_scale,
+                          expert=self.residual_expert, expert_kwargs=dict(self.residual_expert_kwargs),
+                          null_accel_step=self.null_accel_step, knot_hold=self.knot_hold)
+
+    # ------------------------------------------------------------------ files
+    @classmethod
+    def from_block(cls, block: dict[str, Any], env: str = DEFAULT_ENV, source: str | None = None) -> RunConfig:
+        """A config from one block of flat keys: run fields, and PPO kwargs for the rest.
+
+        Raises:
+            ValueError: for a key that is neither, or a bad value (the message names ``source``,
+                the file, if given).
+        """
+        prefix = f"{source}: " if source else ""
+        if not isinstance(block, dict):
+            raise ValueError(f"{prefix}the {env!r} block must be a mapping of keys to values")
+        run, ppo = split_keys(block, source or "settings")
+        try:
+            return cls(env=env, **run, ppo_kwargs=ppo)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{prefix}{err}") from None
+
+    @classmethod
+    def from_file(cls, path: str, env: str = DEFAULT_ENV) -> RunConfig:
+        """The ``env`` block (or a 'default' block) of a YAML config file."""
+        data = _read_yaml(path)
+        block = data.get(env, data.get("default"))
+        if block is None:
+            raise ValueError(f"config {path} has no block for {env!r} (and no 'default')")
+        return cls.from_block(block, env, source=path)
+
+    @classmethod
+    def from_run_folder(cls, folder: str) -> RunConfig:
+        """The settings a run was trained with, from its ``config.yml``.
+
+        Also reads the layout of runs from before :class:`RunConfig` (``run:``, ``ppo:``,
+        ``seed:`` and ``env:`` blocks).
+        """
+        path = os.path.join(folder, CONFIG_FILE)
+        data = _read_yaml(path)
+        if set(data) >= {"run", "ppo"}:  # the older layout
+            block = {**data["run"], **data["ppo"], "seed": data.get("seed", 0)}
+            return cls.from_block(block, data.get("env", DEFAULT_ENV), source=path)
+        if len(data) != 1:
+            raise ValueError(f"{path}: expected one block (the env id), got {', '.join(map(str, data)) or 'none'}")
+        (env, block), = data.items()
+        return cls.from_block(block, env, source=path)
+
+    def to_block(self) -> dict[str, Any]:
+        """Flat keys (run fields, then PPO kwargs), as in a config file."""
+        values = dataclasses.asdict(self)
+        values.pop("env")
+        ppo = values.pop("ppo_kwargs")
+        return {**values, **ppo}
+
+    def save(self, folder: str) -> str:
+        """Write ``folder/config.yml``; returns its path."""
+        path = os.path.join(folder, CONFIG_FILE)
+        with open(path, "w") as f:
+            f.write("# Settings of this run (python -m train). --resume RUN continues it with them;\n"
+                    "# --config RUN/config.yml starts a new run with them.\n")
+            yaml.safe_dump({self.env: self.to_block()}, f, sort_keys=False)
+        return path
+
+    def replace(self, **changes: Any) -> RunConfig:
+        """A copy with ``changes`` (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _read_yaml(path: str) -> dict[str, Any]:
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"config file not found: {path}")
+    with open(path) as f:
+        try:
+            data = yaml.safe_load(f) or {}
+        except yaml.YAMLError as err:
+            raise ValueError(f"config {path} is not valid YAML: {err}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"config {path} must be a mapping of env id to settings")
+    return data
+
+
+def _checked(name: str, value: Any, hint: Any) -> Any:
+    """``value`` as the field type ``hint`` (ints become floats, seed text a list), or ValueError."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        hint = next(a for a in args if a is not type(None))
+        origin = typing.get_origin(hint)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is bool and isinstance(value, bool) or hint is str and isinstance(value, str):
+        return value
+    if hint is int and number and float(value).is_integer():
+        return int(value)
+    if hint is float and number:
+        return float(value)
+    if origin is dict and isinstance(value, dict):
+        return dict(value)
+    if origin is list:  # seed lists
+        if isinstance(value, str):
+            return parse_seeds(value)
+        if isinstance(value, int) and not isinstance(value, bool):
+            return [value]
+        if isinstance(value, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            return list(value)
+    kinds = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+    kind = "a seed list" if origin is list else "a mapping" if origin is dict else kinds.get(hint, str(hint))
+    raise ValueError(f"{name} must be {kind}, got {value!r}")
+
+
+def ppo_parameters() -> list[str]:
+    """The ``stable_baselines3.PPO`` keyword arguments a config may set."""
+    from stable_baselines3 import PPO
+
+    return [p for p in inspect.signature(PPO.__init__).parameters if p not in PPO_RESERVED]
+
+
+def check_ppo_keys(kwargs: dict[str, Any]) -> None:
+    """Refuse unknown PPO arguments, and text where PPO's default is a number."""
+    from stable_baselines3 import PPO
+
+    unknown = sorted(set(kwargs) - set(ppo_parameters()))
+    if unknown:
+        raise ValueError(f"unknown PPO hyperparameter(s) {', '.join(map(repr, unknown))}")
+    check_numbers(PPO.__init__, kwargs, "PPO hyperparameter")
+
+
+def check_numbers(function: Any, kwargs: dict[str, Any], what: str) -> None:
+    """ValueError for a keyword argument of ``function`` whose default is a number but whose value is not."""
+    parameters = inspect.signature(function).parameters
+    for key, value in kwargs.items():
+        default = parameters[key].default if key in parameters else None
+        if isinstance(default, (int, float)) and not isinstance(default, bool) and (
+                isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise ValueError(f"{what} {key} must be a number, got {value!r}")
+
+
+def split_keys(block: dict[str, Any], source: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(run fields, PPO kwargs) of a flat block; ValueError for a key that is neither."""
+    fields = {f.name for f in dataclasses.fields(RunConfig)} - {"env", "ppo_kwargs"}
+    ppo_names = set(ppo_parameters())
+    unknown = sorted(str(k) for k in block if k not in fields and k not in ppo_names)
+    if unknown:
+        raise ValueError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}: neither a run setting "
+                         f"(train.config.RunConfig) nor a stable_baselines3.PPO argument")
+    return ({k: v for k, v in block.items() if k in fields}, {k: v for k, v in block.items() if k not in fields})
+
+
+# ---------------------------------------------------------------------- command line
 def parse_value(text: str) -> Any:
     """'3' → 3, '0.5' → 0.5, 'true' → True, '[1, 2]' → [1, 2], anything else stays a string."""
     lowered = text.strip().lower()
@@ -51,73 +303,81 @@ class KeyValueAction(argparse.Action):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Flags left out keep the config's value (or, with ``--resume``, the run's own)."""
     p = argparse.ArgumentParser(prog="python -m train",
                                 description="Train PPO on SpaceManipulator-v0 to cut joint torque.")
     p.add_argument("--algo", default="ppo", choices=["ppo"], help="RL algorithm (only PPO)")
-    p.add_argument("--env", default="SpaceManipulator-v0", help="environment id")
-    p.add_argument("-n", "--timesteps", type=int, default=None, help="timesteps to train in this run (config: n_timesteps)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (must be < 1000: evaluation seeds are 1000+)")
+    p.add_argument("--env", default=None, help=f"environment id (default {DEFAULT_ENV})")
+    p.add_argument("-n", "--timesteps", type=int, default=None,
+                   help="timesteps to train in this run (config: n_timesteps)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="random seed (config: seed; not an evaluation seed 1000-9999)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs; SubprocVecEnv when > 1")
     p.add_argument("--task", choices=["reference", "random"], default=None, help="training task")
-    p.add_argument("--env-kwargs", nargs="+", action=KeyValueAction, default={}, metavar="K:V",
+    p.add_argument("--env-kwargs", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
                    help="extra env keyword arguments")
-    p.add_argument("--hyperparams", "-params", nargs="+", action=KeyValueAction, default={}, metavar="K:V",
-                   help="override PPO hyperparameters")
-    p.add_argument("--config", default=DEFAULT_CONFIG, help="YAML of hyperparameters (default: train/configs/ppo.yml)")
-    p.add_argument("-f", "--log-folder", default="logs", help="where run folders go")
+    p.add_argument("--hyperparams", "-params", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
+                   help="override config keys: PPO hyperparameters or run settings")
+    p.add_argument("--config", default=None, help="YAML of settings (default: train/configs/ppo.yml)")
+    p.add_argument("-f", "--log-folder", default=None, help=f"where run folders go (default: {DEFAULT_LOG_FOLDER})")
     p.add_argument("-tb", "--tensorboard", default=None, help="tensorboard log folder (default: RUN/tb)")
-    p.add_argument("--eval-freq", type=int, default=20_000, help="evaluate every N total env steps (≤ 0: never)")
-    p.add_argument("--save-freq", type=int, default=50_000, help="checkpoint every N total env steps (≤ 0: never)")
-    p.add_argument("--resume", default=None, metavar="PATH", help="continue from a run folder, model.zip or checkpoint zip")
+    p.add_argument("--eval-freq", type=int, default=None, help="evaluate every N total env steps (≤ 0: never)")
+    p.add_argument("--save-freq", type=int, default=None, help="checkpoint every N total env steps (≤ 0: never)")
+    p.add_argument("--resume", default=None, metavar="RUN",
+                   help="continue a run (its folder, model.zip or a checkpoint) with its own settings, in its folder")
     p.add_argument("--residual", action="store_true", default=None,
-                   help="learn a residual on top of the expert (ResidualActionWrapper)")
+                   help="learn a residual on top of the expert")
     p.add_argument("--residual-expert", default=None, help="expert for --residual (default from config)")
     p.add_argument("--bc-warmstart", type=int, default=None, metavar="N",
                    help="imitate the expert for N samples before PPO")
     p.add_argument("--name", default=None, help="run folder name (default: ENV_N)")
     p.add_argument("--device", default="cpu", help="torch device")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
-    p.add_argument("-v", "--verbose", type=int, default=1)
+    p.add_argument("-v", "--verbose", type=int, default=None, help="SB3 verbosity (config: verbose, default 1)")
     return p
 
 
-def load_config(path: str, env_id: str) -> dict[str, Any]:
-    """The config block for ``env_id`` from a YAML file (falls back to a 'default' block)."""
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"config file not found: {path}")
-    with open(path) as f:
-        data = yaml.safe_load(f) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"config {path} must be a mapping of env id to hyperparameters")
-    block = data.get(env_id, data.get("default"))
-    if block is None:
-        raise ValueError(f"config {path} has no block for {env_id!r} (and no 'default')")
-    return dict(block)
+#: Flags that change what is trained; ``--resume`` refuses them (the run's config.yml decides).
+RESUME_REFUSED = ("config", "env", "task", "env_kwargs", "hyperparams", "residual", "residual_expert",
+                  "bc_warmstart", "name", "log_folder")
+#: Flags that ``--resume`` applies on top of the run's settings: flag dest → RunConfig field.
+OVERRIDES = {"timesteps": "n_timesteps", "n_envs": "n_envs", "seed": "seed", "eval_freq": "eval_freq",
+             "save_freq": "save_freq", "verbose": "verbose"}
 
 
-def resolve(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(run settings, PPO kwargs) from config file plus command-line overrides."""
-    block = load_config(args.config, args.env)
-    run = {**DEFAULT_RUN, **{k: block.pop(k) for k in list(block) if k in RUN_KEYS}}
-    if args.timesteps is not None:
-        run["n_timesteps"] = args.timesteps
-    if args.n_envs is not None:
-        run["n_envs"] = args.n_envs
+def _flag(dest: str) -> str:
+    return {"log_folder": "-f/--log-folder", "hyperparams": "--hyperparams"}.get(dest, "--" + dest.replace("_", "-"))
+
+
+def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfig:
+    """The run's settings: the config file (or, resuming, ``run_folder``'s) plus the flags given.
+
+    Raises:
+        FileNotFoundError, ValueError: for a missing file, a bad key or value, or a flag that
+            ``--resume`` cannot honour.
+    """
+    overrides = {field_name: getattr(args, dest) for dest, field_name in OVERRIDES.items()
+                 if getattr(args, dest) is not None}
+    if run_folder is not None:
+        given = [_flag(dest) for dest in RESUME_REFUSED if getattr(args, dest) is not None]
+        if given:
+            raise ValueError(f"--resume continues the run with its own {CONFIG_FILE} and folder; "
+                             f"{', '.join(given)} cannot change it (start a new run instead)")
+        return RunConfig.from_run_folder(run_folder).replace(**overrides)
+    env = args.env or DEFAULT_ENV
+    base = RunConfig.from_file(args.config or DEFAULT_CONFIG, env)
     if args.task is not None:
-        run["task"] = args.task
-    if args.residual is not None:
-        run["residual"] = True
+        overrides["task"] = args.task
+    if args.residual:
+        overrides["residual"] = True
     if args.residual_expert is not None:
-        run["residual_expert"] = args.residual_expert
+        overrides["residual_expert"] = args.residual_expert
     if args.bc_warmstart is not None:
-        run["bc_warmstart"] = args.bc_warmstart
-    run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **args.env_kwargs}
-    ppo = {**block, **args.hyperparams}
-    if run["n_timesteps"] < 0 or (run["n_timesteps"] == 0 and run["bc_warmstart"] <= 0):
-        raise ValueError(f"timesteps must be positive (0 only with --bc-warmstart: imitation only), "
-                         f"got {run['n_timesteps']}")
-    if run["n_envs"] < 1:
-        raise ValueError(f"n_envs must be at least 1, got {run['n_envs']}")
-    if run["bc_warmstart"] < 0:
-        raise ValueError(f"bc_warmstart must be non-negative, got {run['bc_warmstart']}")
-    return run, ppo
+        overrides["bc_warmstart"] = args.bc_warmstart
+    if args.env_kwargs:
+        overrides["env_kwargs"] = {**base.env_kwargs, **args.env_kwargs}
+    block = {**base.to_block(), **overrides}
+    if args.hyperparams:
+        split_keys(args.hyperparams, "--hyperparams")  # unknown keys, named as given
+        block.update(args.hyperparams)
+    return RunConfig.from_block(block, env)

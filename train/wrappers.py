@@ -1,4 +1,9 @@
-"""Gymnasium wrappers used for training, so the same env and torque metric serve every agent."""
+"""Gymnasium wrappers used for training, so the same env and torque metric serve every agent.
+
+* :class:`ActionModeWrapper`: the agent acts through an action mode of
+  :mod:`policies.action_modes` (the semantics live there, shared with the model loader);
+* :class:`RelativeTorqueReward`: the torque reward relative to a baseline policy's.
+"""
 
 from __future__ import annotations
 
@@ -8,74 +13,74 @@ import gymnasium as gym
 import numpy as np
 
 from policies import PseudoInverse, make_policy
-from policies.base import rollout
-from policies.learned import append_null_speed, integrate_null_speed, knot_speed
+from policies.action_modes import ActionDecoder, ActionSpec
+from policies.base import Policy, rollout
 
 
-class ResidualActionWrapper(gym.ActionWrapper):
-    """Env action = expert action + ``scale`` · agent action, clipped to [−1, 1].
+class ActionModeWrapper(gym.Wrapper):
+    """The agent's action through an :class:`~policies.action_modes.ActionSpec`.
 
-    The expert (default: the DME expert) reads the simulator state, so it is re-bound
-    on every reset. The agent's action space stays ``Box(-1, 1, (3,))``; a zero agent
-    action reproduces the expert exactly.
+    ``Box(-1, 1, (agent_dim,))`` actions (3 for "joint", 1 for the null modes); in the
+    stateful modes ("null_accel", "null_knots") the null speed s is appended to the
+    observation, ``Box`` bounds ±1. With ``residual`` the expert (a policy reading the
+    simulator state) is re-bound on every reset, and a zero agent action (s stays 0)
+    reproduces the expert exactly.
+
+    One wrapper step runs ``spec.hold`` env steps ("null_knots": ``knot_hold``; fewer if
+    the episode ends): rewards, their ``reward_*`` terms and ``torque_integral`` are
+    summed, other info keys are the last env step's.
 
     Args:
         env: a ``SpaceManipulator-v0`` env (any wrappers).
-        expert: policy spec for :func:`policies.make_policy`, e.g. ``"dme"`` or ``"pinv"``.
-        scale: residual authority, in units of the env action.
-        expert_kwargs: constructor arguments for the expert.
+        spec: what the agent's action means.
     """
 
-    def __init__(self, env: gym.Env, expert: str = "dme", scale: float = 0.5,
-                 expert_kwargs: dict[str, Any] | None = None) -> None:
+    SUMMED = ("torque_integral", "reward_torque", "reward_tracking", "reward_failure")
+
+    def __init__(self, env: gym.Env, spec: ActionSpec) -> None:
         super().__init__(env)
-        if not np.isfinite(scale) or scale <= 0:
-            raise ValueError(f"residual scale must be positive, got {scale!r}")
-        self.expert_spec = expert
-        self.expert_kwargs = dict(expert_kwargs or {})
-        self.expert = make_policy(expert, **self.expert_kwargs)
-        self.scale = float(scale)
+        self.action_spec = spec
+        self.decoder = ActionDecoder(spec)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.agent_dim,), dtype=np.float32)
+        if spec.observes_speed:
+            low, high = env.observation_space.low, env.observation_space.high
+            self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
+                                                    np.append(high, 1.0).astype(np.float32), dtype=np.float32)
         self._obs: np.ndarray | None = None
+
+    @property
+    def speed(self) -> float:
+        """The null-speed state s [env-action units]."""
+        return self.decoder.speed
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
-        self.expert.reset(self.env)
+        self.decoder.reset(self.env)
         self._obs = obs
-        return obs, info
+        return self.decoder.observe(obs), info
 
     def step(self, action: np.ndarray):
-        obs, reward, terminated, truncated, info = super().step(action)
-        self._obs = obs
-        return obs, reward, terminated, truncated, info
+        if self.action_spec.hold == 1:
+            obs, reward, terminated, truncated, info = self.env.step(self.decoder.env_action(action, self._obs))
+            self._obs = obs
+            return self.decoder.observe(obs), reward, terminated, truncated, info
+        total, sums = 0.0, dict.fromkeys(self.SUMMED, 0.0)
+        for _ in range(self.action_spec.hold):
+            obs, reward, terminated, truncated, info = self.env.step(self.decoder.env_action(action, self._obs))
+            self._obs = obs
+            total += float(reward)
+            for key in sums:
+                sums[key] += float(info.get(key, 0.0))
+            if terminated or truncated:
+                break
+        return self.decoder.observe(obs), total, terminated, truncated, {**info, **sums}
 
-    def action(self, action: np.ndarray) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float64)
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action contains NaN or inf: {action.tolist()}")
-        expert_action, _ = self.expert.predict(self._obs)
-        return np.clip(expert_action + self.scale * np.clip(action, -1.0, 1.0), -1.0, 1.0).astype(np.float32)
-
-    def metadata_for_loader(self) -> dict[str, Any]:
-        """What ``policies.LearnedPolicy`` needs to rebuild the same action."""
-        return {"residual": True, "residual_scale": self.scale, "expert": {"name": self.expert_spec, **self.expert_kwargs}}
-
-
-class NullSpeedActionWrapper(gym.ActionWrapper):
-    """A 1-D action: the null-space speed s along the unit null vector n of J*.
-
-    Env action = s·n (then scaled by ν_max inside the env), so the agent explores only
-    the one direction that moves the arm without moving the hand. ``Box(-1, 1, (1,))``.
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-
-    def action(self, action: np.ndarray) -> np.ndarray:
-        speed = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
-        if not np.isfinite(speed):
-            raise ValueError(f"action contains NaN or inf: {action!r}")
-        return (speed * self.env.unwrapped.null_vector()).astype(np.float32)
+    def imitation_target(self, expert: Policy) -> np.ndarray:
+        """The agent action [agent_dim] that makes this wrapper apply ``expert``'s action at the current state."""
+        target = expert.predict(self._obs)[0].astype(np.float64)
+        null_vector = self.unwrapped.null_vector()
+        return self.action_spec.imitation_target(target, np.float64(self.speed), null_vector,
+                                          self.decoder.expert_action(self._obs)).astype(np.float32)
 
 
 class RelativeTorqueReward(gym.Wrapper):
@@ -169,105 +174,3 @@ class RelativeTorqueReward(gym.Wrapper):
     def close(self) -> None:
         self._shadow.close()
         super().close()
-
-
-class _NullSpeedStateWrapper(gym.Wrapper):
-    """Shared part of the 1-D null-space actions that keep a null speed s [env-action units]:
-    ``Box(-1, 1, (1,))`` actions, s reset to 0, and s appended to the observation."""
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.speed = 0.0
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low, high = env.observation_space.low, env.observation_space.high
-        self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
-                                                np.append(high, 1.0).astype(np.float32), dtype=np.float32)
-
-    def _observe(self, obs: np.ndarray) -> np.ndarray:
-        return append_null_speed(obs, self.speed)
-
-    @staticmethod
-    def _scalar(action: np.ndarray) -> float:
-        value = np.asarray(action, dtype=np.float64).reshape(-1)[0]
-        if not np.isfinite(value):
-            raise ValueError(f"action contains NaN or inf: {action!r}")
-        return float(value)
-
-    def reset(self, **kwargs: Any):
-        self.speed = 0.0
-        obs, info = self.env.reset(**kwargs)
-        return self._observe(obs), info
-
-
-class NullAccelerationActionWrapper(_NullSpeedStateWrapper):
-    """A 1-D action that *changes* the null-space speed: s ← clip(s + step·a, ±1).
-
-    Env action = s·n. Exploration noise then perturbs the null acceleration, not the
-    speed: white noise on a speed command costs large torque (the arm's null-space
-    inertia is large and the env ramps each change over one agent step), while the same
-    noise on its rate keeps the commanded motion smooth. ``Box(-1, 1, (1,))``; s starts
-    at 0 on every reset. The integrator state s is appended to the observation (the
-    agent cannot tell it apart from an expert's action otherwise).
-
-    Args:
-        env: a ``SpaceManipulator-v0`` env (any wrappers).
-        step: largest change of s per agent step, in env-action units (× ν_max rad/s).
-    """
-
-    def __init__(self, env: gym.Env, step: float = 0.03) -> None:
-        super().__init__(env)
-        if not np.isfinite(step) or step <= 0:
-            raise ValueError(f"null acceleration step must be positive, got {step!r}")
-        self.step_size = float(step)
-
-    def step(self, action: np.ndarray):
-        self.speed = integrate_null_speed(self.speed, self._scalar(action), self.step_size)
-        env_action = (self.speed * self.env.unwrapped.null_vector()).astype(np.float32)
-        obs, reward, terminated, truncated, info = self.env.step(env_action)
-        return self._observe(obs), reward, terminated, truncated, info
-
-
-class NullSpeedKnotWrapper(_NullSpeedStateWrapper):
-    """A 1-D action every ``hold`` env steps: the next knot of a piecewise-linear null speed.
-
-    The agent picks κ ∈ [−1, 1] (env-action units, × ν_max rad/s); over the next ``hold``
-    env steps the null speed ramps linearly from its current value s to κ, and the env
-    action is s·n at each step. So the agent chooses a linear spline of the null speed
-    on-line, one knot per ``hold × agent_dt`` seconds, the same family as the off-line
-    optimum's profile; exploration noise on a knot perturbs a whole segment smoothly,
-    and segments of one episode can explore the large (≈ 0.5 rad/s), sustained null
-    motions that reconfigure the arm, which per-step noise on a rate cannot reach.
-
-    One wrapper step runs up to ``hold`` env steps (fewer if the episode ends): rewards,
-    their ``reward_*`` terms and ``torque_integral`` are summed, other info keys are the
-    last step's. The integrator state s is appended to the observation.
-    ``Box(-1, 1, (1,))``; s starts at 0 on every reset.
-
-    Args:
-        env: a ``SpaceManipulator-v0`` env (any wrappers).
-        hold: env steps per knot (≥ 1).
-    """
-
-    SUMMED = ("torque_integral", "reward_torque", "reward_tracking", "reward_failure")
-
-    def __init__(self, env: gym.Env, hold: int = 10) -> None:
-        super().__init__(env)
-        if int(hold) != hold or hold < 1:
-            raise ValueError(f"knot hold must be a positive integer number of env steps, got {hold!r}")
-        self.hold = int(hold)
-
-    def step(self, action: np.ndarray):
-        knot, start = float(np.clip(self._scalar(action), -1.0, 1.0)), self.speed
-        total = 0.0
-        sums = dict.fromkeys(self.SUMMED, 0.0)
-        for i in range(1, self.hold + 1):
-            self.speed = knot_speed(start, knot, i, self.hold)
-            obs, reward, terminated, truncated, info = self.env.step(
-                (self.speed * self.env.unwrapped.null_vector()).astype(np.float32))
-            total += float(reward)
-            for key in sums:
-                sums[key] += float(info.get(key, 0.0))
-            if terminated or truncated:
-                break
-        info = {**info, **sums}
-        return self._observe(obs), total, terminated, truncated, info

@@ -1,5 +1,5 @@
 # PPO hyperparameters for SpaceManipulator-v0 (rl-zoo3 style: one block per env id).
-# Keys other than the run keys (train/config.py RUN_KEYS) go to stable_baselines3.PPO.
+# Keys are run settings (train/config.py RunConfig) or stable_baselines3.PPO arguments; others are refused.
 # The shipped model: residual PPO on the reaction-null-space expert, 1-D null-acceleration
 # action, torque reward relative to pinv (see README "Training").
 SpaceManipulator-v0:

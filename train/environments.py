@@ -1,0 +1,95 @@
+"""The training and evaluation envs of a run: gym.make, the reward and action wrappers, VecEnv.
+
+Wrapper order, innermost first: :class:`~train.wrappers.RelativeTorqueReward` (when
+``relative_reward`` > 0), SB3's ``Monitor`` (so logged episode returns are the rewards the
+agent learns from), then :class:`~train.wrappers.ActionModeWrapper`.
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing
+import signal
+from typing import Any
+
+import gymnasium as gym
+from gymnasium.envs.registration import load_env_creator
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+import envs  # noqa: F401  (registers the env in this and in worker processes)
+from train.config import RunConfig, check_numbers
+from train.wrappers import ActionModeWrapper, RelativeTorqueReward
+
+MONITOR_KWARGS = {"info_keywords": ("episode_torque", "success")}
+
+
+class FixedSeedCycle(gym.Wrapper):
+    """Reset through a fixed list of seeds, so every evaluation sees the same tasks."""
+
+    def __init__(self, env: gym.Env, seeds: list[int]) -> None:
+        super().__init__(env)
+        self.seeds = list(seeds)
+        self._next = 0
+
+    def reset(self, **kwargs: Any):
+        kwargs["seed"] = self.seeds[self._next % len(self.seeds)]
+        self._next += 1
+        return self.env.reset(**kwargs)
+
+
+def make_base_env(cfg: RunConfig, task: str | None = None) -> gym.Env:
+    """gym.make with the run's env kwargs, plus the relative-torque reward when configured.
+
+    In a SubprocVecEnv worker it also ignores SIGINT: Ctrl-C reaches the whole process
+    group, and the main process stops the workers itself after saving the run.
+    """
+    if multiprocessing.parent_process() is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    env = gym.make(cfg.env, task=task or cfg.task, **cfg.env_kwargs)
+    if cfg.relative_reward:
+        env = RelativeTorqueReward(env, scale=cfg.relative_reward, baseline=cfg.relative_baseline,
+                                   per_step=cfg.relative_per_step, normalizer=cfg.relative_normalizer)
+    return env
+
+
+def wrap_action(env: gym.Env, cfg: RunConfig) -> gym.Env:
+    """The agent's action mode on top of ``env`` (nothing to add for a plain joint action)."""
+    spec = cfg.action_spec()
+    return ActionModeWrapper(env, spec) if spec.residual or spec.action_mode != "joint" else env
+
+
+def check_env(cfg: RunConfig) -> None:
+    """Build and reset one training env here, so bad env settings fail before anything is written.
+
+    Raises:
+        ValueError: naming the env kwargs, for any error the env or a wrapper raises.
+    """
+    try:
+        entry_point = gym.spec(cfg.env).entry_point
+    except gym.error.Error as err:
+        raise ValueError(f"unknown env {cfg.env!r}: {err}") from None
+    check_numbers(entry_point if callable(entry_point) else load_env_creator(entry_point), cfg.env_kwargs, "env_kwargs")
+    try:
+        env = wrap_action(make_base_env(cfg), cfg)
+        env.reset(seed=cfg.seed)
+        env.close()
+    except Exception as err:  # the env validates its kwargs; wrappers their experts and baselines
+        raise ValueError(f"could not build the training env {cfg.env} (task {cfg.task!r}, env_kwargs "
+                         f"{cfg.env_kwargs}): {type(err).__name__}: {err}") from None
+
+
+def make_train_env(cfg: RunConfig) -> VecEnv:
+    """``n_envs`` training envs (SubprocVecEnv when > 1), seeded with ``cfg.seed`` + rank."""
+    return make_vec_env(functools.partial(make_base_env, cfg), n_envs=cfg.n_envs, seed=cfg.seed,
+                        vec_env_cls=SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv,
+                        wrapper_class=functools.partial(wrap_action, cfg=cfg), monitor_kwargs=MONITOR_KWARGS)
+
+
+def make_eval_env(cfg: RunConfig) -> VecEnv:
+    """One env cycling through the random tasks ``cfg.eval_seeds`` (EvalCallback's)."""
+
+    def factory() -> gym.Env:
+        return FixedSeedCycle(wrap_action(make_base_env(cfg, task="random"), cfg), cfg.eval_seeds)
+
+    return make_vec_env(factory, n_envs=1, monitor_kwargs=MONITOR_KWARGS)
