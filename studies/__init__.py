@@ -1,0 +1,10 @@
+"""One-off studies kept for the record (sweeps, mechanism checks), outside the installed packages.
+
+Run each from the repository root as ``python -m studies.<name>``; each writes its
+outputs under ``results/`` and prints what it measured. Studies tune only on validation
+seeds (``envs.tasks.VALIDATION_SEEDS``); they may *report* on evaluation seeds.
+
+| module                 | what it does                                                          |
+|------------------------|-----------------------------------------------------------------------|
+| `studies.tune_gains`   | grid search of the `dme-gradient` and `rns` gains                     |
+"""
