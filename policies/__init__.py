@@ -6,6 +6,7 @@
 |-----------------|---------------------------------------------------------------|
 | `pinv`          | :class:`PseudoInverse`: zero null-space action                |
 | `dme`           | :class:`DMEExpert`: the paper's DME task-priority law         |
+| `dme-hold`      | :class:`DMEHold`: eq. 22's compensation term alone (φ̇_id = 0) |
 | `dme-gradient`  | :class:`DMEGradient`: gradient projection on dᵀGd             |
 | `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
 | `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
@@ -18,13 +19,13 @@ import os
 from typing import Any
 
 from policies.base import Policy, unwrap
-from policies.dme_expert import DMEExpert, DMEGradient
+from policies.dme_expert import DMEExpert, DMEGradient, DMEHold
 from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy, ModelLoadError
 from policies.optimal import OptimalControl
 from policies.pinv import PseudoInverse
 from policies.reaction_null_space import ReactionNullSpace
 
-POLICY_NAMES = ("pinv", "dme", "dme-gradient", "rns", "optimal", "ppo")
+POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo")
 
 
 def make_policy(spec: str, **kwargs: Any) -> Policy:
@@ -44,12 +45,12 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
         return OptimalControl(cache_path=os.path.expanduser(path), **kwargs)
     if path:
         raise ValueError(f"policy {name!r} takes no path (got {spec!r})")
-    classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-gradient": DMEGradient, "rns": ReactionNullSpace,
-               "optimal": OptimalControl}
+    classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-hold": DMEHold, "dme-gradient": DMEGradient,
+               "rns": ReactionNullSpace, "optimal": OptimalControl}
     if name not in classes:
         raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE])")
     return classes[name](**kwargs)
 
 
-__all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "LearnedPolicy", "ModelLoadError", "OptimalControl",
+__all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "DMEHold", "LearnedPolicy", "ModelLoadError", "OptimalControl",
            "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy", "unwrap"]

@@ -6,5 +6,6 @@ seeds (``envs.tasks.VALIDATION_SEEDS``); they may *report* on evaluation seeds.
 
 | module                 | what it does                                                          |
 |------------------------|-----------------------------------------------------------------------|
+| `studies.dme_sweep`    | gain × μ of the DME law: CSV, heatmap, the shipped `dme`/`dme-hold` setting |
 | `studies.tune_gains`   | grid search of the `dme-gradient` and `rns` gains                     |
 """

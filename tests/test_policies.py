@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from policies import DMEExpert, DMEGradient, OptimalControl, PseudoInverse, make_policy
+from policies import DMEExpert, DMEGradient, DMEHold, OptimalControl, PseudoInverse, make_policy
 from policies.base import rollout
 from policies.optimal import ProfileOptimizer, load_cache, task_key
 
@@ -43,14 +43,14 @@ def test_pinv_is_zero_action():
 def test_dme_expert_turns_the_major_axis_toward_the_motion():
     """Paper Fig. 9: the deviation angle decreases over the reference motion, and more
     than it does under the pseudo-inverse (at an alignment gain strong enough to show it;
-    the torque-tuned default is much weaker)."""
+    the shipped default, chosen for torque, is much weaker)."""
     _, pinv_dev = _run(PseudoInverse())
     _, dme_dev = _run(DMEExpert(gain=0.2, h_damping=0.05))
     assert dme_dev[-1] < dme_dev[0] - np.radians(10)
     assert dme_dev[-1] < pinv_dev[-1] - np.radians(5)
 
 
-@pytest.mark.parametrize("policy_spec", ["pinv", "dme", "dme-gradient", "rns"])
+@pytest.mark.parametrize("policy_spec", ["pinv", "dme", "dme-hold", "dme-gradient", "rns"])
 def test_analytic_policies_succeed_on_reference_and_random_tasks(policy_spec):
     for task, seed in [("reference", None)] + [("random", s) for s in range(100, 105)]:
         info, _ = _run(make_policy(policy_spec), task, seed)
@@ -120,6 +120,8 @@ def test_bad_policy_arguments():
         DMEExpert(gain=0.0)
     with pytest.raises(ValueError, match="gain"):
         DMEGradient(gain=float("nan"))
+    with pytest.raises(ValueError, match="h_damping"):
+        DMEHold(h_damping=-0.1)
     with pytest.raises(ValueError, match="unknown policy"):
         make_policy("dmee")
     with pytest.raises(RuntimeError, match="reset"):
