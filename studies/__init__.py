@@ -7,5 +7,6 @@ seeds (``envs.tasks.VALIDATION_SEEDS``); they may *report* on evaluation seeds.
 | module                 | what it does                                                          |
 |------------------------|-----------------------------------------------------------------------|
 | `studies.dme_sweep`    | gain × μ of the DME law: CSV, heatmap, the shipped `dme`/`dme-hold` setting |
+| `studies.dme_alignment`| where DME helps: ratio vs initial deviation; pinv from pre-aligned starts |
 | `studies.tune_gains`   | grid search of the `dme-gradient` and `rns` gains                     |
 """
