@@ -109,9 +109,10 @@ def _draw_robot(ax, trace: EpisodeTrace, k: int, color, alpha: float = 1.0, lw: 
 
 
 def _draw_task(ax, result: EpisodeResult) -> None:
-    ax.plot([result.start[0], result.target[0]], [result.start[1], result.target[1]], "k--", lw=1.0,
-            label="reference line")
-    ax.plot(*result.start, "ko", ms=5, mfc="white", label="start")
+    """Reference line (dashed, above the stick figures and the hand path that follows it), start, target."""
+    ax.plot([result.start[0], result.target[0]], [result.start[1], result.target[1]], "--", color="k", lw=1.3,
+            dashes=(4, 3), label="reference line", zorder=4)
+    ax.plot(*result.start, "ko", ms=5, mfc="white", label="start", zorder=5)
     ax.plot(*result.target, "*", color="gold", mec="k", ms=13, label="target", zorder=5)
 
 
@@ -156,7 +157,8 @@ def plot_motion(results: Mapping[str, EpisodeResult], path: str, snapshots: int 
         for k in picks:
             _draw_robot(ax, trace, k, cmap(norm(trace.t[k])), alpha=0.9, lw=1.8, fill=k in (picks[0], picks[-1]))
         _draw_task(ax, result)
-        ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=1.6, label="hand path")
+        # wider than the dashed reference line drawn over it, so both show where they coincide
+        ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=3.0, label="hand path", zorder=3)
         ax.set_title(f"{label}: {_outcome(result)}")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9, frameon=False)
@@ -206,33 +208,71 @@ def _single_axis(title: str) -> tuple[Figure, object]:
     return fig, ax
 
 
+#: Line styles and markers cycled over the policies of Figs. 8 and 9, so coinciding curves stay distinguishable.
+LINE_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (3, 1)))
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+OVERLAP_TOLERANCE = 0.01  # curves closer than this fraction of the axis range everywhere "overlap"
+
+
+def overlapping(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], tolerance: float = OVERLAP_TOLERANCE
+                ) -> dict[str, list[str]]:
+    """{label: earlier labels whose curve it overlaps}: curves (t [n], y [n]) on the same time
+    grid that differ by less than ``tolerance`` × the range of all of them at every sample."""
+    values = [y[np.isfinite(y)] for _, y in curves.values()]
+    values = [v for v in values if len(v)]
+    span = (max(v.max() for v in values) - min(v.min() for v in values)) if values else 0.0
+    labels = list(curves)
+    out: dict[str, list[str]] = {label: [] for label in labels}
+    for i, a in enumerate(labels):
+        ta, ya = curves[a]
+        for b in labels[:i]:
+            tb, yb = curves[b]
+            if len(ta) == len(tb) and np.allclose(ta, tb):
+                both = np.isfinite(ya) & np.isfinite(yb)
+                if both.any() and np.max(np.abs(ya[both] - yb[both])) <= tolerance * max(span, 1e-12):
+                    out[a].append(b)
+    return out
+
+
+def _plot_curves(ax, curves: Mapping[str, tuple[np.ndarray, np.ndarray]], legend: Mapping[str, str]) -> None:
+    """One curve per policy: its own colour, line style and markers (staggered between
+    policies, so curves on top of each other still show each one's markers), and the
+    legend naming the earlier curves each one overlaps."""
+    palette = policy_colors(list(curves))
+    hides = overlapping(curves)
+    n = len(curves)
+    for i, (label, (t, y)) in enumerate(curves.items()):
+        every = max(len(t) // 8, 1)
+        note = f", overlaps {', '.join(hides[label])}" if hides[label] else ""
+        ax.plot(t, y, color=palette[label], lw=2, ls=LINE_STYLES[i % len(LINE_STYLES)],
+                marker=MARKERS[i % len(MARKERS)], ms=6, markevery=(int(i * every / max(n, 1)), every),
+                label=f"{label} ({legend[label]}{note})")
+
+
 def plot_total_torque(results: Mapping[str, EpisodeResult], path: str) -> str:
     """Fig. 8: accumulated total torque ∫₀ᵗΣ|τᵢ|dt [N·m·s] vs time, every policy on one axis."""
     fig, ax = _single_axis("Accumulated total joint torque")
-    palette = policy_colors(list(results))
-    for label, result in results.items():
-        trace = _trace(result)
-        ax.plot(trace.t, trace.torque, color=palette[label], lw=2,
-                label=f"{label} ({trace.torque[-1]:.2f} N·m·s{'' if result.info.get('success') else ', failed'})")
+    curves = {label: (_trace(r).t, _trace(r).torque) for label, r in results.items()}
+    legend = {label: f"{_trace(r).torque[-1]:.2f} N·m·s{'' if r.info.get('success') else ', failed'}"
+              for label, r in results.items()}
+    _plot_curves(ax, curves, legend)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("∫Σ|τᵢ|dt [N·m·s]")
-    ax.legend(fontsize=9)
+    ax.legend(fontsize=8)
     return _save(fig, path)
 
 
 def plot_dme_deviation(results: Mapping[str, EpisodeResult], path: str) -> str:
     """Fig. 9: angle between the DME major axis and the motion direction [deg] vs time."""
     fig, ax = _single_axis("Deviation of the DME major axis from the direction of hand motion")
-    palette = policy_colors(list(results))
-    for label, result in results.items():
-        trace = _trace(result)
-        dev = np.degrees(trace.dme_deviation)
-        ax.plot(trace.t, dev, color=palette[label], lw=2, label=f"{label} (mean {np.nanmean(dev[1:]):.1f}°)")
+    curves = {label: (_trace(r).t, np.degrees(_trace(r).dme_deviation)) for label, r in results.items()}
+    legend = {label: f"mean {np.nanmean(dev[1:]):.1f}°" for label, (_, dev) in curves.items()}
+    _plot_curves(ax, curves, legend)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("deviation [deg]")
     ax.set_ylim(0.0, 90.0)
     ax.set_yticks(np.arange(0, 91, 15))
-    ax.legend(fontsize=9)
+    ax.legend(fontsize=8)
     return _save(fig, path)
 
 
@@ -261,10 +301,12 @@ def plot_dme_ellipses(results: Mapping[str, EpisodeResult], path: str, instants:
     cmap = colors.LinearSegmentedColormap.from_list("time", ["#fdae6b", "#7f2704"])
     for ax, (label, result) in zip(axes, results.items()):
         trace = _trace(result)
-        for n, k in enumerate(picks[label]):
+        for k in picks[label]:
             _draw_robot(ax, trace, k, "0.55", alpha=0.5, lw=1.2)
         _draw_task(ax, result)
-        ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=1.0, alpha=0.8, label="hand path")
+        ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=2.4, alpha=0.8, label="hand path",
+                zorder=3)
+        ax.plot([], [], "-", color="0.55", alpha=0.5, lw=1.2, label="arm (and base) at the DME instants")
         for n, k in enumerate(picks[label]):
             if not np.all(np.isfinite(trace.G[k])):
                 continue
