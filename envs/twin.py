@@ -293,13 +293,13 @@ class TwinTasks:
 
 @dataclass
 class TwinState:
-    """B closed loops at the start of one agent step (ideal tracking: q = q_d, q̇ = q̇_d).
+    """B closed loops at the start of an agent step (ideal tracking: q = q_d, q̇ = q̇_d).
 
     Attributes:
         q, qdot: [B×3] joint angles [rad] and rates [rad/s].
         q0: [B] base attitude [rad].
         nu: [B×3] the previous action's ν [rad/s] (the ramp's starting point).
-        step: agent steps taken (shared by the batch).
+        step: [B] int64, agent steps taken (rows may be at different steps).
         torque: [B] ∫Σ|τ|dt so far [N·m·s].
         max_error: [B] largest hand error so far [m].
         alive: [B] bool, not diverged.
@@ -310,16 +310,33 @@ class TwinState:
     qdot: Tensor
     q0: Tensor
     nu: Tensor
-    step: int
+    step: Tensor
     torque: Tensor
     max_error: Tensor
     alive: Tensor
     terms: ChainTerms
 
     def index(self, idx: Any) -> "TwinState":
+        """A sub-batch (or a repeat, with an index tensor)."""
         terms = ChainTerms(*(getattr(self.terms, f.name)[idx] for f in fields(ChainTerms)))
-        return TwinState(q=self.q[idx], qdot=self.qdot[idx], q0=self.q0[idx], nu=self.nu[idx], step=self.step,
-                         torque=self.torque[idx], max_error=self.max_error[idx], alive=self.alive[idx], terms=terms)
+        return TwinState(**{f.name: getattr(self, f.name)[idx] for f in fields(self) if f.name != "terms"},
+                         terms=terms)
+
+    @staticmethod
+    def cat(parts: list["TwinState"]) -> "TwinState":
+        terms = ChainTerms(*(torch.cat([getattr(p.terms, f.name) for p in parts]) for f in fields(ChainTerms)))
+        return TwinState(**{f.name: torch.cat([getattr(p, f.name) for p in parts]) for f in fields(TwinState)
+                            if f.name != "terms"}, terms=terms)
+
+    def where(self, mask: Tensor, other: "TwinState") -> "TwinState":
+        """Rows of ``self`` where ``mask`` [B] is true, else of ``other``."""
+        def pick(x: Tensor, y: Tensor) -> Tensor:
+            return torch.where(mask.view(-1, *([1] * (x.dim() - 1))), x, y)
+
+        terms = ChainTerms(*(pick(getattr(self.terms, f.name), getattr(other.terms, f.name))
+                             for f in fields(ChainTerms)))
+        return TwinState(**{f.name: pick(getattr(self, f.name), getattr(other, f.name)) for f in fields(self)
+                            if f.name != "terms"}, terms=terms)
 
 
 @dataclass
@@ -449,9 +466,9 @@ class Twin:
         zeros = torch.zeros(B, dtype=torch.float64)
         q = tasks.q_start.clone()
         qdot = torch.zeros_like(q)
-        return TwinState(q=q, qdot=qdot, q0=zeros.clone(), nu=torch.zeros_like(q), step=0, torque=zeros.clone(),
-                         max_error=zeros.clone(), alive=torch.ones(B, dtype=torch.bool),
-                         terms=chain_terms(self.const, q, None, qdot))
+        return TwinState(q=q, qdot=qdot, q0=zeros.clone(), nu=torch.zeros_like(q),
+                         step=torch.zeros(B, dtype=torch.int64), torque=zeros.clone(), max_error=zeros.clone(),
+                         alive=torch.ones(B, dtype=torch.bool), terms=chain_terms(self.const, q, None, qdot))
 
     def state_from_env(self, env: Any) -> tuple[TwinState, TwinTasks]:
         """The twin of a MuJoCo env's current closed loop, mid-episode too (B = 1).
@@ -461,13 +478,13 @@ class Twin:
         """
         base = getattr(env, "unwrapped", env)
         as_t = lambda x: torch.as_tensor(np.asarray(x, dtype=float), dtype=torch.float64)[None]  # noqa: E731
+        scalar = lambda x: torch.tensor([float(x)], dtype=torch.float64)  # noqa: E731
         com = base.data.subtree_com[base.dynamics.body_ids[0], :2]
         tasks = TwinTasks(q_start=as_t(base.task.q0), start=as_t(base.task.start), target=as_t(base.task.target),
                           com=as_t(com))
         q, qdot = as_t(base.q_d), as_t(base.qdot_d)
-        scalar = lambda x: torch.tensor([float(x)], dtype=torch.float64)  # noqa: E731
         state = TwinState(q=q, qdot=qdot, q0=scalar(base.data.qpos[2]), nu=as_t(base.nu_prev),
-                          step=int(base.step_count), torque=scalar(base.episode_torque),
+                          step=torch.tensor([int(base.step_count)]), torque=scalar(base.episode_torque),
                           max_error=scalar(base.max_hand_error), alive=torch.ones(1, dtype=torch.bool),
                           terms=chain_terms(self.const, q, None, qdot))
         return state, tasks
@@ -485,39 +502,54 @@ class Twin:
         """J* [B×2×3], inertial frame."""
         return rotate(torch.cos(state.q0), torch.sin(state.q0), state.terms.J)
 
-    def reference(self, tasks: TwinTasks, step: int) -> tuple[Tensor, Tensor]:
-        """p_ref [B×2] and ṗ_ref [B×2] at the start of agent step ``step``."""
-        s, ds = min_jerk(step * self.settings.agent_dt, self.settings.duration)
-        return tasks.start + tasks.delta * s, tasks.delta * ds
+    def time(self, state: TwinState) -> Tensor:
+        """t [B, s] at the start of each row's agent step."""
+        return state.step.to(torch.float64) * self.settings.agent_dt
+
+    def reference(self, state: TwinState, tasks: TwinTasks) -> tuple[Tensor, Tensor]:
+        """p_ref [B×2] and ṗ_ref [B×2] at the start of each row's agent step."""
+        s, ds = min_jerk(self.time(state), self.settings.duration)
+        return tasks.start + tasks.delta * s[:, None], tasks.delta * ds[:, None]
 
     def desired_hand_velocity(self, state: TwinState, tasks: TwinTasks) -> Tensor:
         """v_d = ṗ_ref + K_e (p_ref − p) [B×2, m/s] at the step's start."""
-        p_ref, v_ref = self.reference(tasks, state.step)
+        p_ref, v_ref = self.reference(state, tasks)
         return v_ref + self.settings.k_e * (p_ref - self.hand(state, tasks))
+
+    def hand_error(self, state: TwinState, tasks: TwinTasks) -> Tensor:
+        """‖p_ref − p‖ [B, m]."""
+        return torch.linalg.vector_norm(self.reference(state, tasks)[0] - self.hand(state, tasks), dim=1)
+
+    def done(self, state: TwinState) -> Tensor:
+        """[B] bool: the row's episode has ended (time up or diverged)."""
+        return (state.step >= self.settings.n_steps) | ~state.alive
 
     # ------------------------------------------------------------------------- step
     def step(self, state: TwinState, tasks: TwinTasks, action: Tensor) -> tuple[TwinState, StepResult]:
-        """One agent step with env actions [B×3] (ν/ν_max, clipped to [−1, 1] as the env does)."""
+        """One agent step with env actions [B×3] (ν/ν_max, clipped to [−1, 1] as the env does).
+
+        Rows whose episode has ended (:meth:`done`) keep their state and add nothing.
+        """
         cfg = self.settings
-        if state.step >= cfg.n_steps:
-            raise RuntimeError("the twin's episodes have ended")
+        active = ~self.done(state)
         nu_new = cfg.nu_max * torch.clamp(action.to(torch.float64), -1.0, 1.0)
         T = state.terms
         zeros = torch.zeros_like(state.q0)[:, None]
         # One packed [B×PACKED] tensor through the ticks: a compiled call's cost grows with its inputs.
         loop = torch.cat([state.q, state.qdot, state.q0[:, None], T.J.reshape(-1, 6), T.H.reshape(-1, 9), T.c, T.F,
-                          T.hand, state.alive[:, None].to(torch.float64), state.max_error[:, None], zeros, zeros,
+                          T.hand, active[:, None].to(torch.float64), state.max_error[:, None], zeros, zeros,
                           zeros], dim=1)
         task = torch.cat([tasks.start, tasks.delta, tasks.com], dim=1)
         nus = torch.cat([state.nu, nu_new], dim=1)
-        first = state.step * cfg.n_ticks
+        first = torch.clamp(state.step, max=cfg.n_steps - 1) * cfg.n_ticks
         for tick in range(1, cfg.n_ticks + 1):
             loop, out = self._tick(loop, nus, self._ramp[tick], self._profile[first + tick - 1],
                                    self._profile[first + tick], task)
-        q, qdot, q0, J, H, c, F, hand, alive, max_error, torque, smooth, step_max = _unpack(loop)
+        q, qdot, q0, J, H, c, F, hand, ok, max_error, torque, smooth, step_max = _unpack(loop)
         error, tau = out[:, 0], out[:, 1:]
         new = TwinState(q=q, qdot=qdot, q0=q0, nu=nu_new, step=state.step + 1, torque=state.torque + torque,
-                        max_error=max_error, alive=alive > 0.5, terms=ChainTerms(J=J, H=H, c=c, F=F, hand=hand))
+                        max_error=max_error, alive=ok > 0.5, terms=ChainTerms(J=J, H=H, c=c, F=F, hand=hand))
+        new = new.where(active, state)
         return new, StepResult(torque=torque, smooth_torque=smooth, max_error=step_max, error=error, tau=tau)
 
     @property
@@ -543,8 +575,8 @@ class Twin:
         """One control tick on packed tensors (for ``torch.compile``); see the module docstring.
 
         loop: [B×PACKED] the loop state (:func:`_unpack`); nus: [B×6] the previous and the new ν;
-        frac: the ramp's fraction at this tick's end; prof, prof_next: (s, ds/dt) of the reference
-        at the tick's start and end; task: [B×6] start, target − start, centre of mass. Returns the
+        frac: the ramp's fraction at this tick's end; prof, prof_next: [B×2] (s, ds/dt) of the
+        reference at the tick's start and end; task: [B×6] start, target − start, centre of mass. Returns the
         new loop state and [B×4] (hand error at the tick's end [m], τ [N·m]).
         """
         cfg = self.settings
@@ -555,7 +587,7 @@ class Twin:
         live, max_error, torque, smooth, step_max = cols[30] > 0.5, cols[31], cols[32], cols[33], cols[34]
         nu_prev, nu_next = nus[:, :3].unbind(1), nus[:, 3:].unbind(1)
         sx, sy, dx, dy, cx, cy = task.unbind(1)
-        s, ds, s_next = prof[0], prof[1], prof_next[0]
+        s, ds, s_next = prof[:, 0], prof[:, 1], prof_next[:, 0]
         cos0, sin0 = torch.cos(q0), torch.sin(q0)
         nu = [a + (b - a) * frac for a, b in zip(nu_prev, nu_next)]  # ν ramps from the previous action
         J = (*(cos0 * Jb[j] - sin0 * Jb[3 + j] for j in range(3)),
@@ -593,28 +625,29 @@ class Twin:
     def rollout(self, tasks: TwinTasks, policy: Callable[[TwinState, TwinTasks], Tensor],
                 state: TwinState | None = None, on_step: Callable[[TwinState, StepResult], None] | None = None
                 ) -> Outcome:
-        """Run the episodes to their end; ``policy(state, tasks)`` gives env actions [B×3]."""
+        """Run every row's episode to its end; ``policy(state, tasks)`` gives env actions [B×3]."""
         state = self.reset(tasks) if state is None else state
         smooth = torch.zeros_like(state.torque)
-        error = torch.linalg.vector_norm(self.reference(tasks, state.step)[0] - self.hand(state, tasks), dim=1)
-        while state.step < self.settings.n_steps:
+        error = self.hand_error(state, tasks)
+        while not bool(self.done(state).all()):
+            active = ~self.done(state)
             state, result = self.step(state, tasks, policy(state, tasks))
             smooth = smooth + result.smooth_torque
-            error = result.error
+            error = torch.where(active, result.error, error)
             if on_step is not None:
                 on_step(state, result)
         cfg = self.settings
-        diverged = ~state.alive
         success = state.alive & (error < cfg.success_final_error) & (state.max_error <= cfg.success_max_error)
         return Outcome(torque=state.torque, smooth_torque=smooth, final_error=error, max_error=state.max_error,
-                       diverged=diverged, success=success, state=state)
+                       diverged=~state.alive, success=success, state=state)
 
     def null_speed_policy(self, speeds: Tensor) -> Callable[[TwinState, TwinTasks], Tensor]:
-        """The replay of a null-speed profile [B×n_steps] (rad/s at the end of each agent step),
-        as ``policies.optimal.NullProfilePolicy`` does: action_k = s_k n(q_k) / ν_max."""
+        """The replay of null-speed profiles [B×n_steps] (rad/s, one per agent step), as
+        ``policies.optimal.NullProfilePolicy`` does: action_k = s_k n(q_k) / ν_max."""
         nu_max = self.settings.nu_max
 
         def policy(state: TwinState, tasks: TwinTasks) -> Tensor:
-            return speeds[:, state.step, None] * self.null_vector(state) / nu_max
+            k = torch.clamp(state.step, max=speeds.shape[1] - 1)
+            return speeds.gather(1, k[:, None]) * self.null_vector(state) / nu_max
 
         return policy
