@@ -19,6 +19,21 @@ import numpy as np
 from policies.base import Policy
 
 
+def reaction_null_speed(F, J_pinv, v_d, n, gain: float, damping: float, max_speed: float):
+    """The law of the module docstring, s [..., rad/s], for NumPy arrays or batched torch tensors.
+
+    Args:
+        F: [..., 3] attitude row (q̇0 = F q̇, eq. 16).
+        J_pinv: [..., 3×2] J*⁺, inertial frame.
+        v_d: [..., 2] desired hand velocity [m/s], inertial frame.
+        n: [..., 3] unit null vector of J*.
+    """
+    F_n = (F * n).sum(-1)
+    base_rate = (F * (J_pinv @ v_d[..., None])[..., 0]).sum(-1)  # eq. 16 for q̇ = J*⁺v_d
+    s = -gain * base_rate * F_n / (F_n**2 + damping**2)
+    return s.clip(-max_speed, max_speed)
+
+
 class ReactionNullSpace(Policy):
     """Zero base rotation through the null space (damped, speed-limited).
 
@@ -44,10 +59,8 @@ class ReactionNullSpace(Policy):
         env = self._bound_env()
         terms = env.terms()
         J_pinv, _ = terms.pinv_and_null()
-        F_n = float(terms.F @ env.null_vector())
-        base_rate = float(terms.F @ J_pinv @ env.desired_hand_velocity())  # eq. 16 for q̇ = J*⁺v_d
-        s = -self.gain * base_rate * F_n / (F_n**2 + self.damping**2)
-        return float(np.clip(s, -self.max_speed, self.max_speed))
+        return float(reaction_null_speed(terms.F, J_pinv, env.desired_hand_velocity(), env.null_vector(),
+                                         self.gain, self.damping, self.max_speed))
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
         env = self._bound_env()
