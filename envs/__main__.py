@@ -41,13 +41,16 @@ def worst_momentum_drift(env: SpaceManipulatorEnv, seed: int) -> tuple[float, fl
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m envs", description="Physics report of SpaceManipulator-v0.")
+    parser = argparse.ArgumentParser(prog="python -m envs", description="Physics report of SpaceManipulator-v0.",
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--episodes", type=int, default=5, help="random-action episodes for the momentum check")
     args = parser.parse_args(argv)
     env = SpaceManipulatorEnv()
     p = env.params
     print(f"masses [kg] {p.masses.tolist()}  Izz [kg m^2] {p.inertias_zz.tolist()}  "
           f"link lengths [m] {p.link_lengths.tolist()}  mount offset [m] {p.mount_offset}")
+    print(f"MuJoCo step {env.model.opt.timestep * 1e3:g} ms (RK4), control tick {env.control_dt * 1e3:g} ms, "
+          f"agent step {env.agent_dt * 1e3:g} ms")
     info = zero_action_episode(env)
     print(f"reference task, zero action (pinv): episode_torque {info['episode_torque']:.4f} N·m·s, "
           f"∫‖τ‖dt {info['episode_torque_l2']:.4f} N·m·s, final hand error {1e3 * info['final_hand_error']:.4f} mm, "

@@ -8,11 +8,10 @@ the eigenvector of the **smallest** eigenvalue of G.
 Angles are in radians in the inertial frame. An axis has no sign, so the deviation
 between the axis and a direction lies in [0, π/2].
 
-Two damping constants keep the sensitivity finite:
-
-* ``gap_damping`` ε: eq. 9's 1/(λ_i − λ_j) becomes (λ_i − λ_j)/((λ_i − λ_j)² + ε²),
-  with ε relative to λ_i + λ_j, so an isotropic DME (λ₁ = λ₂) gives zero sensitivity
-  instead of a division by zero.
+One damping constant keeps the sensitivity finite: ``gap_damping`` ε turns eq. 9's
+1/(λ_i − λ_j) into (λ_i − λ_j)/((λ_i − λ_j)² + ε²), with ε relative to λ_i + λ_j, so
+an isotropic DME (λ₁ = λ₂) gives zero sensitivity instead of a division by zero. (The
+damping of J*⁺ near the stretched arm belongs to ``envs.dynamics.pseudo_inverse``.)
 """
 
 from __future__ import annotations
@@ -21,9 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-# Generator of planar rotations: dR/dθ = S R (used in closed form by attitude_derivative).
-_S = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
 def dme_matrix(J_star: np.ndarray, H_star: np.ndarray, J_pinv: np.ndarray | None = None) -> np.ndarray:
@@ -50,11 +46,6 @@ class MajorAxis:
     phi_perp: np.ndarray
     lam_min: float
     lam_max: float
-
-    @property
-    def axis_ratio(self) -> float:
-        """Major / minor semi-axis length, √(λ_max/λ_min) ≥ 1."""
-        return float(np.sqrt(self.lam_max / max(self.lam_min, 1e-300)))
 
 
 def major_axis(G: np.ndarray) -> MajorAxis:
@@ -172,13 +163,3 @@ def eigenvector_sensitivity(G: np.ndarray, dG_dq: np.ndarray, F: np.ndarray, gap
     dalpha_dq = np.array([px * (px * h) + py * (py * h) for h in (h1, h2, h3)])
     return AxisSensitivity(axis=axis, dphi_dq=dphi_dq, H=H, dalpha_dq=dalpha_dq, dG_dq=dG_dq, G=G)
 
-
-def closed_form_axis_rate(G: np.ndarray, dG: np.ndarray) -> np.ndarray:
-    """dα for perturbations dG [K×2×2] of G, from α = ½·atan2(2b, a − c) + π/2.
-
-    dα = [(a − c)·db − b·(da − dc)] / ((a − c)² + 4b²); the denominator is (λ₁ − λ₂)².
-    Undamped: only for checking :func:`eigenvector_sensitivity`.
-    """
-    a, b, c = G[0, 0], G[0, 1], G[1, 1]
-    da, db, dc = dG[:, 0, 0], dG[:, 0, 1], dG[:, 1, 1]
-    return ((a - c) * db - b * (da - dc)) / ((a - c) ** 2 + 4 * b**2)

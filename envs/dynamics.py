@@ -27,9 +27,8 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-from scipy.linalg import lapack
 
-#: Damped least squares for J*⁺ (see :meth:`FreeFloatingTerms.pinv_and_null`). Below
+#: Damped least squares for J*⁺ (see :func:`pseudo_inverse`). Below
 #: ``SINGULAR_SIGMA`` [m/rad] of the smallest singular value σ of J*, J*J*ᵀ gets
 #: μ²I with μ² = (1 − σ²/SINGULAR_SIGMA²)·SINGULAR_DAMPING² [m²/rad²]: zero at the
 #: threshold (so J*⁺ is continuous), SINGULAR_DAMPING² at the stretched arm. Tasks keep
@@ -41,7 +40,6 @@ BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 ARM_JOINTS = ("q1", "q2", "q3")
 ROBOT_BODIES = ("base", "link1", "link2", "link3")
 HAND_SITE = "hand"
-N_BASE = 3
 N_ARM = 3
 
 
@@ -125,41 +123,117 @@ def robot_parameters(model: mujoco.MjModel) -> RobotParameters:
                            com_offsets=com_offsets, mount_offset=float(model.body_pos[body_ids[1]][0]))
 
 
+def reduce_free_floating(M: list[list[float]], J: list[list[float]], bias: list[float]) -> tuple:
+    """The reduced quantities of the module docstring, on Python floats.
+
+    The one implementation of X, J*, H* and c*: on matrices this small, scalar arithmetic
+    costs less than the numpy calls it replaces, and the control tick runs it 2,000 times
+    per simulated second.
+
+    Args:
+        M: [6×6] full mass matrix, rows as lists (``mj_fullM``).
+        J: [2×6] hand Jacobian over all dofs, rows (x, y) (``mj_jacSite``).
+        bias: [6] ``qfrc_bias``, Coriolis/centrifugal forces [N, N·m].
+
+    Returns:
+        (H_b⁻¹ [3×3], X [3×3], J* [2×3], H* [3×3], c* [3]) as tuples of row tuples.
+    """
+    M0, M1, M2, M3, M4, M5 = M
+    a, b, c, p0, p1, p2 = M0  # H_b = [[a, b, c], [b, e, f], [c, f, g]], H_bm rows (p, q, r)
+    e, f, q0, q1, q2 = M1[1:]
+    g, r0, r1, r2 = M2[2:]
+    # H_b⁻¹ by cofactors (H_b is symmetric positive definite: the base carries mass and inertia)
+    A, B, C = e * g - f * f, c * f - b * g, b * f - c * e
+    det = a * A + b * B + c * C
+    D, E, F = a * g - c * c, b * c - a * f, a * e - b * b
+    A, B, C, D, E, F = A / det, B / det, C / det, D / det, E / det, F / det
+    # X = H_b⁻¹ H_bm
+    x00, x01, x02 = A * p0 + B * q0 + C * r0, A * p1 + B * q1 + C * r1, A * p2 + B * q2 + C * r2
+    x10, x11, x12 = B * p0 + D * q0 + E * r0, B * p1 + D * q1 + E * r1, B * p2 + D * q2 + E * r2
+    x20, x21, x22 = C * p0 + E * q0 + F * r0, C * p1 + E * q1 + F * r1, C * p2 + E * q2 + F * r2
+    # J* = J_m − J_b X (eq. 2's generalized Jacobian)
+    (j0, j1, j2, j3, j4, j5), (k0, k1, k2, k3, k4, k5) = J
+    J_star = ((j3 - (j0 * x00 + j1 * x10 + j2 * x20), j4 - (j0 * x01 + j1 * x11 + j2 * x21),
+               j5 - (j0 * x02 + j1 * x12 + j2 * x22)),
+              (k3 - (k0 * x00 + k1 * x10 + k2 * x20), k4 - (k0 * x01 + k1 * x11 + k2 * x21),
+               k5 - (k0 * x02 + k1 * x12 + k2 * x22)))
+    # H* = H_m − H_bmᵀ X (eq. 1's M), symmetric
+    h00 = M3[3] - (p0 * x00 + q0 * x10 + r0 * x20)
+    h01 = M3[4] - (p0 * x01 + q0 * x11 + r0 * x21)
+    h02 = M3[5] - (p0 * x02 + q0 * x12 + r0 * x22)
+    h11 = M4[4] - (p1 * x01 + q1 * x11 + r1 * x21)
+    h12 = M4[5] - (p1 * x02 + q1 * x12 + r1 * x22)
+    h22 = M5[5] - (p2 * x02 + q2 * x12 + r2 * x22)
+    # c* = C_m − Xᵀ C_b (eq. 1's h)
+    C0, C1, C2, C3, C4, C5 = bias
+    c_star = (C3 - (x00 * C0 + x10 * C1 + x20 * C2), C4 - (x01 * C0 + x11 * C1 + x21 * C2),
+              C5 - (x02 * C0 + x12 * C1 + x22 * C2))
+    return (((A, B, C), (B, D, E), (C, E, F)), ((x00, x01, x02), (x10, x11, x12), (x20, x21, x22)), J_star,
+            ((h00, h01, h02), (h01, h11, h12), (h02, h12, h22)), c_star)
+
+
+def pseudo_inverse(J_star: tuple) -> tuple:
+    """J*⁺ [3×2] = J*ᵀ(J*J*ᵀ + μ²I)⁻¹ and (J*J*ᵀ + μ²I)⁻¹ [2×2] as row tuples, from J* [2×3] rows.
+
+    μ = 0 (the exact Moore–Penrose inverse) unless σ_min(J*) < ``SINGULAR_SIGMA``; below
+    it, damped least squares keeps J*⁺ bounded and continuous at the stretched arm.
+    """
+    (j00, j01, j02), (j10, j11, j12) = J_star
+    # J*J*ᵀ = [[a, b], [b, c]] and its closed-form inverse
+    a = j00 * j00 + j01 * j01 + j02 * j02
+    b = j00 * j10 + j01 * j11 + j02 * j12
+    c = j10 * j10 + j11 * j11 + j12 * j12
+    det = a * c - b * b
+    top = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # largest eigenvalue
+    sigma2 = det / top if top > 0.0 else 0.0  # smallest eigenvalue σ_min², without cancellation
+    if sigma2 < SINGULAR_SIGMA**2:  # damped least squares near the singularity
+        mu2 = (1.0 - max(sigma2, 0.0) / SINGULAR_SIGMA**2) * SINGULAR_DAMPING**2
+        a, c = a + mu2, c + mu2
+        det = a * c - b * b
+    ia, ib, ic = c / det, -b / det, a / det
+    return (((j00 * ia + j10 * ib, j00 * ib + j10 * ic),
+             (j01 * ia + j11 * ib, j01 * ib + j11 * ic),
+             (j02 * ia + j12 * ib, j02 * ib + j12 * ic)), ((ia, ib), (ib, ic)))
+
+
+def _frozen(rows) -> np.ndarray:
+    array = np.array(rows)
+    array.flags.writeable = False
+    return array
+
+
 @dataclass
 class FreeFloatingTerms:
-    """Reduced free-floating quantities at one state (see module docstring).
+    """Reduced free-floating quantities at one state (see module docstring); read-only arrays.
 
     Attributes:
         M: [6×6] full mass matrix.
+        Hb_inv: [3×3] H_b⁻¹.
         X: [3×3] H_b⁻¹ H_bm.
+        Y: [6×3] [−X; I]: generalized velocities per joint rate under zero momentum.
         J_hand: [2×6] hand Jacobian over all dofs, inertial frame.
         J_star: [2×3] generalized Jacobian J*, inertial frame.
         H_star: [3×3] generalized inertia H* [kg·m²].
         c_star: [3] reduced bias c* [N·m].
-        F: [3] attitude row, q̇0 = F·q̇.
+        F: [3] attitude row, q̇0 = F·q̇ (eq. 16).
     """
 
     M: np.ndarray
+    Hb_inv: np.ndarray
     X: np.ndarray
+    Y: np.ndarray
     J_hand: np.ndarray
     J_star: np.ndarray
     H_star: np.ndarray
     c_star: np.ndarray
     F: np.ndarray
-    # Cholesky factor of H_b from LAPACK dposv (upper triangle), reused for ∂X.
-    hb_factor: np.ndarray | None = field(default=None, repr=False, compare=False)
-    # [6×3] Y = [−X; I]: generalized velocities per joint rate under zero momentum.
-    Y: np.ndarray | None = field(default=None, repr=False, compare=False)
     _pinv: tuple[np.ndarray, np.ndarray] | None = field(default=None, init=False, repr=False, compare=False)
     _null: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def pinv_and_null(self) -> tuple[np.ndarray, np.ndarray]:
-        """J*⁺ [3×2] = J*ᵀ(J*J*ᵀ)⁻¹ and the null-space projector I − J*⁺J* [3×3].
+        """J*⁺ [3×2] and the null-space projector I − J*⁺J* [3×3] (see :func:`pseudo_inverse`).
 
-        Computed once per state (read-only arrays, shared by every caller). Near the
-        stretched-arm singularity (σ_min(J*) < ``SINGULAR_SIGMA``) J*⁺ is the damped
-        least-squares inverse J*ᵀ(J*J*ᵀ + μ²I)⁻¹, which stays bounded; elsewhere it is the
-        exact pseudo-inverse.
+        Computed once per state (read-only arrays, shared by every caller).
         """
         J_pinv, _ = self.pinv()
         if self._null is None:
@@ -168,29 +242,10 @@ class FreeFloatingTerms:
         return J_pinv, self._null
 
     def pinv(self) -> tuple[np.ndarray, np.ndarray]:
-        """(J*⁺ [3×2], (J*J*ᵀ + μ²I)⁻¹ [2×2]); μ = 0 unless σ_min(J*) < ``SINGULAR_SIGMA``."""
+        """(J*⁺ [3×2], (J*J*ᵀ + μ²I)⁻¹ [2×2]) of :func:`pseudo_inverse`, cached."""
         if self._pinv is None:
-            (j00, j01, j02), (j10, j11, j12) = self.J_star.tolist()
-            # J*J*ᵀ = [[a, b], [b, c]] and its closed-form inverse (scalar arithmetic: no
-            # numpy.linalg overhead on a 2×2).
-            a = j00 * j00 + j01 * j01 + j02 * j02
-            b = j00 * j10 + j01 * j11 + j02 * j12
-            c = j10 * j10 + j11 * j11 + j12 * j12
-            det = a * c - b * b
-            top = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # largest eigenvalue
-            sigma2 = det / top if top > 0.0 else 0.0  # smallest eigenvalue σ_min², without cancellation
-            if sigma2 < SINGULAR_SIGMA**2:  # damped least squares near the singularity
-                mu2 = (1.0 - max(sigma2, 0.0) / SINGULAR_SIGMA**2) * SINGULAR_DAMPING**2
-                a, c = a + mu2, c + mu2
-                det = a * c - b * b
-            ia, ib, ic = c / det, -b / det, a / det
-            J_pinv = np.array([[j00 * ia + j10 * ib, j00 * ib + j10 * ic],
-                               [j01 * ia + j11 * ib, j01 * ib + j11 * ic],
-                               [j02 * ia + j12 * ib, j02 * ib + j12 * ic]])  # J*ᵀ (J*J*ᵀ + μ²I)⁻¹
-            gram_inv = np.array([[ia, ib], [ib, ic]])
-            J_pinv.flags.writeable = False
-            gram_inv.flags.writeable = False
-            self._pinv = (J_pinv, gram_inv)
+            J_pinv, gram_inv = pseudo_inverse(self.J_star.tolist())
+            self._pinv = (_frozen(J_pinv), _frozen(gram_inv))
         return self._pinv
 
 
@@ -211,86 +266,37 @@ class FreeFloatingDynamics:
         self.hand_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, HAND_SITE)
         self.body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ROBOT_BODIES])
         self._body_list = tuple(int(b) for b in self.body_ids)
-        self.hinge_ids = np.arange(2, 6)  # base_yaw, q1, q2, q3
-        # Planar Hessian helper: ∂²p/∂q_j∂q_k = −(p − o_max(j,k)) for revolute j, k.
-        self._max_jk = np.maximum.outer(np.arange(4), np.arange(4))
-        # Constant structure of the arm-joint derivatives (reduced_derivatives): with m = max(j, k),
-        # ∂²p/∂q_j∂q_k = −(p − o_m) = ẑ × (ẑ × (p − o_m)) is hinge column m of ∂p/∂q̃ turned by
-        # +90° (zero where hinge m does not move p, like the column itself). So
+        # Scratch for reduced(): MuJoCo writes M and the hand Jacobian here, then they are read as lists.
+        self._M = np.empty((6, 6))
+        self._jac = np.empty((3, 6))
+        # Constant structure of the arm-joint derivatives (reduced_derivatives): for planar hinges,
+        # ∂²p/∂q_j∂q_k = −(p − o_m) with m = max(j, k) = ẑ × (ẑ × (p − o_m)), hinge column m of
+        # ∂p/∂q̃ turned by +90° (zero where hinge m does not move p, like the column itself). So
         # Σ_j ∂²p/∂q_j∂q_k Y_hj = Σ_m turned_m Q_mk with Q_mk = Σ_j [max(j, k) = m] Y_hj.
-        arm_max_jk = self._max_jk[1:]  # [3(k)×4(j)], k over the arm hinges q1..q3
-        self._max_selector = (arm_max_jk[None] == np.arange(4)[:, None, None]).astype(float)  # [4(m)×3(k)×4(j)]
+        hinges = np.arange(4)  # base_yaw, q1, q2, q3
+        arm_max_jk = np.maximum.outer(hinges, hinges)[1:]  # [3(k)×4(j)], k over the arm hinges q1..q3
+        self._max_selector = (arm_max_jk[None] == hinges[:, None, None]).astype(float)  # [4(m)×3(k)×4(j)]
         self._mass_weights = self.params.masses[:, None, None]  # [4×1×1] kg
         self._turn = np.array([-1.0, 1.0])[:, None]  # (x, y) → (−y, x) after swapping the rows
 
-    def compute(self, data: mujoco.MjData) -> FreeFloatingTerms:
-        """Reduced quantities at the current (already forwarded) state."""
-        # One buffer: rows 0–5 the mass matrix, rows 6–8 the hand's positional Jacobian, so
-        # rows 3–7 are [H_bmᵀ H_m; J_hand] and one product with Y = [−X; I] gives H* and J*.
-        buf = np.empty((9, 6))
-        M = buf[:6]
+    def reduced(self, data: mujoco.MjData) -> tuple:
+        """:func:`reduce_free_floating` at the current state: (H_b⁻¹, X, J*, H*, c*) as row tuples."""
+        M, jac = self._M, self._jac
         mujoco.mj_fullM(self.model, data, M)
-        mujoco.mj_jacSite(self.model, data, buf[6:], None, self.hand_site)
-        # H_b is symmetric positive definite: one Cholesky solve (LAPACK, no numpy.linalg overhead).
-        factor, X, info = lapack.dposv(M[:3, :3], M[:3, 3:])
-        if info != 0:
-            factor, X = None, np.linalg.solve(M[:3, :3], M[:3, 3:])  # raises LinAlgError if singular
-        Y = np.concatenate((-X, _EYE3))  # [6×3] all velocities per joint rate, zero momentum
-        Y.flags.writeable = False  # F below is a view of it, and reduced_derivatives reads it
-        HJ = buf[3:8].dot(Y)  # [H_m − H_bmᵀX; J_m − J_b X] (ndarray.dot: less call overhead than @)
-        return FreeFloatingTerms(
-            M=M,
-            X=X,
-            J_hand=buf[6:8],
-            J_star=HJ[3:],
-            H_star=HJ[:3],
-            c_star=data.qfrc_bias.dot(Y),  # C_m − Xᵀ C_b
-            F=Y[2],  # −X[attitude row], eq. 16–17
-            hb_factor=factor,
-            Y=Y,
-        )
+        mujoco.mj_jacSite(self.model, data, jac, None, self.hand_site)
+        jx, jy, _ = jac.tolist()
+        return reduce_free_floating(M.tolist(), (jx, jy), data.qfrc_bias.tolist())
+
+    def compute(self, data: mujoco.MjData) -> FreeFloatingTerms:
+        """Reduced quantities at the current (already forwarded) state, as read-only arrays."""
+        Hb_inv, X, J_star, H_star, c_star = self.reduced(data)
+        Y = _frozen(((-X[0][0], -X[0][1], -X[0][2]), (-X[1][0], -X[1][1], -X[1][2]),
+                     (-X[2][0], -X[2][1], -X[2][2]), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+        return FreeFloatingTerms(M=_frozen(self._M), Hb_inv=_frozen(Hb_inv), X=_frozen(X), Y=Y,
+                                 J_hand=_frozen(self._jac[:2]), J_star=_frozen(J_star), H_star=_frozen(H_star),
+                                 c_star=_frozen(c_star), F=Y[2])  # F = −X[attitude row], eqs. 16–17
 
     # ------------------------------------------------------------------ derivatives
-    def planar_kinematics(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Body CoMs [4×2], hinge anchors [4×2] and hand [2], inertial frame [m]."""
-        return (data.xipos[self.body_ids, :2], data.xanchor[self.hinge_ids, :2], data.site_xpos[self.hand_site, :2])
-
-    def jacobian_derivatives(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Analytic planar Jacobians, mass matrix and their derivatives.
-
-        Uses the planar identities for hinge axes along z: ∂p/∂q_j = ẑ × (p − o_j) and
-        ∂²p/∂q_j∂q_k = −(p − o_max(j,k)), with o_j the anchor of hinge j.
-
-        Returns:
-            M: [6×6] mass matrix (equals ``mj_fullM``; tested).
-            dM: [4×6×6] ∂M/∂q̃_k for k over the hinges (base_yaw, q1, q2, q3).
-            J_hand: [2×6] hand Jacobian.
-            dJ_hand: [4×2×6] ∂J_hand/∂q̃_k, same k.
-        """
-        coms, anchors, hand = self.planar_kinematics(data)
-        points = np.vstack([coms, hand[None]])  # [5×2]
-        owner = np.array([0, 1, 2, 3, 3])  # robot body moving each point
-        moved = np.arange(4)[None, :] <= owner[:, None]  # [5×4] hinge j moves point p
-        rel = points[:, None, :] - anchors[None, :, :]  # [5×4×2] p − o_j
-        J = np.zeros((5, 2, 6))
-        J[:, 0, 0] = 1.0
-        J[:, 1, 1] = 1.0
-        J[:, 0, 2:] = -rel[:, :, 1] * moved
-        J[:, 1, 2:] = rel[:, :, 0] * moved
-        both = moved[:, :, None] & moved[:, None, :]  # [5×4×4]
-        hess = -rel[:, self._max_jk, :] * both[..., None]  # [5×4(j)×4(k)×2]
-        dJ = np.zeros((5, 4, 2, 6))
-        dJ[:, :, :, 2:] = hess.transpose(0, 2, 3, 1)  # [p, k, xy, j]
-        masses = self.params.masses
-        inertias = self.params.inertias_zz
-        Jc, dJc = J[:4], dJ[:4]
-        J_omega = np.zeros((4, 6))
-        J_omega[:, 2:] = moved[:4]
-        M = np.einsum("b,bij,bik->jk", masses, Jc, Jc) + np.einsum("b,bj,bk->jk", inertias, J_omega, J_omega)
-        half = np.einsum("b,bkij,bil->kjl", masses, dJc, Jc)
-        dM = half + half.transpose(0, 2, 1)
-        return M, dM, J[4], dJ[4]
-
     def reduced_derivatives(self, terms: FreeFloatingTerms, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """∂H*/∂q_k [3×3×3] and ∂J*/∂q_k [3×2×3] for the arm joints k = 1..3.
 
@@ -304,7 +310,7 @@ class FreeFloatingDynamics:
             ∂X_k  = H_b⁻¹ (∂M_k Y)[base rows],   ∂J*_k = ∂J_hand,k Y − J_hand,b ∂X_k
 
         with J_b the CoM Jacobian of body b [2×6]; the rotational inertia is constant in q.
-        Equal to differentiating :meth:`jacobian_derivatives`' M and J (tested).
+        Equal to the chain rule on the full ∂M and ∂J_hand (tested against it).
         """
         model = self.model
         # Positional Jacobians [5×3×6] of the body CoMs and the hand (MuJoCo, one call each).
@@ -317,7 +323,7 @@ class FreeFloatingDynamics:
         jac_body_com(model, data, jac[3], None, b3)
         mujoco.mj_jacSite(model, data, jac[4], None, self.hand_site)
         J = jac[:, :2]  # [5×2×6], planar rows
-        Y = terms.Y if terms.Y is not None else np.concatenate((-terms.X, _EYE3))
+        Y = terms.Y
         # ndarray.dot, not @, throughout: the same contractions with a third of the call overhead
         # on these tiny arrays; layouts are chosen so that reshapes are free.
         A = J.dot(Y)  # [5×2×3] J_p Y (zero-momentum point Jacobians); A[4] = J*
@@ -332,10 +338,7 @@ class FreeFloatingDynamics:
         # ∂J_b,k[:, :3] only the base-yaw column is non-zero: hinge column max(0, k) = k turned.
         dMY = (J[:4, :, :3] * self._mass_weights).reshape(8, 3).T.dot(dA_bodies)
         dMY[2] += turned[:4].reshape(8, 4)[:, 1:].T.dot(mA).reshape(9)
-        if terms.hb_factor is not None:
-            dX, _ = lapack.dpotrs(terms.hb_factor, dMY)  # ∂X_k = H_b⁻¹ (∂M_k Y)[:3]
-        else:
-            dX = np.linalg.solve(terms.M[:3, :3], dMY)
+        dX = terms.Hb_inv.dot(dMY)  # ∂X_k = H_b⁻¹ (∂M_k Y)[:3]
         # ∂J*_k = ∂J_hand,k Y − J_hand,b ∂X_k
         dJ_star = (dA[4] - J[4, :, :3].dot(dX)).reshape(2, 3, 3).transpose(1, 0, 2)
         return dH_star, dJ_star
@@ -368,7 +371,3 @@ def momentum(model: mujoco.MjModel, data: mujoco.MjData,
         scale += params.masses[i] * np.linalg.norm(jacp[:2] @ data.qvel) + params.inertias_zz[i] * abs(omega)
     return P, L, float(scale)
 
-
-def zero_momentum_base_velocity(terms: FreeFloatingTerms, qdot: np.ndarray) -> np.ndarray:
-    """Base velocity [3] (ẋ_b, ẏ_b, q̇0) that keeps momentum zero for joint rates ``qdot`` [3]."""
-    return -terms.X @ qdot

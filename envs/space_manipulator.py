@@ -12,6 +12,7 @@ from gymnasium import spaces, utils
 from gymnasium.envs.mujoco import MujocoEnv
 
 from envs import dme
+from envs.controller import ComputedTorqueController
 from envs.dynamics import N_ARM, FreeFloatingDynamics, FreeFloatingTerms, momentum
 from envs.tasks import MinimumJerkProfile, Task, line_is_reachable, reference_task, sample_random_task
 
@@ -90,7 +91,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     ## Torque metric
     ``info["torque_integral"]`` is ∫Σ|τᵢ|dt [N·m·s] over the step, of the torque MuJoCo
-    applied (``data.actuator_force``), summed at MuJoCo's time step. At the episode's end
+    applied (``data.actuator_force``), summed per control tick: τ is constant over a tick,
+    so the sum is the exact integral. At the episode's end
     ``info["episode_torque"]`` is the paper's accumulated total torque and
     ``info["episode_torque_l2"]`` = ∫‖τ‖₂dt. Torque counts only on successful episodes.
 
@@ -109,9 +111,18 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
       never above 5 cm.
 
     ## Time steps
-    MuJoCo integrates with RK4 at the MJCF's time step (1 ms). The computed-torque inner
-    loop runs every ``control_dt`` (5 ms, torque held between ticks) and the agent acts
-    every ``agent_dt`` (0.1 s, 100 actions per 10 s episode).
+    The computed-torque inner loop (``envs.controller``) runs every ``control_dt`` (5 ms)
+    and holds τ between ticks; MuJoCo integrates each tick with RK4 at the MJCF's time
+    step (1 ms; ``control_dt`` must be a multiple of it). The agent acts every
+    ``agent_dt`` (0.1 s, 100 actions per 10 s episode).
+
+    ## State for policies
+    Analytic policies read the state through public accessors only: ``task``, ``t`` [s],
+    ``step_count`` (agent steps taken this episode), ``terms()`` (J*, H*, c*, F),
+    ``null_vector()``, ``desired_hand_velocity()``, ``axis_sensitivity()``,
+    ``motion_direction()``, ``hand_position()``, ``hand_error()`` and ``momentum()``.
+    Whoever writes ``data.qpos``/``qvel`` directly uses ``set_state(qpos, qvel)``, or calls
+    ``invalidate_caches()`` after its own ``mj_forward``.
 
     ## Arguments
     | Parameter          | Default     | Description                                          |
@@ -220,14 +231,14 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self._direction_xy = (1.0, 0.0)
         self._terms: FreeFloatingTerms | None = None
         self._sensitivity: dict[float, dme.AxisSensitivity] = {}
+        self.controller = ComputedTorqueController(self.data, self.dynamics, self.k_e, self.k_p, self.k_v,
+                                                   self.control_dt)
         self._reset_episode_state()
 
     # ----------------------------------------------------------------------- reset
     def _reset_episode_state(self) -> None:
         self.t = 0.0
-        self.step_count = 0
-        self.q_d = np.zeros(N_ARM)
-        self.qdot_d = np.zeros(N_ARM)
+        self._step_count = 0
         self.nu_prev = np.zeros(N_ARM)
         self.prev_action = np.zeros(N_ARM)
         self.episode_torque = 0.0
@@ -273,9 +284,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self.task = Task(q0=np.array(q0, dtype=float), start=start, target=target)
         self.profile = MinimumJerkProfile(start, target, self.duration)
         self._reset_episode_state()
-        self.q_d = self.data.qpos[3:].copy()
+        self.controller.reset()
         self.base_attitude0 = float(self.data.qpos[2])
-        self._invalidate()
+        self.invalidate_caches()
         obs = self._get_obs()
         info = self._get_reset_info()
         if self.render_mode == "human":
@@ -299,20 +310,32 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         """Hand position [2, m], inertial frame."""
         return self.data.site_xpos[self.dynamics.hand_site, :2].copy()
 
-    def hand_velocity(self) -> np.ndarray:
-        """Hand velocity [2, m/s], inertial frame."""
-        return self.terms().J_hand @ self.data.qvel
-
     def terms(self) -> FreeFloatingTerms:
         """Free-floating quantities at the current state (cached until the next step)."""
         if self._terms is None:
             self._terms = self.dynamics.compute(self.data)
         return self._terms
 
-    def _invalidate(self) -> None:
-        """Forget quantities cached for the previous state."""
+    def invalidate_caches(self) -> None:
+        """Forget what was cached for the current state (``terms()``, ``axis_sensitivity()``).
+
+        ``step`` and ``reset`` do it; call it after moving ``data`` by hand and ``mj_forward``.
+        """
         self._terms = None
         self._sensitivity = {}
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Put the simulation at ``qpos`` [6], ``qvel`` [6] (``mj_forward`` included) and drop the caches.
+
+        The episode's bookkeeping (time, desired trajectory, torque) is left as it is.
+        """
+        super().set_state(np.asarray(qpos, dtype=float), np.asarray(qvel, dtype=float))
+        self.invalidate_caches()
+
+    @property
+    def step_count(self) -> int:
+        """Agent steps taken in the current episode (0 after ``reset``)."""
+        return self._step_count
 
     def desired_hand_velocity(self) -> np.ndarray:
         """v_d = ṗ_ref + K_e (p_ref − p) [2, m/s] at the current time."""
@@ -364,74 +387,48 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         torque_l2_step = 0.0
         max_error_step = 0.0
         diverged = False
-        dt_c = self.control_dt
-        n_ticks, n_substeps = self.n_ticks, self.n_substeps
-        k_e, k_p, k_v = self.k_e, self.k_p, self.k_v
-        # The controller's 3-vector arithmetic runs on Python floats: on vectors this small a
-        # numpy call costs more than the arithmetic. Elementwise operations keep the order of
-        # the equations they implement.
-        nu_prev = self.nu_prev.tolist()
-        nu_step = (nu_new - self.nu_prev).tolist()
-        q_d, qdot_d = self.q_d.tolist(), self.qdot_d.tolist()
-        hand = data.site_xpos[self.dynamics.hand_site, :2]  # a view: follows mj_forward
-        q_view, qdot_view = data.qpos[3:], data.qvel[3:]
-        p_ref, v_ref = self.profile(self.t)
-        (rx, ry), (vx, vy) = p_ref.tolist(), v_ref.tolist()
+        dt_c, n_ticks, n_substeps = self.control_dt, self.n_ticks, self.n_substeps
+        tick_control = self.controller.tick
+        reference = self.profile.at
+        mj_step, mj_forward = mujoco.mj_step, mujoco.mj_forward
+        hand, force, qpos, qvel = data.site_xpos[self.dynamics.hand_site], data.actuator_force, data.qpos, data.qvel
+        nu0, nu1, nu2 = self.nu_prev.tolist()
+        dnu0, dnu1, dnu2 = (nu_new - self.nu_prev).tolist()
+        ref = reference(self.t)
         # MuJoCo answers a NaN/inf/huge qpos, qvel or qacc with a warning and a reset of the
         # simulation to qpos0, which leaves a finite but meaningless state: count its warnings.
-        mujoco_warnings = sum(data.warning.number.tolist())
+        warnings = data.warning.number
+        n_warnings = sum(warnings.tolist())
         for tick in range(1, n_ticks + 1):
             frac = tick / n_ticks
-            nu = [a + b * frac for a, b in zip(nu_prev, nu_step)]  # ν ramps from the previous action
-            terms = self._terms if self._terms is not None else self.terms()
-            J_pinv, _ = terms.pinv()
-            hx, hy = hand.tolist()
-            vdx, vdy = vx + k_e * (rx - hx), vy + k_e * (ry - hy)  # v_d = ṗ_ref + K_e (p_ref − p)
-            # eq. 22 with ν as the null-space term: J*⁺v_d + (I − J*⁺J*)ν = J*⁺(v_d − J*ν) + ν
-            (j00, j01, j02), (j10, j11, j12) = terms.J_star.tolist()
-            ex = vdx - (j00 * nu[0] + j01 * nu[1] + j02 * nu[2])
-            ey = vdy - (j10 * nu[0] + j11 * nu[1] + j12 * nu[2])
-            w = [p0 * ex + p1 * ey + n for (p0, p1), n in zip(J_pinv.tolist(), nu)]
-            qddot_d = [(a - b) / dt_c for a, b in zip(w, qdot_d)]
-            u = [a + k_v * (b - c) + k_p * (d - e)  # eq. 26
-                 for a, b, c, d, e in zip(qddot_d, qdot_d, qdot_view.tolist(), q_d, q_view.tolist())]
-            u0, u1, u2 = u
-            data.ctrl[:] = [h0 * u0 + h1 * u1 + h2 * u2 + c  # eq. 24: τ = H* u + c*
-                            for (h0, h1, h2), c in zip(terms.H_star.tolist(), terms.c_star.tolist())]
-            mujoco.mj_step(model, data, nstep=n_substeps)
-            # constant across the substeps (motor, no activation)
-            a0, a1, a2 = data.actuator_force.tolist()
+            tick_control((nu0 + dnu0 * frac, nu1 + dnu1 * frac, nu2 + dnu2 * frac), ref)  # ν ramps to the action
+            mj_step(model, data, nstep=n_substeps)
+            a0, a1, a2 = force.tolist()  # constant over the tick (motor, no activation)
             torque_step += (abs(a0) + abs(a1) + abs(a2)) * dt_c
             torque_l2_step += math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * dt_c
-            q_d = [a + b * dt_c + 0.5 * c * dt_c**2 for a, b, c in zip(q_d, qdot_d, qddot_d)]  # exact integral
-            qdot_d = w
             self.t += dt_c
-            mujoco.mj_forward(model, data)
-            self._terms = None  # _invalidate(), inlined
-            self._sensitivity = {}
+            mj_forward(model, data)
             # one sum per vector is finite iff every entry is, barring overflow; the exact test settles that
-            if not (math.isfinite(sum(data.qpos.tolist()) + sum(data.qvel.tolist()))
-                    or (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all())):
+            if not (math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))
+                    or (np.isfinite(qpos).all() and np.isfinite(qvel).all())):
                 diverged = True
                 break
-            if sum(data.warning.number.tolist()) != mujoco_warnings:  # MuJoCo reset an unstable simulation
+            if sum(warnings.tolist()) != n_warnings:  # MuJoCo reset an unstable simulation
                 diverged = True
                 break
-            p_ref, v_ref = self.profile(self.t)
-            (rx, ry), (vx, vy) = p_ref.tolist(), v_ref.tolist()
-            hx, hy = hand.tolist()
-            err = math.hypot(rx - hx, ry - hy)  # hand_error()
+            ref = reference(self.t)
+            hx, hy, _ = hand.tolist()
+            err = math.hypot(ref[0] - hx, ref[1] - hy)  # hand_error()
             max_error_step = max(max_error_step, err)
             if err > self.divergence_error:
                 diverged = True
                 break
-        self.q_d = np.array(q_d)
-        self.qdot_d = np.array(qdot_d)
-        self.last_tau = data.actuator_force.copy()
+        self.invalidate_caches()
+        self.last_tau = force.copy()
         self.nu_prev = nu_new
         self.prev_action = clipped
-        self.step_count += 1
-        self.t = self.step_count * self.agent_dt  # on the agent grid, free of the ticks' rounding drift
+        self._step_count += 1
+        self.t = self._step_count * self.agent_dt  # on the agent grid, free of the ticks' rounding drift
         self.episode_torque += torque_step
         self.episode_torque_l2 += torque_l2_step
         self.max_hand_error = max(self.max_hand_error, max_error_step)

@@ -58,13 +58,21 @@ class MinimumJerkProfile:
         self.start = np.asarray(start, dtype=float)
         self.delta = np.asarray(target, dtype=float) - self.start
         self.duration = float(duration)
+        self._start_xy = tuple(self.start.tolist())
+        self._delta_xy = tuple(self.delta.tolist())
 
-    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Reference position [2, m] and velocity [2, m/s] at time t [s]."""
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """(x, y) [m] and (ẋ, ẏ) [m/s] of the reference at time t [s], as floats (the control tick's form)."""
         tau = min(max(t / self.duration, 0.0), 1.0)
         s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
         ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / self.duration
-        return self.start + self.delta * s, self.delta * ds
+        (x0, y0), (dx, dy) = self._start_xy, self._delta_xy
+        return x0 + dx * s, y0 + dy * s, dx * ds, dy * ds
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Reference position [2, m] and velocity [2, m/s] at time t [s]."""
+        x, y, vx, vy = self.at(t)
+        return np.array([x, y]), np.array([vx, vy])
 
 
 def planar_forward_kinematics(q: np.ndarray, mount: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:

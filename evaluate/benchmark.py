@@ -14,8 +14,8 @@ single calls.
 
 | Figure                          | Anchor                                                       |
 |---------------------------------|--------------------------------------------------------------|
-| env sim-s per wall-s, zero / DME | raw ``mj_step`` of the same MJCF, same time step (the limit) |
-| env agent steps/s               | Gymnasium ``Reacher-v5``, random actions                     |
+| env agent steps/s, zero / random / DME | raw ``mj_step`` of the same MJCF at the same time step, as agent steps/s (the limit) |
+| env agent steps/s, random       | also Gymnasium ``Reacher-v5``, random actions                |
 | DME expert µs per action        | the same ν from a finite-difference ∂G/∂q                    |
 | PPO env steps/s, 1 / 2 workers  | the env alone (1 worker); 1 worker (2 workers)               |
 | optimal control s per rollout   | one zero-action episode                                      |
@@ -50,6 +50,7 @@ from envs import dme  # noqa: E402
 from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
 
+ENV_GOAL_STEPS = 2000  # agent steps per second on one core (issue 13)
 OPTIMAL_BUDGET_S = 150.0  # per-task wall-clock budget of policies.solve_optimal
 OPTIMAL_N_COEF = 12  # its default B-spline size
 
@@ -78,12 +79,12 @@ def _best_of(repeats: int, run: Callable[[], float]) -> tuple[float, list[float]
 
 
 # ------------------------------------------------------------------------------------ physics
-def raw_mujoco_seconds(sim_seconds: float) -> float:
+def raw_mujoco_seconds(sim_seconds: float, agent_dt: float = 0.1) -> float:
     """Wall time [s] of plain ``mj_step`` over ``sim_seconds`` of the bundled MJCF, constant ctrl."""
     model = mujoco.MjModel.from_xml_path(DEFAULT_XML)
     data = mujoco.MjData(model)
-    n_agent = int(round(0.1 / model.opt.timestep))  # one agent step of MuJoCo steps per call
-    calls = int(round(sim_seconds / 0.1))
+    n_agent = int(round(agent_dt / model.opt.timestep))  # one agent step of MuJoCo steps per call
+    calls = int(round(sim_seconds / agent_dt))
     data.qpos[3:] = np.deg2rad([15.0, -45.0, -20.0])
     data.ctrl[:] = [0.5, -0.3, 0.2]  # N·m, mild: the arm keeps a plausible speed for 10 s
     start = time.perf_counter()
@@ -180,6 +181,15 @@ def finite_difference_sensitivity(env: SpaceManipulatorEnv, scratch: mujoco.MjDa
     return dme.eigenvector_sensitivity(G, dG, terms.F, gap_damping)
 
 
+class _FiniteDifferenceEnv(SpaceManipulatorEnv):
+    """The env with :func:`finite_difference_sensitivity` in place of the analytic ∂G/∂q̃ (the anchor)."""
+
+    def axis_sensitivity(self, gap_damping: float = 1e-3) -> dme.AxisSensitivity:
+        if not hasattr(self, "_scratch"):
+            self._scratch = mujoco.MjData(self.model)
+        return finite_difference_sensitivity(self, self._scratch, gap_damping)
+
+
 def dme_latency(calls: int) -> dict[str, float]:
     """Seconds per action of the DME policies, all per-state caches cleared before each call."""
     env, obs = _at_fixed_state()
@@ -190,30 +200,30 @@ def dme_latency(calls: int) -> dict[str, float]:
 
     def fresh(policy: Any) -> Callable[[], Any]:
         def call() -> Any:
-            env._invalidate()  # time the real work, not the per-state cache
+            env.invalidate_caches()  # time the real work, not the per-state cache
             return policy.predict(obs)
         return call
 
     out["expert"] = per_call_seconds(calls, fresh(expert))
     out["gradient"] = per_call_seconds(calls, fresh(gradient))
     out["expert_cached"] = per_call_seconds(calls, lambda: expert.predict(obs))  # as in the env loop: obs did the work
-    out["sensitivity"] = per_call_seconds(calls, lambda: (env._invalidate(), env.axis_sensitivity()))
+    out["sensitivity"] = per_call_seconds(calls, lambda: (env.invalidate_caches(), env.axis_sensitivity()))
 
-    scratch = mujoco.MjData(env.model)
-
-    def finite_difference() -> Any:
-        env._invalidate()
-        env._sensitivity[expert.gap_damping] = finite_difference_sensitivity(env, scratch, expert.gap_damping)
-        return expert.predict(obs)
-
-    out["finite_difference"] = per_call_seconds(max(calls // 4, 50), finite_difference)
+    # The anchor: the same expert on the same state, its sensitivity from finite differences.
+    fd_env = _FiniteDifferenceEnv()
+    fd_env.reset()
+    fd_env.set_state(env.data.qpos, env.data.qvel)
+    fd_env.t = env.t
+    fd_expert = DMEExpert()
+    fd_expert.reset(fd_env)
+    out["finite_difference"] = per_call_seconds(max(calls // 4, 50),
+                                                lambda: (fd_env.invalidate_caches(), fd_expert.predict(obs)))
     # The two ν agree: the anchor computes the same quantity.
-    env._invalidate()
+    env.invalidate_caches()
     analytic = expert.null_velocity()
-    env._invalidate()
-    env._sensitivity[expert.gap_damping] = finite_difference_sensitivity(env, scratch, expert.gap_damping)
-    fd = expert.null_velocity()
+    fd = fd_expert.null_velocity()
     out["fd_relative_difference"] = float(np.linalg.norm(fd - analytic) / max(np.linalg.norm(analytic), 1e-300))
+    fd_env.close()
     env.close()
     return out
 
@@ -296,25 +306,28 @@ def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = pr
     rng = np.random.default_rng(0)
     sim_s = base.duration
     times: dict[str, list[float]] = {"raw": [], "zero": [], "dme": [], "random": []}
+    def per_episode(wall_and_steps: tuple[float, int]) -> float:  # wall time of n_steps agent steps [s]
+        wall, steps = wall_and_steps
+        return wall * base.n_steps / steps
+
     for _ in range(repeats):
-        times["raw"].append(raw_mujoco_seconds(sim_s))
-        times["zero"].append(env_episode_seconds(env, 1)[0])
-        times["dme"].append(env_episode_seconds(env, 1, expert)[0])
-        times["random"].append(env_episode_seconds(env, 1, rng=rng)[0])
+        times["raw"].append(raw_mujoco_seconds(sim_s, base.agent_dt))
+        times["zero"].append(per_episode(env_episode_seconds(env, 1)))
+        times["dme"].append(per_episode(env_episode_seconds(env, 1, expert)))
+        times["random"].append(per_episode(env_episode_seconds(env, 1, rng=rng)))
     env.close()
     best = {k: min(v) for k, v in times.items()}
-    raw_rate = sim_s / best["raw"]
-    zero_rate = sim_s / best["zero"]
-    dme_rate = sim_s / best["dme"]
-    figures.append(Figure("raw mj_step (the physical limit)", raw_rate, "sim-s/wall-s", repeats=times["raw"],
-                          notes="bundled MJCF, RK4, 1 ms, constant ctrl"))
-    figures.append(Figure("env, zero action", zero_rate, "sim-s/wall-s", "raw mj_step", raw_rate, zero_rate / raw_rate,
-                          "of raw", "≥ 0.25", zero_rate / raw_rate >= 0.25, times["zero"]))
-    figures.append(Figure("env, DME expert in the loop", dme_rate, "sim-s/wall-s", "raw mj_step", raw_rate,
-                          dme_rate / raw_rate, "of raw", "≥ 0.25", dme_rate / raw_rate >= 0.25, times["dme"]))
+    rate = {k: base.n_steps / v for k, v in best.items()}  # agent steps per wall second
+    figures.append(Figure("raw mj_step (the physical limit)", rate["raw"], "agent steps/s", repeats=times["raw"],
+                          notes=f"bundled MJCF, RK4 at {base.model.opt.timestep * 1e3:g} ms, constant ctrl; "
+                                f"{base.n_ticks * base.n_substeps} mj_step per agent step"))
+    for key, name in (("zero", "env, zero action"), ("random", "env, random actions"),
+                      ("dme", "env, DME expert in the loop")):
+        figures.append(Figure(name, rate[key], "agent steps/s", "raw mj_step", rate["raw"], rate[key] / rate["raw"],
+                              "of raw", f"≥ {ENV_GOAL_STEPS:,} steps/s", rate[key] >= ENV_GOAL_STEPS, times[key]))
 
     log("Reacher-v5 ...")
-    ours = base.n_steps / best["random"]
+    ours = rate["random"]
     reacher_steps = 2000 if quick else 5000
     reacher_wall, reacher_reps = _best_of(repeats, lambda: reacher_steps_seconds(reacher_steps))
     reacher = reacher_steps / reacher_wall
@@ -348,7 +361,7 @@ def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = pr
     cores = len(_usable_cores() or [0]) if start_cores else os.cpu_count()
     if start_cores:
         os.sched_setaffinity(0, {pinned})
-    env_steps = base.n_steps / best["zero"]
+    env_steps = rate["zero"]
     figures.append(Figure("PPO, 1 worker (DummyVecEnv)", ppo1, "env steps/s", "env alone, zero action", env_steps,
                           ppo1 / env_steps, "of env", notes="n_steps 128, batch 64, 2 epochs, MlpPolicy, CPU"))
     figures.append(Figure("PPO, 2 workers (SubprocVecEnv)", ppo2, "env steps/s", "PPO, 1 worker", ppo1, ppo2 / ppo1,

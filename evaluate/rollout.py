@@ -12,8 +12,6 @@ it also keeps an :class:`EpisodeTrace` (what the figures draw).
 from __future__ import annotations
 
 import math
-import os
-import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -241,15 +239,6 @@ def load_policy(spec: str, **kwargs: Any) -> Policy:
         raise PolicySpecError(f"policy {spec!r}: {err}") from None
     except ValueError as err:
         raise PolicySpecError(f"policy {spec!r}: {err}") from None
-
-
-def load_policy_or_exit(spec: str, prog: str = "evaluate", **kwargs: Any) -> Policy:
-    """:func:`load_policy`, or print ``prog: error: …`` to stderr and exit with status 2."""
-    try:
-        return load_policy(spec, **kwargs)
-    except PolicySpecError as err:
-        print(f"{os.path.basename(prog)}: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
 
 
 def make_env(task: str = "reference", **kwargs: Any) -> gym.Env:

@@ -7,8 +7,10 @@ analytic controller can be scored by the same loop::
     action, state = policy.predict(obs, state=None, episode_start=None, deterministic=True)
 
 ``action`` is an action of ``SpaceManipulator-v0``: ν/ν_max [3], clipped to [−1, 1].
-Analytic policies read the simulator state from the bound env; learned ones use only
-the observation.
+Policies read the bound env through its public accessors only (listed in the env's
+docstring, "State for policies"): analytic ones read the state (``terms()``,
+``axis_sensitivity()``, ...); learned ones read the observation, and those whose action
+is a speed along the null vector also ``null_vector()`` and ``step_count``.
 """
 
 from __future__ import annotations

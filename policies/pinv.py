@@ -16,7 +16,4 @@ class PseudoInverse(Policy):
     name = "pinv"
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
-        return np.zeros(3)
-
-    def reset(self, env) -> None:  # needs nothing from the env, but accepts it
-        super().reset(env)
+        return np.zeros(3)  # needs nothing from the env

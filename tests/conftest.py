@@ -31,13 +31,13 @@ def set_state(env: SpaceManipulatorEnv, q: np.ndarray, qdot: np.ndarray | None =
     data.qpos[3:] = q
     data.qvel[:] = 0.0
     mujoco.mj_forward(env.model, data)
-    env._invalidate()
+    env.invalidate_caches()
     if qdot is not None:
         terms = env.terms()
         data.qvel[3:] = qdot
         data.qvel[:3] = -terms.X @ qdot  # zero linear and angular momentum
         mujoco.mj_forward(env.model, data)
-        env._invalidate()
+        env.invalidate_caches()
 
 
 def random_bent_q(rng: np.random.Generator) -> np.ndarray:

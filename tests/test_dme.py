@@ -8,6 +8,7 @@ import pytest
 
 from conftest import random_bent_q, set_state
 from envs import dme
+from reference_dynamics import closed_form_axis_rate
 
 
 def _G(env) -> np.ndarray:
@@ -88,20 +89,19 @@ def test_dG_analytic_matches_finite_difference(env):
 def test_eigenvector_sensitivity_matches_closed_form_and_simulated_axis_rate(env):
     """H (eq. 19) predicts α̇ along simulated momentum-conserving motion."""
     rng = np.random.default_rng(3)
-    h = env.model.opt.timestep
+    h = env.model.opt.timestep = 1e-3  # a short step for the central difference (this env only)
     for _ in range(5):
         qdot = rng.uniform(-0.5, 0.5, 3)
         set_state(env, random_bent_q(rng), qdot, base_pose=np.array([0.0, 0.0, rng.uniform(-1, 1)]))
         sens = env.axis_sensitivity(gap_damping=0.0)
         # eqs. 8–14 agree with the closed form dα of the 2×2 case
-        np.testing.assert_allclose(sens.axis.phi_perp @ sens.dphi_dq, dme.closed_form_axis_rate(sens.G, sens.dG_dq),
+        np.testing.assert_allclose(sens.axis.phi_perp @ sens.dphi_dq, closed_form_axis_rate(sens.G, sens.dG_dq),
                                    rtol=1e-9, atol=1e-12)
         assert sens.axis.phi_perp @ sens.dphi_dq[:, 0] == pytest.approx(1.0)  # ∂α/∂q0 = 1
-        predicted_phidot = sens.H @ qdot
         alphas = []
         for _ in range(3):
             mujoco.mj_forward(env.model, env.data)
-            env._invalidate()
+            env.invalidate_caches()
             alphas.append(dme.major_axis(_G(env)).alpha)
             if len(alphas) == 2:
                 mid_qdot = env.data.qvel[3:].copy()
@@ -112,7 +112,6 @@ def test_eigenvector_sensitivity_matches_closed_form_and_simulated_axis_rate(env
         phidot = mid_H @ mid_qdot
         assert mid_axis.phi_perp @ phidot == pytest.approx(fd_rate, rel=1e-5, abs=1e-9)
         assert np.linalg.norm(phidot - (mid_axis.phi_perp @ phidot) * mid_axis.phi_perp) < 1e-9  # φ̇ ⟂ φ
-        del predicted_phidot
 
 
 def test_isotropic_dme_gives_finite_damped_sensitivity():

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from conftest import random_bent_q, set_state
+from reference_dynamics import jacobian_derivatives
 
 
 def test_planar_mass_matrix_equals_mujoco(env):
     rng = np.random.default_rng(1)
     for _ in range(5):
         set_state(env, random_bent_q(rng), base_pose=rng.uniform(-1, 1, 3))
-        M, _, J_hand, _ = env.dynamics.jacobian_derivatives(env.data)
+        M, _, J_hand, _ = jacobian_derivatives(env.dynamics, env.data)
         terms = env.terms()
         np.testing.assert_allclose(M, terms.M, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(J_hand, terms.J_hand, atol=1e-12)
@@ -21,7 +22,7 @@ def test_planar_mass_matrix_equals_mujoco(env):
 
 def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
     rng = np.random.default_rng(2)
-    h = env.model.opt.timestep
+    h = env.model.opt.timestep = 1e-3  # a short step for the central difference (this env only)
     # Central difference over two MuJoCo steps, compared with J*·q̇ and F·q̇ at the middle state.
     for _ in range(5):
         qdot = rng.uniform(-0.5, 0.5, 3)
@@ -35,7 +36,7 @@ def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
         fd = (positions[2] - positions[0]) / (2 * h)
         env.data.qpos[:], env.data.qvel[:] = states[1]
         mujoco.mj_forward(env.model, env.data)
-        env._invalidate()
+        env.invalidate_caches()
         terms = env.terms()
         qdot_mid = env.data.qvel[3:]
         np.testing.assert_allclose(terms.J_star @ qdot_mid, fd[:2], rtol=1e-5, atol=1e-8)

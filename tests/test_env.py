@@ -1,4 +1,7 @@
-"""SpaceManipulator-v0: API, determinism, tracking, reward bookkeeping, rendering, bad input."""
+"""SpaceManipulator-v0: API, determinism, tracking, reward bookkeeping, rendering.
+
+Bad input (configuration, models, reset options, actions) is refused in ``test_hardening.py``.
+"""
 
 from __future__ import annotations
 
@@ -112,47 +115,14 @@ def test_reset_options_override_task():
     np.testing.assert_allclose(env.task.target, target)
 
 
-def test_nan_action_raises_and_large_action_is_clipped():
+def test_large_action_is_clipped():
     env = SpaceManipulatorEnv()
     env.reset()
-    with pytest.raises(ValueError, match="NaN or inf"):
-        env.step(np.array([np.nan, 0, 0]))
-    with pytest.raises(ValueError, match="NaN or inf"):
-        env.step(np.array([0, np.inf, 0]))
-    with pytest.raises(ValueError, match="shape"):
-        env.step(np.zeros(4))
     _, _, _, _, info = env.step(np.array([5.0, -5.0, 0.0]))
     assert info["action_clipped"]
     np.testing.assert_allclose(info["nu"], [env.nu_max, -env.nu_max, 0.0])
     _, _, _, _, info = env.step(np.array([0.5, -0.5, 0.0]))
     assert not info["action_clipped"]
-
-
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(duration=-1.0), "duration"),
-    (dict(task="orbit"), "unknown task"),
-    (dict(nu_max=0.0), "nu_max"),
-    (dict(k_p=-1.0), "k_p"),
-    (dict(duration=0.05), "shorter than one agent step"),
-    (dict(agent_dt=0.0123), "multiple"),
-])
-def test_bad_configuration_is_refused(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        SpaceManipulatorEnv(**kwargs)
-
-
-def test_bad_model_path_and_unreachable_target(tmp_path):
-    with pytest.raises(FileNotFoundError, match="MJCF"):
-        SpaceManipulatorEnv(xml_file=str(tmp_path / "missing.xml"))
-    broken = tmp_path / "broken.xml"
-    broken.write_text("<mujoco><worldbody><body></mujoco>")
-    with pytest.raises(ValueError, match="could not compile"):
-        SpaceManipulatorEnv(xml_file=str(broken))
-    env = SpaceManipulatorEnv()
-    with pytest.raises(ValueError, match="unreachable"):
-        env.reset(options={"displacement": [5.0, 0.0]})
-    with pytest.raises(ValueError, match="unknown reset option"):
-        env.reset(options={"goal": [1.0, 0.0]})
 
 
 def test_alternative_mjcf_is_read_not_assumed(tmp_path):
@@ -183,4 +153,5 @@ def test_physics_report_prints_torque_and_drift(capsys):
     out = capsys.readouterr().out
     torque = float(out.split("episode_torque ")[1].split()[0])
     drift = float(out.split("linear ")[1].split(",")[0])
-    assert 100.0 < torque < 300.0 and drift < 1e-8
+    assert torque == pytest.approx(184.62, abs=0.01)  # the pinv row of the README
+    assert drift < 1e-8

@@ -27,6 +27,7 @@ from scipy.optimize import brentq, minimize
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
 from conftest import random_bent_q, set_state
+from reference_dynamics import jacobian_derivatives
 from envs.dynamics import SINGULAR_SIGMA
 from envs.space_manipulator import DEFAULT_XML, OBS_BOUND, OBS_SIZE, SpaceManipulatorEnv
 from policies import DMEExpert, DMEGradient, PseudoInverse, make_policy
@@ -177,19 +178,21 @@ def test_mujoco_reset_is_a_divergence_even_where_the_hand_error_would_not_see_it
     env.reset(options={"q0": [0.0, 0.0, 0.0], "displacement": [-0.5, 0.3]})
     env.data.qvel[3] = 1e12  # beyond MuJoCo's mjMAXVAL: flagged as a bad qvel
     mujoco.mj_forward(env.model, env.data)
-    env._invalidate()
+    env.invalidate_caches()
     with np.errstate(over="ignore", invalid="ignore"):  # the huge state itself overflows on the way
         _, _, terminated, _, info = env.step(np.zeros(3))
     assert info["diverged"] and terminated
 
 
-def test_nan_and_inf_actions_are_refused_and_leave_the_episode_usable():
+def test_bad_actions_are_refused_and_leave_the_episode_usable():
     env = SpaceManipulatorEnv(task="random", duration=1.0)
     env.reset(seed=3)
     state = (env.data.qpos.copy(), env.data.qvel.copy(), env.t, env.step_count)
     for bad in ([np.nan, 0, 0], [0, np.inf, 0], [0, 0, -np.inf]):
         with pytest.raises(ValueError, match="NaN or inf"):
             env.step(np.array(bad))
+    with pytest.raises(ValueError, match=r"action must have shape \(3,\)"):
+        env.step(np.zeros(4))
     np.testing.assert_array_equal(env.data.qpos, state[0])
     np.testing.assert_array_equal(env.data.qvel, state[1])
     assert (env.t, env.step_count) == state[2:]
@@ -322,7 +325,7 @@ def test_fast_paths_equal_the_reference_formulas(env):
     for _ in range(10):
         set_state(env, random_bent_q(rng), qdot=rng.uniform(-0.5, 0.5, 3), base_pose=rng.uniform(-1, 1, 3))
         terms = env.terms()
-        M, dM_all, J_hand, dJ_all = env.dynamics.jacobian_derivatives(env.data)
+        M, dM_all, J_hand, dJ_all = jacobian_derivatives(env.dynamics, env.data)
         H_b, H_bm, H_m = M[:3, :3], M[:3, 3:], M[3:, 3:]
         X = np.linalg.solve(H_b, H_bm)
         bias = env.data.qfrc_bias
@@ -463,7 +466,6 @@ def test_two_hundred_episodes_stay_flat():
     # Step time: generous, so a busy CI machine does not flake; a per-episode growth would not pass.
     assert np.median(step_time[-quarter:]) < 3.0 * np.median(step_time[:quarter])
     assert rss_growth_kb < 50_000  # coarse, covers MuJoCo's C side
-    assert len(env._sensitivity) <= 1  # per-state caches do not accumulate
     # Python-level memory (numpy buffers included) over 40 more episodes under tracemalloc (slow,
     # hence not the whole run): a leak of one small array per step would add ~100 kB.
     tracemalloc.start()
@@ -553,6 +555,10 @@ def test_bad_reset_options_are_refused_with_a_message():
         env.reset(options={"displacement": [0.1, 0.2, 0.3]})
     with pytest.raises(ValueError, match="coincides with the initial hand position"):
         env.reset(options={"displacement": [0.0, 0.0]})
+    with pytest.raises(ValueError, match="unreachable target"):
+        env.reset(options={"displacement": [5.0, 0.0]})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"goal": [1.0, 0.0]})
     with pytest.raises(RuntimeError, match="call reset"):
         SpaceManipulatorEnv().step(np.zeros(3))
     with pytest.raises(ValueError, match="gain must be positive"):
