@@ -113,8 +113,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     ## Time steps
     The computed-torque inner loop (``envs.controller``) runs every ``control_dt`` (5 ms)
     and holds τ between ticks; MuJoCo integrates each tick with RK4 at the MJCF's time
-    step (1 ms; ``control_dt`` must be a multiple of it). The agent acts every
-    ``agent_dt`` (0.1 s, 100 actions per 10 s episode).
+    step (5 ms: one RK4 step per tick; ``control_dt`` must be a multiple of it). The agent
+    acts every ``agent_dt`` (0.1 s, 100 actions per 10 s episode).
 
     ## State for policies
     Analytic policies read the state through public accessors only: ``task``, ``t`` [s],
@@ -140,7 +140,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     | `xml_file`         | bundled     | path to an alternative MJCF of the same structure    |
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version (MJCF step 5 ms since the controller moved to ``envs.controller``;
+      it was 1 ms, and episode torques agree to 4e-9, ``python -m studies.timestep_check``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import random_bent_q, set_state
+from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
 from reference_dynamics import jacobian_derivatives
 
 
@@ -70,9 +71,9 @@ def test_computed_torque_gives_commanded_joint_acceleration(env):
         np.testing.assert_allclose(env.data.qfrc_actuator[:3], 0.0)
 
 
-def test_momentum_stays_zero_over_an_episode_of_random_actions(env):
+def _worst_drift(env, seed: int) -> float:
     rng = np.random.default_rng(5)
-    env.reset(seed=11)
+    env.reset(seed=seed)
     worst = 0.0
     done = False
     while not done:
@@ -81,7 +82,18 @@ def test_momentum_stays_zero_over_an_episode_of_random_actions(env):
         assert scale > 1.0  # the arm really moves
         worst = max(worst, np.linalg.norm(P) / scale, abs(L) / scale)
         done = terminated or truncated
-    assert worst < 1e-8, worst
+    return worst
+
+
+def test_momentum_stays_zero_up_to_rk4_truncation_error(env, tmp_path):
+    """Random actions: the drift is RK4's truncation error, so it scales as h⁴ with the MJCF step."""
+    worst = _worst_drift(env, 11)
+    fine_xml = tmp_path / "fine.xml"
+    fine_xml.write_text(open(DEFAULT_XML).read().replace('timestep="0.005"', 'timestep="0.001"'))
+    fine = SpaceManipulatorEnv(xml_file=str(fine_xml))  # the same (reference) task as the fixture
+    worst_fine = _worst_drift(fine, 11)
+    assert worst < 1e-7, worst
+    assert 300 < worst / worst_fine < 1000, (worst, worst_fine)  # (5 ms / 1 ms)⁴ = 625
 
 
 def test_momentum_detects_a_violation(env):

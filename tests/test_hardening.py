@@ -70,8 +70,10 @@ def _check_step(env: SpaceManipulatorEnv, obs, reward, terminated, truncated, in
     assert _instability_warnings(env.data) == 0
     P, L, scale = env.momentum()
     if scale > 1.0:  # the arm really moves: zero momentum must hold (paper §2.1), up to RK4's
-        # truncation error, which reaches ~1e-6 at the fastest fuzzed null motion (ν_max = 20 rad/s)
-        assert np.linalg.norm(P) / scale < 1e-4 and abs(L) / scale < 1e-4
+        # truncation error at the 5 ms step: below 2e-6 up to ν_max = 3 rad/s (1e-7 at the default
+        # 1 rad/s), 1.5e-3 at 20 rad/s and 1.4e-2 at 100 (a 1 ms step: 2.4e-6 and 2.3e-5)
+        bound = 1e-4 if env.nu_max <= 3.0 else 5e-2
+        assert np.linalg.norm(P) / scale < bound and abs(L) / scale < bound
     if truncated:
         assert np.isfinite(info["episode_torque"]) and np.isfinite(info["final_hand_error"])
 
@@ -459,9 +461,11 @@ def test_two_hundred_episodes_stay_flat():
     drift, step_time = np.array([_random_episode(env, seed, rng) for seed in range(n_episodes)]).T
     rss_growth_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0
     quarter = n_episodes // 4
-    # Zero momentum holds in every episode up to RK4's truncation error; the worst (~1e-6)
-    # is a random null motion that swings the arm fast through the stretched singularity.
-    assert drift.max() < 1e-4, drift.max()
+    # Zero momentum holds in every episode up to RK4's truncation error: below 2e-7 in 199 of
+    # them; the worst (7.7e-4 at the 5 ms step, 9e-7 at 1 ms) is seed 134, a random null motion
+    # that swings the arm fast through the stretched singularity.
+    assert drift.max() < 2e-3, drift.max()
+    assert np.sort(drift)[-2] < 1e-6, np.sort(drift)[-3:]
     assert np.median(drift[-quarter:]) <= 10 * np.median(drift[:quarter]) + 1e-12  # no accumulation
     # Step time: generous, so a busy CI machine does not flake; a per-episode growth would not pass.
     assert np.median(step_time[-quarter:]) < 3.0 * np.median(step_time[:quarter])

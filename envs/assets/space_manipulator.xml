@@ -18,10 +18,14 @@
   q = 0 stretches the arm along the base x axis; angles are positive
   counter-clockwise about +z. No gravity, contacts, damping, friction,
   armature, springs or limits, so linear and angular momentum are conserved.
+
+  Time step: 5 ms, one RK4 step per computed-torque tick (the env holds the
+  torque over a tick). A 1 ms step gives the same episode torques to 4e-9
+  relative (python -m studies.timestep_check).
 -->
 <mujoco model="space_manipulator">
   <compiler angle="radian" autolimits="false"/>
-  <option timestep="0.001" gravity="0 0 0" integrator="RK4">
+  <option timestep="0.005" gravity="0 0 0" integrator="RK4">
     <flag contact="disable" gravity="disable"/>
   </option>
 
