@@ -6,10 +6,16 @@ on the reference task and 20 held-out random tasks (seeds 1000–1019), the tabl
 stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in
 ``results/``.
 
+The results are written first, then the figures and the GIF; a rendering failure costs
+only the GIF (one warning line). Everything written but ``run_metadata.json`` depends only
+on the tree and the installed packages, so a rerun on an unchanged tree rewrites the same
+bytes; ``run_metadata.json`` (time, commit, platform, arguments, timings) is not committed.
+
 Examples::
 
     python -m evaluate --policy pinv --policy dme --task random --episodes 5 --out /tmp/ev
     python -m evaluate --policy ppo:runs/ppo_seed0 --workers 2 --no-figures
+    python -m evaluate --policy pinv --policy rns --seeds 0-9 --task random --no-figures --out /tmp/val
 """
 
 from __future__ import annotations
@@ -24,48 +30,71 @@ import re
 import subprocess
 import sys
 import time
+import warnings
 from importlib import metadata
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
+from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from evaluate import scoreboard
 from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
-from evaluate.scoreboard import BASELINE, PolicyEntry
+from evaluate.scoreboard import BASELINE, PolicyEntry, portable_path
 from policies import LearnedPolicy, OptimalControl, Policy
 from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
 
 PROG = "python -m evaluate"
-PACKAGE = "space-manipulator-rl"
 DEFAULT_POLICIES = ("pinv", "dme", "dme-gradient", "rns", "optimal", "ppo")
-DEFAULT_SEED = 1000
+DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = 20
-VERSIONED = ("numpy", "mujoco", "gymnasium", "stable-baselines3", "torch", "scipy", "matplotlib")
+RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
+VERSIONED = ("numpy", "mujoco", "gymnasium", "stable-baselines3", "torch", "scipy", "matplotlib", "imageio")
+RENDER_FIX = ("headless rendering needs MUJOCO_GL=egl (with libegl1), or MUJOCO_GL=osmesa with Debian's "
+              "libosmesa6")
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows every default; an option whose default depends on others says so in its own help."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        return action.help if action.default is None else super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the house's one-line errors: ``prog: error: …`` on stderr, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=PROG, description="Score policies of SpaceManipulator-v0 on the reference task and held-out random "
-                               "tasks; write results.json/.csv and the paper's figures.")
+    parser = _Parser(
+        prog=PROG, formatter_class=_Formatter,
+        description="Score policies of SpaceManipulator-v0 on the reference task and held-out random tasks; "
+                    "write results.json/.csv/scoreboard.txt, then the paper's figures and a GIF.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
-                        help="pinv | dme | dme-gradient | rns | optimal[:CACHE] | ppo[:PATH]; repeatable "
-                             f"(default: {', '.join(DEFAULT_POLICIES)}; ppo skipped if not shipped yet). "
-                             f"{BASELINE} is added as the ratio baseline if missing.")
+                        help="pinv | dme | dme-gradient | rns | optimal[:CACHE] | ppo[:PATH]; repeatable; "
+                             f"{BASELINE} is added as the ratio baseline if missing (default: "
+                             f"{', '.join(DEFAULT_POLICIES)}; ppo skipped while not shipped)")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",
-                        help="task set(s) to score (default: both)")
-    parser.add_argument("--episodes", type=_non_negative, default=DEFAULT_EPISODES,
-                        help=f"random tasks (default {DEFAULT_EPISODES})")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED,
-                        help=f"first random-task seed; tasks are seeds S..S+N-1 (default {DEFAULT_SEED})")
-    parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default results/)")
-    parser.add_argument("--workers", type=_positive, default=1,
-                        help="worker processes, each with its own env (default 1)")
-    parser.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
-                        help="draw the figures (default: on)")
+                        help="task set(s) to score")
+    parser.add_argument("--episodes", type=_non_negative, default=None,
+                        help=f"random tasks, seeds S..S+N-1 (default: {DEFAULT_EPISODES})")
+    parser.add_argument("--seed", type=int, default=None,
+                        help=f"first random-task seed S; evaluation seeds are {EVALUATION_SEEDS.start}–"
+                             f"{EVALUATION_SEEDS.stop - 1} (default: {DEFAULT_SEED})")
+    parser.add_argument("--seeds", metavar="LIST", default=None,
+                        help="random-task seeds as a list, e.g. '1000-1019' or '1000,1005,1010-1012' "
+                             "(instead of --seed/--episodes; default: the --seed/--episodes range)")
+    parser.add_argument("--out", default="results", metavar="DIR", help="output folder")
+    parser.add_argument("--workers", type=_positive, default=1, help="worker processes, each with its own env")
+    parser.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True, help="draw the figures")
     parser.add_argument("--figure-task", default="reference", metavar="reference|SEED",
-                        help="task of the figures: 'reference' or a random-task seed (default reference)")
+                        help="task of the figures and the GIF: 'reference' or a random-task seed")
     parser.add_argument("--gif", action=argparse.BooleanOptionalAction, default=None,
-                        help="render an animated GIF of one episode (default: on only with no --policy)")
+                        help="render an animated GIF of one episode (default: on with no --policy or "
+                             "with --gif-policy, else off)")
     parser.add_argument("--gif-policy", metavar="SPEC", default=None,
-                        help="policy of the GIF (default: dme if scored, else the first policy)")
+                        help="policy of the GIF, scored or not; implies --gif (default: dme if scored, "
+                             "else the first policy)")
     parser.add_argument("--solve-missing", action="store_true",
                         help="let 'optimal' solve tasks missing from its cache (minutes per task); "
                              "otherwise they are skipped")
@@ -74,17 +103,41 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _positive(text: str) -> int:
-    value = int(text)
+    value = _integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
 
 
 def _non_negative(text: str) -> int:
-    value = int(text)
+    value = _integer(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be non-negative, got {value}")
     return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def random_seeds(args: argparse.Namespace) -> list[int]:
+    """The random-task seeds of ``--seeds`` or ``--seed``/``--episodes``.
+
+    Raises:
+        ValueError: a malformed list, a negative seed, or both ways of giving seeds.
+    """
+    if args.seeds is not None:
+        if args.seed is not None or args.episodes is not None:
+            raise ValueError("give the random tasks either as --seeds or as --seed/--episodes, not both")
+        return parse_seeds(args.seeds)
+    first = DEFAULT_SEED if args.seed is None else args.seed
+    count = DEFAULT_EPISODES if args.episodes is None else args.episodes
+    if first < 0:
+        raise ValueError(f"--seed {first}: seeds are non-negative")
+    return list(range(first, first + count))
 
 
 def _warn(message: str) -> None:
@@ -130,29 +183,14 @@ def resolve_policies(specs: Sequence[str], solve_missing: bool
         elif isinstance(policy, OptimalControl):
             model_path = os.path.abspath(policy.cache_path)
             info["cache_exists"] = os.path.isfile(model_path)
-        info["model_path"] = model_path
+        info["model_path"] = None if model_path is None else portable_path(model_path)
         entries.append(PolicyEntry(spec=spec, label=label, kwargs=kwargs, model_path=model_path))
         meta.append(info)
     return entries, meta, built
 
 
-def _package_version() -> str:
-    try:
-        return metadata.version(PACKAGE)
-    except metadata.PackageNotFoundError:
-        pass
-    try:  # a source checkout that was never pip-installed
-        import tomllib
-
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        with open(os.path.join(root, "pyproject.toml"), "rb") as f:
-            return f"{tomllib.load(f)['project']['version']} (source tree, not installed)"
-    except Exception:
-        return "unknown"
-
-
 def _git_commit() -> str | None:
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = scoreboard.REPO_ROOT
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
@@ -165,7 +203,7 @@ def _git_commit() -> str | None:
 
 
 def _versions() -> dict[str, str | None]:
-    out: dict[str, str | None] = {PACKAGE: _package_version(), "python": platform.python_version()}
+    out: dict[str, str | None] = {"python": platform.python_version()}
     for name in VERSIONED:
         try:
             out[name] = metadata.version(name)
@@ -228,44 +266,95 @@ def _safe_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_") or "policy"
 
 
+def _write_json(path: str, data: Any) -> None:
+    with open(path, "w") as f:
+        json.dump(_json_safe(data), f, indent=1, allow_nan=False, ensure_ascii=False)
+        f.write("\n")
+
+
+def _media(built: dict[str, Policy], figures: bool, gif_policy: tuple[str, Policy] | None,
+           figure_task: tuple[str, int | None], out: str) -> dict[str, Any]:
+    """Draw the figures and the GIF; a failure of either is one warning line, not a lost run."""
+    written: dict[str, Any] = {"figures": {}, "gif": None}
+    if figures:
+        try:
+            from evaluate.figures import make_figures  # matplotlib only when drawing
+
+            recorded = _figure_rollouts(built, *figure_task)
+            written["figures"] = {k: os.path.basename(p) for k, p in make_figures(recorded, out).items()}
+        except Exception as err:  # noqa: BLE001 (the results are written; report and go on)
+            _warn(f"figures skipped: {type(err).__name__}: {_first_line(err)}")
+    if gif_policy is not None:
+        label, policy = gif_policy
+        path = os.path.join(out, f"episode_{_safe_name(label)}.gif")
+        try:
+            from evaluate.animation import write_gif
+
+            with warnings.catch_warnings():  # without a display GLFW warns twice before MuJoCo fails
+                warnings.filterwarnings("ignore", module="glfw")
+                write_gif(policy, path, task=figure_task[0], seed=figure_task[1])
+            written["gif"] = {"file": os.path.basename(path), "policy": label, "task": figure_task[0],
+                              "seed": figure_task[1]}
+        except KeyError as err:
+            _warn(f"gif skipped: {_first_line(err)}")
+        except Exception as err:  # noqa: BLE001 (MuJoCo/OpenGL raise many types when there is no display)
+            _warn(f"gif skipped: {type(err).__name__}: {_first_line(err)}; {RENDER_FIX}")
+    return written
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().strip("'\"")
+    return text.splitlines()[0] if text else ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m evaluate`` / ``space-manipulator-evaluate``; the exit status."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse already printed usage and the error (or --help)
+    except SystemExit as exc:  # argparse already printed its one line (or --help)
         return int(exc.code or 0)
     started = time.perf_counter()
+    try:
+        seeds = random_seeds(args)
+    except ValueError as err:
+        return _fail(str(err))
+    if args.gif is False and args.gif_policy is not None:
+        return _fail("--gif-policy asks for a GIF and --no-gif for none; drop one")
 
     specs = list(args.policy or DEFAULT_POLICIES)
     if args.policy is None and not os.path.isfile(os.path.join(DEFAULT_MODEL_DIR, MODEL_FILE)):
-        _warn(f"no shipped PPO model at {DEFAULT_MODEL_DIR}; scoring without ppo")
+        _warn(f"no shipped PPO model at {portable_path(DEFAULT_MODEL_DIR)}; scoring without ppo")
         specs.remove("ppo")
     try:
         figure_task = _figure_task(args.figure_task)
         names = [s.partition(":")[0].strip().lower() for s in specs]
         add_baseline = BASELINE not in names
         entries, policy_meta, built = resolve_policies([BASELINE] * add_baseline + specs, args.solve_missing)
+        gif_policy = None
+        if args.gif or (args.gif is None and (args.policy is None or args.gif_policy is not None)):
+            wanted = _label(args.gif_policy) if args.gif_policy else (
+                "dme" if "dme" in built else entries[0].label)
+            policy = built.get(wanted)
+            if policy is None:  # a GIF policy need not be scored
+                gif_name = args.gif_policy.partition(":")[0].strip().lower()
+                policy = load_policy(args.gif_policy, **({"solve_missing": args.solve_missing}
+                                                         if gif_name == "optimal" else {}))
+            gif_policy = (wanted, policy)
     except PolicySpecError as err:
         return _fail(str(err))
     if add_baseline:
         _warn(f"added {BASELINE} as the baseline of the torque ratios")
-    make_gif = args.policy is None if args.gif is None else args.gif
-    gif_entry = None
-    if make_gif:
-        wanted = _label(args.gif_policy) if args.gif_policy else ("dme" if any(e.label == "dme" for e in entries)
-                                                                 else entries[0].label)
-        gif_entry = next((e for e in entries if e.label == wanted), None)
-        if gif_entry is None:
-            return _fail(f"--gif-policy {args.gif_policy!r} is not among the scored policies "
-                         f"({', '.join(e.label for e in entries)})")
 
     task_sets: dict[str, list[int | None]] = {}
     if args.task in ("reference", "both"):
         task_sets["reference"] = [None]
     if args.task in ("random", "both"):
-        task_sets["random"] = list(range(args.seed, args.seed + args.episodes))
-    os.makedirs(args.out, exist_ok=True)
+        task_sets["random"] = list(seeds)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as err:
+        return _fail(f"cannot create --out {args.out!r}: {err.strerror or err}")
 
     rows = scoreboard.evaluate(entries, task_sets, workers=args.workers, progress=not args.quiet, built=built)
     for label in dict.fromkeys(r["policy"] for r in rows):
@@ -278,53 +367,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table)
     eval_seconds = time.perf_counter() - started
 
-    outputs: dict[str, Any] = {"figures": {}, "gif": None}
-    if args.figures:
-        from evaluate.figures import make_figures  # matplotlib only when drawing
-
-        recorded = _figure_rollouts(built, *figure_task)
-        outputs["figures"] = {k: os.path.basename(p) for k, p in make_figures(recorded, args.out).items()}
-    if gif_entry is not None:
-        from evaluate.animation import write_gif
-
-        gif_path = os.path.join(args.out, f"episode_{_safe_name(gif_entry.label)}.gif")
-        try:
-            write_gif(built[gif_entry.label], gif_path, task=figure_task[0], seed=figure_task[1])
-            outputs["gif"] = {"file": os.path.basename(gif_path), "policy": gif_entry.label,
-                              "task": figure_task[0], "seed": figure_task[1]}
-        except KeyError as err:
-            _warn(f"gif skipped: {err}")
-
+    # The results first, in files that depend only on the tree: a rerun rewrites the same bytes.
     report = {
         "metadata": {
-            "timestamp": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-            "versions": _versions(), "git_commit": _git_commit(), "platform": platform.platform(),
-            "argv": list(sys.argv[1:] if argv is None else argv),
             "seeds": task_sets, "env": {task: _env_settings(task) for task in task_sets},
-            "workers": args.workers, "baseline": BASELINE,
+            "baseline": BASELINE,
             "figure_task": {"task": figure_task[0], "seed": figure_task[1]},
-            "evaluation_seconds": round(eval_seconds, 2),
             "definitions": {"episode_torque": "∫Σ|τᵢ|dt [N·m·s]", "episode_torque_l2": "∫‖τ‖₂dt [N·m·s]",
                             "torque aggregates": "successful episodes only",
                             "ratio_of_medians": "median(τ) / median(τ_pinv), pinv on the tasks the policy ran",
                             "median_task_ratio": "median over tasks both solve of τ/τ_pinv",
                             "angles": "rad unless the key ends in _deg", "lengths": "m unless the key ends in _mm"},
+            "run_metadata": f"{RUN_METADATA} (not committed: time, commit, platform, versions, timings)",
         },
         "policies": policy_meta,
         "aggregates": aggregates,
         "episodes": rows,
-        "outputs": outputs,
     }
-    with open(os.path.join(args.out, "results.json"), "w") as f:
-        json.dump(_json_safe(report), f, indent=1, allow_nan=False, ensure_ascii=False)
+    _write_json(os.path.join(args.out, "results.json"), report)
     scoreboard.write_csv(os.path.join(args.out, "results.csv"), rows)
     with open(os.path.join(args.out, "scoreboard.txt"), "w") as f:
         f.write(table + "\n")
+
+    outputs = _media(built, args.figures, gif_policy, figure_task, args.out)
     written = ["results.json", "results.csv", "scoreboard.txt", *outputs["figures"].values()]
     if outputs["gif"]:
         written.append(outputs["gif"]["file"])
-    print(f"\nwrote {', '.join(written)} to {os.path.abspath(args.out)} "
-          f"({time.perf_counter() - started:.1f} s)")
+    _write_json(os.path.join(args.out, RUN_METADATA), {
+        "timestamp": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "git_commit": _git_commit(), "platform": platform.platform(), "versions": _versions(),
+        "argv": list(sys.argv[1:] if argv is None else argv), "cwd": os.getcwd(), "out": os.path.abspath(args.out),
+        "workers": args.workers, "evaluation_seconds": round(eval_seconds, 2),
+        "total_seconds": round(time.perf_counter() - started, 2), "outputs": outputs,
+        "model_paths": {e.label: e.model_path for e in entries if e.model_path},
+    })
+    print(f"\nwrote {', '.join(written)} and {RUN_METADATA} to {args.out} ({time.perf_counter() - started:.1f} s)")
     return 0
 
 

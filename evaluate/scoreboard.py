@@ -21,11 +21,23 @@ from typing import Any, Iterable, Sequence
 
 from tqdm import tqdm
 
+from envs.tasks import EVALUATION_SEEDS
 from evaluate.rollout import load_policy, make_env, run_episode
 from policies import OptimalControl, Policy
 
 BASELINE = "pinv"
 TASK_SETS = ("reference", "random")
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def portable_path(path: str) -> str:
+    """``path`` relative to the repository when it lies inside it (as in a fresh clone), else absolute."""
+    path = os.path.abspath(path)
+    try:
+        inside = os.path.commonpath([path, REPO_ROOT]) == REPO_ROOT
+    except ValueError:  # another drive
+        inside = False
+    return os.path.relpath(path, REPO_ROOT).replace(os.sep, "/") if inside else path
 
 
 @dataclass
@@ -107,7 +119,8 @@ def run_job(job: Job) -> dict[str, Any]:
         if not isinstance(policy, OptimalControl):
             raise
         # Task not in the optimal-control cache and solving (minutes) was not requested.
-        row.update(status="skipped", reason=str(err).strip("'\""), task=job.task, seed=job.seed)
+        reason = str(err).strip("'\"").replace(REPO_ROOT + os.sep, "")  # committed rows hold no absolute path
+        row.update(status="skipped", reason=reason, task=job.task, seed=job.seed)
         return row
     row.update(status="ok", reason="")
     row.update(result.row())
@@ -279,7 +292,9 @@ def format_scoreboard(aggregates: dict[str, dict[str, dict[str, Any]]], task_set
     if "random" in aggregates:
         seeds = [s for s in task_sets.get("random", []) if s is not None]
         span = f"seeds {min(seeds)}–{max(seeds)}" if seeds else "no seeds"
-        parts.append(format_table(f"Random held-out tasks ({len(seeds)} tasks, {span})", aggregates["random"]))
+        held_out = bool(seeds) and all(s in EVALUATION_SEEDS for s in seeds)
+        title = "Random held-out tasks" if held_out else "Random tasks, not all held out (evaluation seeds)"
+        parts.append(format_table(f"{title} ({len(seeds)} tasks, {span})", aggregates["random"]))
     parts.append(TABLE_NOTE)
     return "\n\n".join(parts)
 

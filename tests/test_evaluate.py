@@ -47,6 +47,11 @@ def cli_run(tmp_path_factory):
     return out, stdout, report
 
 
+def _run_metadata(out) -> dict:
+    with open(out / "run_metadata.json") as f:
+        return json.load(f)
+
+
 def _episode_row(report: dict, policy: str, seed: int) -> dict:
     rows = [r for r in report["episodes"] if r["policy"] == policy and r["seed"] == seed]
     assert len(rows) == 1
@@ -66,8 +71,9 @@ def test_cli_prints_the_table_and_writes_files(cli_run):
     assert {(r["policy"], r["seed"]) for r in report["episodes"]} == {(p, s) for p in ("pinv", "dme") for s in SEEDS}
     meta = report["metadata"]
     assert meta["seeds"] == {"random": SEEDS}
-    assert meta["versions"]["space-manipulator-rl"] and meta["versions"]["mujoco"]
-    assert meta["env"]["random"]["kwargs"] == {"task": "random"}
+    assert meta["env"]["random"]["kwargs"] == {"task": "random"} and meta["env"]["random"]["timestep"] == 0.005
+    run = _run_metadata(out)
+    assert run["versions"]["mujoco"] and run["git_commit"] != "" and run["argv"][:2] == ["--policy", "pinv"]
     assert [p["spec"] for p in report["policies"]] == ["pinv", "dme"]
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
@@ -90,7 +96,7 @@ def test_figures_are_non_trivial_pngs(cli_run, name):
     gray = image[..., :3].astype(float).mean(axis=2)
     assert gray.std() > 5.0  # not a blank canvas
     assert (gray < 100).mean() > 0.002  # something dark (lines, text) is drawn
-    assert name in report["outputs"]["figures"].values()
+    assert name in _run_metadata(out)["outputs"]["figures"].values()
 
 
 def test_json_numbers_equal_a_direct_rollout(cli_run):
@@ -256,3 +262,92 @@ def test_compare_prints_paired_ratios(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         compare_main([str(path), "--baseline", "optimal"])
     assert exc.value.code == 2
+
+
+# ------------------------------------------------------------------ files: committed vs run
+COMMITTED = ("results.json", "results.csv", "scoreboard.txt")
+
+
+def test_committed_outputs_are_identical_across_runs(tmp_path):
+    """On an unchanged tree a rerun rewrites the same bytes: no time, path, commit or timing in them."""
+    args = ["--policy", "pinv", "--policy", "optimal", "--task", "both", "--episodes", "1", "--no-figures", "--quiet"]
+    first, second = tmp_path / "a", tmp_path / "b"
+    for out in (first, second):
+        code, _, stderr = _run_main(args + ["--out", str(out)])
+        assert code == 0, stderr
+    for name in COMMITTED:
+        assert (first / name).read_bytes() == (second / name).read_bytes(), name
+    text = (first / "results.json").read_text()
+    for forbidden in (REPO, str(tmp_path), "timestamp", "git_commit", "seconds", "argv"):
+        assert forbidden not in text, forbidden
+    runs = [_run_metadata(out) for out in (first, second)]
+    assert runs[0]["out"] != runs[1]["out"] and "timestamp" in runs[0]  # what does differ lives here
+
+
+def test_run_metadata_is_not_committed():
+    proc = subprocess.run(["git", "check-ignore", "-q", "results/run_metadata.json"], cwd=REPO, capture_output=True)
+    if proc.returncode == 128:
+        pytest.skip("not a git checkout")
+    assert proc.returncode == 0, "results/run_metadata.json must be ignored by .gitignore"
+
+
+def test_a_rendering_failure_costs_only_the_gif(tmp_path, monkeypatch):
+    """Results first, then media: with no OpenGL the run still writes its results and exits 0."""
+    import mujoco
+
+    import evaluate.animation
+
+    def no_gl(*args, **kwargs):
+        raise mujoco.FatalError("an OpenGL platform library has not been loaded into this process")
+
+    monkeypatch.setattr(evaluate.animation, "write_gif", no_gl)
+    code, stdout, stderr = _run_main(["--policy", "pinv", "--task", "reference", "--gif", "--no-figures",
+                                      "--out", str(tmp_path), "--quiet"])
+    assert code == 0
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "gif skipped: FatalError" in lines[0]
+    assert "MUJOCO_GL=egl" in lines[0] and "MUJOCO_GL=osmesa" in lines[0] and "libosmesa6" in lines[0]
+    for name in COMMITTED:
+        assert (tmp_path / name).is_file(), name
+    assert _run_metadata(tmp_path)["outputs"]["gif"] is None and "184.62" in stdout
+
+
+def test_gif_policy_need_not_be_scored(tmp_path, monkeypatch):
+    import evaluate.animation
+
+    drawn = []
+    monkeypatch.setattr(evaluate.animation, "write_gif", lambda policy, path, **kw: drawn.append((policy.name, path)))
+    code, _, stderr = _run_main(["--policy", "pinv", "--gif-policy", "rns", "--task", "reference", "--no-figures",
+                                 "--out", str(tmp_path), "--quiet"])
+    assert code == 0, stderr
+    assert drawn == [("rns", os.path.join(str(tmp_path), "episode_rns.gif"))]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seed", "-5"], "--seed -5: seeds are non-negative"),
+    (["--seeds", "1000-990"], "empty range"),
+    (["--seeds", "1000", "--episodes", "3"], "either as --seeds or as --seed/--episodes"),
+    (["--episodes", "many"], "argument --episodes: not an integer"),
+    (["--gif-policy", "rns", "--no-gif"], "--gif-policy asks for a GIF and --no-gif for none"),
+    (["--task", "moon"], "argument --task: invalid choice"),
+])
+def test_bad_arguments_exit_2_with_one_line(args, message, tmp_path):
+    code, stdout, stderr = _run_main(args + ["--out", str(tmp_path / "out")])
+    assert code == 2
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and lines[0].startswith("python -m evaluate: error:"), stderr
+    assert stdout == "" and not (tmp_path / "out").exists()
+
+
+def test_seed_lists_and_the_help_shows_every_default(tmp_path):
+    code, stdout, stderr = _run_main(["--policy", "pinv", "--task", "random", "--seeds", "3,5", "--no-figures",
+                                      "--out", str(tmp_path), "--quiet"])
+    assert code == 0, stderr
+    assert "Random tasks, not all held out (evaluation seeds) (2 tasks, seeds 3–5)" in stdout
+    with open(tmp_path / "results.json") as f:
+        assert json.load(f)["metadata"]["seeds"] == {"random": [3, 5]}
+    code, help_text, _ = _run_main(["--help"])
+    assert code == 0
+    for default in ("(default: 20)", "(default: 1000)", "(default: results)", "(default: both)", "(default: 1)",
+                    "(default: reference)", "(default: pinv, dme, dme-gradient, rns, optimal, ppo"):
+        assert default in " ".join(help_text.split()), default
