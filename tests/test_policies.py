@@ -32,12 +32,17 @@ def _run(policy, task="reference", seed=None):
 
 
 def test_pinv_is_zero_action():
+    """PseudoInverse acts 0 everywhere, so its episode is the zero-action episode, bit for bit."""
     info, _ = _run(PseudoInverse())
     assert info["success"]
     env = gym.make("SpaceManipulator-v0")
     env.reset()
-    zero = rollout(env, PseudoInverse(), {})
-    assert zero["episode_torque"] == pytest.approx(info["episode_torque"], rel=1e-12)
+    while True:
+        *_, terminated, truncated, zero = env.step(np.zeros(3))
+        if terminated or truncated:
+            break
+    assert zero["episode_torque"] == info["episode_torque"]
+    assert PseudoInverse().predict(np.ones(31, dtype=np.float32))[0].tolist() == [0.0, 0.0, 0.0]
 
 
 def test_dme_expert_turns_the_major_axis_toward_the_motion():
