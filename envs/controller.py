@@ -47,6 +47,7 @@ class ComputedTorqueController:
         # Views into data: they follow every mj_step / mj_forward.
         self._q, self._qdot, self._ctrl = data.qpos[3:], data.qvel[3:], data.ctrl
         self._hand = data.site_xpos[dynamics.hand_site]
+        self._reduced = dynamics.reduced
         self.q_d = [0.0, 0.0, 0.0]
         self.qdot_d = [0.0, 0.0, 0.0]
 
@@ -66,7 +67,7 @@ class ComputedTorqueController:
         rx, ry, vx, vy = reference
         hx, hy, _ = self._hand.tolist()
         vdx, vdy = vx + k_e * (rx - hx), vy + k_e * (ry - hy)  # v_d = ṗ_ref + K_e (p_ref − p)
-        _, _, J_star, H_star, c_star = self.dynamics.reduced(self.data)
+        _, _, J_star, H_star, c_star = self._reduced(self.data)
         (p00, p01), (p10, p11), (p20, p21) = pseudo_inverse(J_star)[0]
         n0, n1, n2 = nu
         (j00, j01, j02), (j10, j11, j12) = J_star

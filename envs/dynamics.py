@@ -290,11 +290,14 @@ class FreeFloatingDynamics:
     def compute(self, data: mujoco.MjData) -> FreeFloatingTerms:
         """Reduced quantities at the current (already forwarded) state, as read-only arrays."""
         Hb_inv, X, J_star, H_star, c_star = self.reduced(data)
-        Y = _frozen(((-X[0][0], -X[0][1], -X[0][2]), (-X[1][0], -X[1][1], -X[1][2]),
-                     (-X[2][0], -X[2][1], -X[2][2]), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
-        return FreeFloatingTerms(M=_frozen(self._M), Hb_inv=_frozen(Hb_inv), X=_frozen(X), Y=Y,
-                                 J_hand=_frozen(self._jac[:2]), J_star=_frozen(J_star), H_star=_frozen(H_star),
-                                 c_star=_frozen(c_star), F=Y[2])  # F = −X[attitude row], eqs. 16–17
+        (x00, x01, x02), (x10, x11, x12), (x20, x21, x22) = X
+        # One array, read-only, and views into it: rows 0–5 Y = [−X; I], 6–8 X, 9–11 H_b⁻¹,
+        # 12–13 J*, 14–16 H*, 17 c*.
+        rows = _frozen(((-x00, -x01, -x02), (-x10, -x11, -x12), (-x20, -x21, -x22), (1.0, 0.0, 0.0),
+                        (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), *X, *Hb_inv, *J_star, *H_star, c_star))
+        return FreeFloatingTerms(M=_frozen(self._M), Hb_inv=rows[9:12], X=rows[6:9], Y=rows[:6],
+                                 J_hand=_frozen(self._jac[:2]), J_star=rows[12:14], H_star=rows[14:17],
+                                 c_star=rows[17], F=rows[2])  # F = −X[attitude row], eqs. 16–17
 
     # ------------------------------------------------------------------ derivatives
     def reduced_derivatives(self, terms: FreeFloatingTerms, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:

@@ -345,7 +345,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     def hand_error(self) -> float:
         """‖p_ref(t) − p‖ [m]."""
-        return float(np.linalg.norm(self.profile(self.t)[0] - self.hand_position()))
+        rx, ry, _, _ = self.profile.at(self.t)
+        hx, hy, _ = self.data.site_xpos[self.dynamics.hand_site].tolist()
+        return math.hypot(rx - hx, ry - hy)
 
     def axis_sensitivity(self, gap_damping: float = 1e-3) -> dme.AxisSensitivity:
         """DME major axis and its sensitivity at the current state (eqs. 7–19), cached per state."""
@@ -400,6 +402,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         # simulation to qpos0, which leaves a finite but meaningless state: count its warnings.
         warnings = data.warning.number
         n_warnings = sum(warnings.tolist())
+        t, limit = self.t, self.divergence_error
         for tick in range(1, n_ticks + 1):
             frac = tick / n_ticks
             tick_control((nu0 + dnu0 * frac, nu1 + dnu1 * frac, nu2 + dnu2 * frac), ref)  # ν ramps to the action
@@ -407,7 +410,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             a0, a1, a2 = force.tolist()  # constant over the tick (motor, no activation)
             torque_step += (abs(a0) + abs(a1) + abs(a2)) * dt_c
             torque_l2_step += math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * dt_c
-            self.t += dt_c
+            t += dt_c
             mj_forward(model, data)
             # one sum per vector is finite iff every entry is, barring overflow; the exact test settles that
             if not (math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))
@@ -417,11 +420,12 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             if sum(warnings.tolist()) != n_warnings:  # MuJoCo reset an unstable simulation
                 diverged = True
                 break
-            ref = reference(self.t)
+            ref = reference(t)
             hx, hy, _ = hand.tolist()
             err = math.hypot(ref[0] - hx, ref[1] - hy)  # hand_error()
-            max_error_step = max(max_error_step, err)
-            if err > self.divergence_error:
+            if err > max_error_step:
+                max_error_step = err
+            if err > limit:
                 diverged = True
                 break
         self.invalidate_caches()
@@ -495,8 +499,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         q0, q1, q2, q3 = data.qpos[2:].tolist()
         w1, w2, w3 = data.qvel[3:].tolist()
         px, py = data.site_xpos[self.dynamics.hand_site, :2].tolist()
-        p_ref, v_ref = self.profile(self.t)
-        (rx, ry), (vx, vy) = p_ref.tolist(), v_ref.tolist()
+        rx, ry, vx, vy = self.profile.at(self.t)
         tx, ty = self.task.target.tolist()
         sens = self.axis_sensitivity()
         dx, dy = direction = self.motion_direction()
