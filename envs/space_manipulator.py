@@ -372,64 +372,10 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     # ------------------------------------------------------------------------ step
     def step(self, action: np.ndarray):
-        if self.task is None:
-            raise RuntimeError("call reset() before step()")
-        if self.done:
-            raise RuntimeError("episode has ended; call reset()")
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (N_ARM,):
-            raise ValueError(f"action must have shape (3,), got {np.shape(action)}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action contains NaN or inf: {action.tolist()}")
-        clipped = np.clip(action, -1.0, 1.0)
-        action_clipped = bool(np.any(clipped != action))
-        nu_new = self.nu_max * clipped
-
-        model, data = self.model, self.data
-        torque_step = 0.0
-        torque_l2_step = 0.0
-        max_error_step = 0.0
-        diverged = False
-        dt_c, n_ticks, n_substeps = self.control_dt, self.n_ticks, self.n_substeps
-        tick_control = self.controller.tick
-        reference = self.profile.at
-        mj_step, mj_forward = mujoco.mj_step, mujoco.mj_forward
-        hand, force, qpos, qvel = data.site_xpos[self.dynamics.hand_site], data.actuator_force, data.qpos, data.qvel
-        nu0, nu1, nu2 = self.nu_prev.tolist()
-        dnu0, dnu1, dnu2 = (nu_new - self.nu_prev).tolist()
-        ref = reference(self.t)
-        # MuJoCo answers a NaN/inf/huge qpos, qvel or qacc with a warning and a reset of the
-        # simulation to qpos0, which leaves a finite but meaningless state: count its warnings.
-        warnings = data.warning.number
-        n_warnings = sum(warnings.tolist())
-        t, limit = self.t, self.divergence_error
-        for tick in range(1, n_ticks + 1):
-            frac = tick / n_ticks
-            tick_control((nu0 + dnu0 * frac, nu1 + dnu1 * frac, nu2 + dnu2 * frac), ref)  # ν ramps to the action
-            mj_step(model, data, nstep=n_substeps)
-            a0, a1, a2 = force.tolist()  # constant over the tick (motor, no activation)
-            torque_step += (abs(a0) + abs(a1) + abs(a2)) * dt_c
-            torque_l2_step += math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * dt_c
-            t += dt_c
-            mj_forward(model, data)
-            # one sum per vector is finite iff every entry is, barring overflow; the exact test settles that
-            if not (math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))
-                    or (np.isfinite(qpos).all() and np.isfinite(qvel).all())):
-                diverged = True
-                break
-            if sum(warnings.tolist()) != n_warnings:  # MuJoCo reset an unstable simulation
-                diverged = True
-                break
-            ref = reference(t)
-            hx, hy, _ = hand.tolist()
-            err = math.hypot(ref[0] - hx, ref[1] - hy)  # hand_error()
-            if err > max_error_step:
-                max_error_step = err
-            if err > limit:
-                diverged = True
-                break
+        nu_new, clipped, action_clipped = self._checked_action(action)
+        torque_step, torque_l2_step, max_error_step, diverged = self._run_ticks(nu_new)
         self.invalidate_caches()
-        self.last_tau = force.copy()
+        self.last_tau = self.data.actuator_force.copy()
         self.nu_prev = nu_new
         self.prev_action = clipped
         self._step_count += 1
@@ -438,7 +384,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self.episode_torque_l2 += torque_l2_step
         self.max_hand_error = max(self.max_hand_error, max_error_step)
 
-        truncated = (not diverged) and self.step_count >= self.n_steps
+        truncated = (not diverged) and self._step_count >= self.n_steps
         terminated = diverged
         if diverged:
             obs = np.zeros(OBS_SIZE, dtype=np.float32)
@@ -471,6 +417,65 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def _checked_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(ν [3, rad/s], the clipped action [3], whether it was clipped); raises on bad input."""
+        if self.task is None:
+            raise RuntimeError("call reset() before step()")
+        if self.done:
+            raise RuntimeError("episode has ended; call reset()")
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (N_ARM,):
+            raise ValueError(f"action must have shape (3,), got {np.shape(action)}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action.tolist()}")
+        clipped = np.clip(action, -1.0, 1.0)
+        return self.nu_max * clipped, clipped, bool(np.any(clipped != action))
+
+    def _run_ticks(self, nu_new: np.ndarray) -> tuple[float, float, float, bool]:
+        """One agent step of control ticks, ν ramping from the previous action's to ``nu_new``.
+
+        Returns:
+            ∫Σ|τᵢ|dt [N·m·s], ∫‖τ‖dt [N·m·s], the largest hand error [m] and whether the
+            simulation diverged (then the loop stopped at that tick).
+        """
+        model, data = self.model, self.data
+        torque_step = torque_l2_step = max_error_step = 0.0
+        dt_c, n_ticks, n_substeps = self.control_dt, self.n_ticks, self.n_substeps
+        tick_control, reference = self.controller.tick, self.profile.at
+        mj_step, mj_forward = mujoco.mj_step, mujoco.mj_forward
+        hand, force, qpos, qvel = data.site_xpos[self.dynamics.hand_site], data.actuator_force, data.qpos, data.qvel
+        nu0, nu1, nu2 = self.nu_prev.tolist()
+        dnu0, dnu1, dnu2 = (nu_new - self.nu_prev).tolist()
+        t, limit = self.t, self.divergence_error
+        ref = reference(t)
+        # MuJoCo answers a NaN/inf/huge qpos, qvel or qacc with a warning and a reset of the
+        # simulation to qpos0, which leaves a finite but meaningless state: count its warnings.
+        warnings = data.warning.number
+        n_warnings = sum(warnings.tolist())
+        for tick in range(1, n_ticks + 1):
+            frac = tick / n_ticks
+            tick_control((nu0 + dnu0 * frac, nu1 + dnu1 * frac, nu2 + dnu2 * frac), ref)  # ν ramps to the action
+            mj_step(model, data, nstep=n_substeps)
+            a0, a1, a2 = force.tolist()  # constant over the tick (motor, no activation)
+            torque_step += (abs(a0) + abs(a1) + abs(a2)) * dt_c
+            torque_l2_step += math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) * dt_c
+            t += dt_c
+            mj_forward(model, data)
+            # one sum per vector is finite iff every entry is, barring overflow; the exact test settles that
+            if not (math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))
+                    or (np.isfinite(qpos).all() and np.isfinite(qvel).all())):
+                return torque_step, torque_l2_step, max_error_step, True
+            if sum(warnings.tolist()) != n_warnings:  # MuJoCo reset an unstable simulation
+                return torque_step, torque_l2_step, max_error_step, True
+            ref = reference(t)
+            hx, hy, _ = hand.tolist()
+            err = math.hypot(ref[0] - hx, ref[1] - hy)  # hand_error()
+            if err > max_error_step:
+                max_error_step = err
+            if err > limit:
+                return torque_step, torque_l2_step, max_error_step, True
+        return torque_step, torque_l2_step, max_error_step, False
 
     def _episode_summary(self, success: bool, final_error: float) -> dict[str, Any]:
         return {

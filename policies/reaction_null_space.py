@@ -22,7 +22,8 @@ from policies.base import Policy
 class ReactionNullSpace(Policy):
     """Zero base rotation through the null space (damped, speed-limited).
 
-    Default gains were chosen by ``python -m policies.tune_dme`` on training seeds 0–19.
+    Default gains were chosen by the gain sweep (``policies.tune_dme``, moving to ``studies/``) on
+    validation seeds 0–19 (never on evaluation seeds).
 
     Args:
         gain: fraction of the base rate to cancel, in (0, 1].
