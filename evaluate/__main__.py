@@ -242,9 +242,12 @@ def _figure_task(text: str) -> tuple[str, int | None]:
     if text.strip().lower() == "reference":
         return "reference", None
     try:
-        return "random", int(text)
+        seed = int(text)
     except ValueError:
         raise PolicySpecError(f"--figure-task must be 'reference' or an integer seed, got {text!r}") from None
+    if seed < 0:
+        raise PolicySpecError(f"--figure-task {seed}: seeds are non-negative")
+    return "random", seed
 
 
 def _figure_rollouts(policies: dict[str, Policy], task: str, seed: int | None) -> dict[str, Any]:
@@ -334,7 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gif_policy = None
         if args.gif or (args.gif is None and (args.policy is None or args.gif_policy is not None)):
             wanted = _label(args.gif_policy) if args.gif_policy else (
-                "dme" if "dme" in built else entries[0].label)
+                "dme" if "dme" in built else _label(specs[0]))  # the first policy asked for
             policy = built.get(wanted)
             if policy is None:  # a GIF policy need not be scored
                 gif_name = args.gif_policy.partition(":")[0].strip().lower()

@@ -330,6 +330,7 @@ def test_gif_policy_need_not_be_scored(tmp_path, monkeypatch):
     (["--episodes", "many"], "argument --episodes: not an integer"),
     (["--gif-policy", "rns", "--no-gif"], "--gif-policy asks for a GIF and --no-gif for none"),
     (["--task", "moon"], "argument --task: invalid choice"),
+    (["--figure-task", "-3"], "--figure-task -3: seeds are non-negative"),
 ])
 def test_bad_arguments_exit_2_with_one_line(args, message, tmp_path):
     code, stdout, stderr = _run_main(args + ["--out", str(tmp_path / "out")])
