@@ -32,10 +32,11 @@ import sys
 import time
 import warnings
 from importlib import metadata
-from typing import Any, NoReturn, Sequence
+from typing import Any, Sequence
 
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from evaluate import scoreboard
+from evaluate.cli import DefaultsFormatter, OneLineParser
 from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
 from evaluate.scoreboard import BASELINE, PolicyEntry, portable_path
 from policies import LearnedPolicy, OptimalControl, Policy
@@ -51,23 +52,9 @@ RENDER_FIX = ("headless rendering needs MUJOCO_GL=egl (with libegl1), or MUJOCO_
               "libosmesa6")
 
 
-class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows every default; an option whose default depends on others says so in its own help."""
-
-    def _get_help_string(self, action: argparse.Action) -> str | None:
-        return action.help if action.default is None else super()._get_help_string(action)
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with the house's one-line errors: ``prog: error: …`` on stderr, exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog=PROG, formatter_class=_Formatter,
+    parser = OneLineParser(
+        prog=PROG, formatter_class=DefaultsFormatter,
         description="Score policies of SpaceManipulator-v0 on the reference task and held-out random tasks; "
                     "write results.json/.csv/scoreboard.txt, then the paper's figures and a GIF.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,

@@ -9,12 +9,13 @@ For every policy and every baseline, the median over random tasks of Ï„_policy/Ï
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections import defaultdict
 
 import numpy as np
+
+from evaluate.cli import DefaultsFormatter, OneLineParser
 
 
 def paired_ratios(episodes: list[dict], policy: str, baseline: str, task: str) -> list[float]:
@@ -28,7 +29,8 @@ def paired_ratios(episodes: list[dict], policy: str, baseline: str, task: str) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m evaluate.compare", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m evaluate.compare", description=__doc__.split("\n\n")[0],
+                           formatter_class=DefaultsFormatter)
     parser.add_argument("results", help="a results.json written by python -m evaluate")
     parser.add_argument("--baseline", nargs="+", default=["pinv"], help="policies to divide by")
     args = parser.parse_args(argv)
