@@ -37,7 +37,7 @@ def reaction_null_speed(F, J_pinv, v_d, n, gain: float, damping: float, max_spee
 class ReactionNullSpace(Policy):
     """Zero base rotation through the null space (damped, speed-limited).
 
-    Default gains were chosen by ``python -m studies.tune_gains`` on validation seeds 0–19.
+    Default gains were chosen by ``python -m studies.tune_gains`` on validation seeds 0–19 (never on evaluation seeds).
 
     Args:
         gain: fraction of the base rate to cancel, in (0, 1].

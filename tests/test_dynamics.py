@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 
 from conftest import random_bent_q, set_state
+from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
+from reference_dynamics import jacobian_derivatives
 
 
 def test_planar_mass_matrix_equals_mujoco(env):
     rng = np.random.default_rng(1)
     for _ in range(5):
         set_state(env, random_bent_q(rng), base_pose=rng.uniform(-1, 1, 3))
-        M, _, J_hand, _ = env.dynamics.jacobian_derivatives(env.data)
+        M, _, J_hand, _ = jacobian_derivatives(env.dynamics, env.data)
         terms = env.terms()
         np.testing.assert_allclose(M, terms.M, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(J_hand, terms.J_hand, atol=1e-12)
@@ -21,7 +23,7 @@ def test_planar_mass_matrix_equals_mujoco(env):
 
 def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
     rng = np.random.default_rng(2)
-    h = env.model.opt.timestep
+    h = env.model.opt.timestep = 1e-3  # a short step for the central difference (this env only)
     # Central difference over two MuJoCo steps, compared with J*·q̇ and F·q̇ at the middle state.
     for _ in range(5):
         qdot = rng.uniform(-0.5, 0.5, 3)
@@ -35,7 +37,7 @@ def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
         fd = (positions[2] - positions[0]) / (2 * h)
         env.data.qpos[:], env.data.qvel[:] = states[1]
         mujoco.mj_forward(env.model, env.data)
-        env._invalidate()
+        env.invalidate_caches()
         terms = env.terms()
         qdot_mid = env.data.qvel[3:]
         np.testing.assert_allclose(terms.J_star @ qdot_mid, fd[:2], rtol=1e-5, atol=1e-8)
@@ -69,9 +71,9 @@ def test_computed_torque_gives_commanded_joint_acceleration(env):
         np.testing.assert_allclose(env.data.qfrc_actuator[:3], 0.0)
 
 
-def test_momentum_stays_zero_over_an_episode_of_random_actions(env):
+def _worst_drift(env, seed: int) -> float:
     rng = np.random.default_rng(5)
-    env.reset(seed=11)
+    env.reset(seed=seed)
     worst = 0.0
     done = False
     while not done:
@@ -80,7 +82,18 @@ def test_momentum_stays_zero_over_an_episode_of_random_actions(env):
         assert scale > 1.0  # the arm really moves
         worst = max(worst, np.linalg.norm(P) / scale, abs(L) / scale)
         done = terminated or truncated
-    assert worst < 1e-8, worst
+    return worst
+
+
+def test_momentum_stays_zero_up_to_rk4_truncation_error(env, tmp_path):
+    """Random actions: the drift is RK4's truncation error, so it scales as h⁴ with the MJCF step."""
+    worst = _worst_drift(env, 11)
+    fine_xml = tmp_path / "fine.xml"
+    fine_xml.write_text(open(DEFAULT_XML).read().replace('timestep="0.005"', 'timestep="0.001"'))
+    fine = SpaceManipulatorEnv(xml_file=str(fine_xml))  # the same (reference) task as the fixture
+    worst_fine = _worst_drift(fine, 11)
+    assert worst < 1e-7, worst
+    assert 300 < worst / worst_fine < 1000, (worst, worst_fine)  # (5 ms / 1 ms)⁴ = 625
 
 
 def test_momentum_detects_a_violation(env):

@@ -27,6 +27,7 @@ from scipy.optimize import brentq, minimize
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
 from conftest import random_bent_q, set_state
+from reference_dynamics import jacobian_derivatives
 from envs.dynamics import SINGULAR_SIGMA
 from envs.space_manipulator import DEFAULT_XML, OBS_BOUND, OBS_SIZE, SpaceManipulatorEnv
 from policies import DMEExpert, DMEGradient, PseudoInverse, make_policy
@@ -69,8 +70,10 @@ def _check_step(env: SpaceManipulatorEnv, obs, reward, terminated, truncated, in
     assert _instability_warnings(env.data) == 0
     P, L, scale = env.momentum()
     if scale > 1.0:  # the arm really moves: zero momentum must hold (paper §2.1), up to RK4's
-        # truncation error, which reaches ~1e-6 at the fastest fuzzed null motion (ν_max = 20 rad/s)
-        assert np.linalg.norm(P) / scale < 1e-4 and abs(L) / scale < 1e-4
+        # truncation error at the 5 ms step: below 2e-6 up to ν_max = 3 rad/s (1e-7 at the default
+        # 1 rad/s), 1.5e-3 at 20 rad/s and 1.4e-2 at 100 (a 1 ms step: 2.4e-6 and 2.3e-5)
+        bound = 1e-4 if env.nu_max <= 3.0 else 5e-2
+        assert np.linalg.norm(P) / scale < bound and abs(L) / scale < bound
     if truncated:
         assert np.isfinite(info["episode_torque"]) and np.isfinite(info["final_hand_error"])
 
@@ -177,19 +180,21 @@ def test_mujoco_reset_is_a_divergence_even_where_the_hand_error_would_not_see_it
     env.reset(options={"q0": [0.0, 0.0, 0.0], "displacement": [-0.5, 0.3]})
     env.data.qvel[3] = 1e12  # beyond MuJoCo's mjMAXVAL: flagged as a bad qvel
     mujoco.mj_forward(env.model, env.data)
-    env._invalidate()
+    env.invalidate_caches()
     with np.errstate(over="ignore", invalid="ignore"):  # the huge state itself overflows on the way
         _, _, terminated, _, info = env.step(np.zeros(3))
     assert info["diverged"] and terminated
 
 
-def test_nan_and_inf_actions_are_refused_and_leave_the_episode_usable():
+def test_bad_actions_are_refused_and_leave_the_episode_usable():
     env = SpaceManipulatorEnv(task="random", duration=1.0)
     env.reset(seed=3)
     state = (env.data.qpos.copy(), env.data.qvel.copy(), env.t, env.step_count)
     for bad in ([np.nan, 0, 0], [0, np.inf, 0], [0, 0, -np.inf]):
         with pytest.raises(ValueError, match="NaN or inf"):
             env.step(np.array(bad))
+    with pytest.raises(ValueError, match=r"action must have shape \(3,\)"):
+        env.step(np.zeros(4))
     np.testing.assert_array_equal(env.data.qpos, state[0])
     np.testing.assert_array_equal(env.data.qvel, state[1])
     assert (env.t, env.step_count) == state[2:]
@@ -322,7 +327,7 @@ def test_fast_paths_equal_the_reference_formulas(env):
     for _ in range(10):
         set_state(env, random_bent_q(rng), qdot=rng.uniform(-0.5, 0.5, 3), base_pose=rng.uniform(-1, 1, 3))
         terms = env.terms()
-        M, dM_all, J_hand, dJ_all = env.dynamics.jacobian_derivatives(env.data)
+        M, dM_all, J_hand, dJ_all = jacobian_derivatives(env.dynamics, env.data)
         H_b, H_bm, H_m = M[:3, :3], M[:3, 3:], M[3:, 3:]
         X = np.linalg.solve(H_b, H_bm)
         bias = env.data.qfrc_bias
@@ -456,14 +461,15 @@ def test_two_hundred_episodes_stay_flat():
     drift, step_time = np.array([_random_episode(env, seed, rng) for seed in range(n_episodes)]).T
     rss_growth_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0
     quarter = n_episodes // 4
-    # Zero momentum holds in every episode up to RK4's truncation error; the worst (~1e-6)
-    # is a random null motion that swings the arm fast through the stretched singularity.
-    assert drift.max() < 1e-4, drift.max()
+    # Zero momentum holds in every episode up to RK4's truncation error: below 2e-7 in 199 of
+    # them; the worst (7.7e-4 at the 5 ms step, 9e-7 at 1 ms) is seed 134, a random null motion
+    # that swings the arm fast through the stretched singularity.
+    assert drift.max() < 2e-3, drift.max()
+    assert np.sort(drift)[-2] < 1e-6, np.sort(drift)[-3:]
     assert np.median(drift[-quarter:]) <= 10 * np.median(drift[:quarter]) + 1e-12  # no accumulation
     # Step time: generous, so a busy CI machine does not flake; a per-episode growth would not pass.
     assert np.median(step_time[-quarter:]) < 3.0 * np.median(step_time[:quarter])
     assert rss_growth_kb < 50_000  # coarse, covers MuJoCo's C side
-    assert len(env._sensitivity) <= 1  # per-state caches do not accumulate
     # Python-level memory (numpy buffers included) over 40 more episodes under tracemalloc (slow,
     # hence not the whole run): a leak of one small array per step would add ~100 kB.
     tracemalloc.start()
@@ -553,6 +559,10 @@ def test_bad_reset_options_are_refused_with_a_message():
         env.reset(options={"displacement": [0.1, 0.2, 0.3]})
     with pytest.raises(ValueError, match="coincides with the initial hand position"):
         env.reset(options={"displacement": [0.0, 0.0]})
+    with pytest.raises(ValueError, match="unreachable target"):
+        env.reset(options={"displacement": [5.0, 0.0]})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"goal": [1.0, 0.0]})
     with pytest.raises(RuntimeError, match="call reset"):
         SpaceManipulatorEnv().step(np.zeros(3))
     with pytest.raises(ValueError, match="gain must be positive"):
