@@ -390,7 +390,7 @@ PACKED = sum(_SIZES)
 
 
 def _unpack(loop: Tensor) -> tuple[Tensor, ...]:
-    parts = torch.split(loop, _SIZES, dim=1)
+    parts = [p.T for p in torch.split(loop, _SIZES, dim=0)]
     q, qdot, q0, J, H, c, F, hand, alive, max_error, torque, smooth, step_max = parts
     return (q, qdot, q0[:, 0], J.reshape(-1, 2, 3), H.reshape(-1, 3, 3), c, F, hand, alive[:, 0], max_error[:, 0],
             torque[:, 0], smooth[:, 0], step_max[:, 0])
@@ -535,18 +535,19 @@ class Twin:
         nu_new = cfg.nu_max * torch.clamp(action.to(torch.float64), -1.0, 1.0)
         T = state.terms
         zeros = torch.zeros_like(state.q0)[:, None]
-        # One packed [B×PACKED] tensor through the ticks: a compiled call's cost grows with its inputs.
+        # One packed [PACKED×B] tensor through the ticks: a compiled call's cost grows with its
+        # inputs, and each quantity contiguous over the batch lets the compiled tick vectorize.
         loop = torch.cat([state.q, state.qdot, state.q0[:, None], T.J.reshape(-1, 6), T.H.reshape(-1, 9), T.c, T.F,
                           T.hand, active[:, None].to(torch.float64), state.max_error[:, None], zeros, zeros,
-                          zeros], dim=1)
-        task = torch.cat([tasks.start, tasks.delta, tasks.com], dim=1)
-        nus = torch.cat([state.nu, nu_new], dim=1)
+                          zeros], dim=1).T.contiguous()
+        task = torch.cat([tasks.start, tasks.delta, tasks.com], dim=1).T.contiguous()
+        nus = torch.cat([state.nu, nu_new], dim=1).T.contiguous()
         first = torch.clamp(state.step, max=cfg.n_steps - 1) * cfg.n_ticks
         for tick in range(1, cfg.n_ticks + 1):
-            loop, out = self._tick(loop, nus, self._ramp[tick], self._profile[first + tick - 1],
-                                   self._profile[first + tick], task)
+            loop, out = self._tick(loop, nus, self._ramp[tick], self._profile[first + tick - 1].T,
+                                   self._profile[first + tick].T, task)
         q, qdot, q0, J, H, c, F, hand, ok, max_error, torque, smooth, step_max = _unpack(loop)
-        error, tau = out[:, 0], out[:, 1:]
+        error, tau = out[0], out[1:].T
         new = TwinState(q=q, qdot=qdot, q0=q0, nu=nu_new, step=state.step + 1, torque=state.torque + torque,
                         max_error=max_error, alive=ok > 0.5, terms=ChainTerms(J=J, H=H, c=c, F=F, hand=hand))
         new = new.where(active, state)
@@ -574,20 +575,21 @@ class Twin:
                      task: Tensor) -> tuple[Tensor, Tensor]:
         """One control tick on packed tensors (for ``torch.compile``); see the module docstring.
 
-        loop: [B×PACKED] the loop state (:func:`_unpack`); nus: [B×6] the previous and the new ν;
-        frac: the ramp's fraction at this tick's end; prof, prof_next: [B×2] (s, ds/dt) of the
-        reference at the tick's start and end; task: [B×6] start, target − start, centre of mass. Returns the
-        new loop state and [B×4] (hand error at the tick's end [m], τ [N·m]).
+        loop: [PACKED×B] the loop state (:func:`_unpack`); nus: [6×B] the previous and the new ν;
+        frac: the ramp's fraction at this tick's end; prof, prof_next: [2×B] (s, ds/dt) of the
+        reference at the tick's start and end; task: [6×B] start, target − start, centre of mass.
+        Returns the new loop state and [4×B] (hand error at the tick's end [m], τ [N·m]). Every
+        quantity is a row, contiguous over the batch.
         """
         cfg = self.settings
         dt, k_e, eps = cfg.control_dt, cfg.k_e, self.smooth_eps
-        cols = loop.unbind(1)
+        cols = loop.unbind(0)
         q, qd, q0, Jb, H, c, F, hb = (cols[0:3], cols[3:6], cols[6], cols[7:13], cols[13:22], cols[22:25],
                                       cols[25:28], cols[28:30])
         live, max_error, torque, smooth, step_max = cols[30] > 0.5, cols[31], cols[32], cols[33], cols[34]
-        nu_prev, nu_next = nus[:, :3].unbind(1), nus[:, 3:].unbind(1)
-        sx, sy, dx, dy, cx, cy = task.unbind(1)
-        s, ds, s_next = prof[:, 0], prof[:, 1], prof_next[:, 0]
+        nu_prev, nu_next = nus[:3].unbind(0), nus[3:].unbind(0)
+        sx, sy, dx, dy, cx, cy = task.unbind(0)
+        s, ds, s_next = prof[0], prof[1], prof_next[0]
         cos0, sin0 = torch.cos(q0), torch.sin(q0)
         nu = [a + (b - a) * frac for a, b in zip(nu_prev, nu_next)]  # ν ramps from the previous action
         J = (*(cos0 * Jb[j] - sin0 * Jb[3 + j] for j in range(3)),
@@ -618,8 +620,8 @@ class Twin:
         # a diverged loop keeps its last finite state, so that nothing downstream turns NaN
         state = [torch.where(ok, a, b) for a, b in zip((*q_new, *w, q0_new, *Jb_new, *H_new, *c_new, *F_new, *hb_new),
                                                          cols[:_ALIVE])]
-        new = torch.stack([*state, ok.to(loop.dtype), max_error, torque, smooth, step_max], dim=1)
-        return new, torch.stack([error, *tau], dim=1)
+        new = torch.stack([*state, ok.to(loop.dtype), max_error, torque, smooth, step_max], dim=0)
+        return new, torch.stack([error, *tau], dim=0)
 
     # --------------------------------------------------------------------- episodes
     def rollout(self, tasks: TwinTasks, policy: Callable[[TwinState, TwinTasks], Tensor],

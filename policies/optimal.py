@@ -319,9 +319,13 @@ class ProfileSolver:
         first = 0 if state is None else int(state.step.min())
         return torch.linalg.lstsq(self.basis[first:], speeds[:, first:].T).solution.T
 
-    def starts(self, tasks: TwinTasks, initial: torch.Tensor | None = None,
-               state: TwinState | None = None) -> tuple[torch.Tensor, list[str]]:
-        """Start coefficients [B×restarts×n_coef] and each start's kind."""
+    def starts(self, tasks: TwinTasks, initial: torch.Tensor | None = None, state: TwinState | None = None,
+               task_seeds: list[int | None] | None = None) -> tuple[torch.Tensor, list[str]]:
+        """Start coefficients [B×restarts×n_coef] and each start's kind.
+
+        Each task's random starts come from its own generator, seeded by (``config.seed``,
+        its task seed), so a task's result does not depend on the batch it is solved in.
+        """
         c = self.config
         B, n = tasks.size, c.n_coef
         kinds = ["zero", "rns"] + (["initial"] if initial is not None else [])
@@ -331,16 +335,17 @@ class ProfileSolver:
         x[:, 1] = torch.clamp(self.rns_coefficients(tasks, state), -c.bound, c.bound)
         if initial is not None and c.restarts > 2:
             x[:, 2] = torch.clamp(torch.as_tensor(initial, dtype=torch.float64).reshape(B, n), -c.bound, c.bound)
-        gen = torch.Generator().manual_seed(c.seed)
-        for i, kind in enumerate(kinds):
-            if kind == "random":
-                scale = c.random_scales[(i - kinds.index("random")) % len(c.random_scales)]
-                x[:, i] = (2 * torch.rand(B, n, generator=gen, dtype=torch.float64) - 1) * scale
+        randoms = [i for i, kind in enumerate(kinds) if kind == "random"]
+        scales = np.array([c.random_scales[j % len(c.random_scales)] for j in range(len(randoms))])
+        for b, seed in enumerate(task_seeds if task_seeds is not None else range(B)):
+            rng = np.random.default_rng([c.seed, -1 if seed is None else int(seed) + 1])
+            draws = rng.uniform(-1.0, 1.0, (len(randoms), n)) * scales[:, None]
+            x[b, randoms] = torch.as_tensor(draws, dtype=torch.float64)
         return x, kinds
 
     # ------------------------------------------------------------------------ solve
-    def solve(self, tasks: TwinTasks, initial: torch.Tensor | None = None,
-              state: TwinState | None = None) -> list[Solution]:
+    def solve(self, tasks: TwinTasks, initial: torch.Tensor | None = None, state: TwinState | None = None,
+              task_seeds: list[int | None] | None = None) -> list[Solution]:
         """The best profile of each task (from its start, or from ``state`` mid-episode).
 
         Args:
@@ -348,10 +353,11 @@ class ProfileSolver:
             initial: [B×n_coef] optional guesses, one start each.
             state: optional mid-episode twin states [B] (e.g. ``Twin.state_from_env``); the
                 profile's steps before each row's step are then unused.
+            task_seeds: the tasks' seeds, which seed their random starts (default: 0 … B − 1).
         """
         c = self.config
         B, R, K = tasks.size, c.restarts, c.keep
-        x0, kinds = self.starts(tasks, initial, state)
+        x0, kinds = self.starts(tasks, initial, state, task_seeds)
         rows = torch.arange(B).repeat_interleave(R)
         rep_state = None if state is None else state.index(rows)
         coarse = self._minimize(self.coarse, tasks.index(rows), x0.reshape(B * R, -1), c.coarse_evals, rep_state)

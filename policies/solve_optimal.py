@@ -1,118 +1,253 @@
-"""Fill the optimal-control cache: ``python -m policies.solve_optimal``.
+"""``python -m policies.solve_optimal``: solve tasks' optimal null-speed profiles on the twin.
 
-Solves the off-line null-space profile (``policies.optimal``) for the reference task
-and random-task seeds, and stores each result by task key. Evaluation then replays the
-cache instead of re-solving.
+Two outputs, both measured by MuJoCo replays (``policies.optimal``):
+
+* the **scoreboard cache** (default ``policies/pretrained/optimal_cache.json``): the
+  reference task and evaluation seeds 1000–1099, replayed by the ``optimal`` policy;
+* a **training set** (``--dataset DIR``, ``policies.profile_set``): thousands of tasks from
+  seeds 10 000 up, the learned policy's training data.
+
+Work is split into chunks of ``--chunk`` tasks (one batched solve each). Chunks run
+in-process (``--workers N`` processes), or on a Ray cluster (``--ray-address auto`` or an
+address; ``pip install -e ".[distributed]"``) with the same chunking, so both give identical
+results. A training set is resumable: seeds it already holds are skipped, and any seed range
+(``--seeds``) is a shard.
 
 Examples::
 
-    python -m policies.solve_optimal                       # reference + seeds 1000–1019
-    python -m policies.solve_optimal --seeds 1000-1004 --budget 60
-    python -m policies.solve_optimal --sweep 8,12,16,24    # basis-refinement study, reference task
+    python -m policies.solve_optimal                                   # reference + seeds 1000–1099
+    python -m policies.solve_optimal --dataset data/train_set --seeds 10000-15119 --workers 2
+    python -m policies.solve_optimal --dataset data/train_set --seeds 10000-10999 --ray-address auto
+    python -m policies.solve_optimal --report                          # the cache's summary
+    python -m policies.solve_optimal --report --dataset data/train_set
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, Iterator, Sequence
 
-import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401
-from policies.optimal import DEFAULT_CACHE, ProfileOptimizer, load_cache, spline_basis, store_result, task_key
+from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, parse_seeds
+from policies.optimal import DEFAULT_CACHE, RESTART_KINDS, CachedProfile, SolverConfig, load_cache, store_results
+
+PROG = "python -m policies.solve_optimal"
+Job = list  # one chunk: task seeds (None = the reference task)
 
 
-def parse_seeds(text: str) -> list[int]:
-    """'1000-1019' or '1,2,5' → list of ints."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        lo, _, hi = part.partition("-")
-        seeds.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
-    return seeds
+# ----------------------------------------------------------------------------- work
+_SOLVERS: dict[Any, Any] = {}
 
 
-def solve_one(env: gym.Env, n_coef: int, budget: float, cache: str | None, force: bool) -> dict:
-    key = task_key(env)
-    cached = load_cache(cache).get(key) if cache and not force else None
-    if cached is not None and cached["n_coef"] == n_coef:
-        return cached
-    result = ProfileOptimizer(env, n_coef=n_coef, time_budget=budget).solve()
-    if cache:
-        store_result(cache, result)
-    row = result.__dict__.copy()
-    row["final_improvement"] = result.final_improvement
-    return row
+def solve_chunk(seeds: Job, config: SolverConfig, env_kwargs: dict[str, Any], pad_to: int,
+                compile: bool) -> list[CachedProfile]:
+    """Solve one chunk on the twin and measure every profile in MuJoCo.
+
+    The batch is padded to ``pad_to`` tasks (repeating the last) so that every chunk has the
+    same shape and a compiled solver compiles once per process.
+    """
+    import gymnasium as gym
+    import torch
+
+    import envs  # noqa: F401  (registers the env in worker processes)
+    from envs.twin import TwinSettings
+    from policies.optimal import ProfileSolver, measure
+
+    torch.set_num_threads(1)
+    env_random = gym.make("envs:SpaceManipulator-v0", task="random", **env_kwargs).unwrapped
+    env_reference = gym.make("envs:SpaceManipulator-v0", task="reference", **env_kwargs).unwrapped
+    key = (config, json.dumps(env_kwargs, sort_keys=True), compile)
+    if key not in _SOLVERS:
+        import torch._dynamo
+
+        torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
+        _SOLVERS[key] = ProfileSolver(TwinSettings.from_env(env_random), config, model=env_random.model,
+                                      compile=compile)
+    solver = _SOLVERS[key]
+    padded = list(seeds) + [seeds[-1]] * max(0, pad_to - len(seeds))
+    tasks = solver.fine.tasks_from_seeds(padded)
+    solutions = solver.solve(tasks, task_seeds=padded)[: len(seeds)]
+    results = []
+    for seed, solution in zip(seeds, solutions):
+        env = env_reference if seed is None else env_random
+        env.reset(seed=seed)
+        results.append(measure(env, solution, seed))
+    env_random.close()
+    env_reference.close()
+    return results
 
 
-def peak_null_speed(entry: dict, duration: float = 10.0, samples: int = 201) -> float:
-    """Largest |s(t)| [rad/s] of a cached profile (its B-spline sampled on [0, duration])."""
-    times = np.linspace(0.0, duration, samples)
-    return float(np.max(np.abs(spline_basis(entry["n_coef"], duration, times) @ np.asarray(entry["coefficients"]))))
+def chunks(seeds: Sequence[int | None], size: int) -> list[Job]:
+    return [list(seeds[i:i + size]) for i in range(0, len(seeds), size)]
 
 
-def report(cache_path: str) -> int:
-    """One line per cached task plus medians: torque ratio, peak null speed, evaluations, seconds,
-    last-iteration gain."""
-    cache = load_cache(cache_path)
-    if not cache:
-        print(f"no cache at {cache_path}")
-        return 1
-    rows = []
-    for key, entry in sorted(cache.items()):
-        history = entry["history"]
-        last_gain = (history[-2] - history[-1]) / abs(history[-2]) if len(history) > 1 else float("nan")
-        peak = peak_null_speed(entry)
-        rows.append((entry["episode_torque"] / entry["pinv_torque"], entry["evaluations"], entry["seconds"], last_gain,
-                     peak))
-        print(f"{key} ratio={rows[-1][0]:.3f} peak|s|={peak:.2f}rad/s evals={entry['evaluations']} "
-              f"iters={entry['iterations']} {entry['seconds']:.0f}s last-iteration gain={last_gain:.2e} {entry['message']}")
-    ratio, evals, secs, gain, peaks = (np.array(col, dtype=float) for col in zip(*rows))
-    print(f"{len(rows)} tasks: median ratio {np.median(ratio):.3f}, peak null speed median {np.median(peaks):.2f} "
-          f"(max {peaks.max():.2f}) rad/s, evaluations median {np.median(evals):.0f} "
-          f"[{evals.min():.0f}–{evals.max():.0f}], seconds median {np.median(secs):.0f} (max {secs.max():.0f}), "
-          f"last-iteration gain median {np.nanmedian(gain):.1e} (max {np.nanmax(gain):.1e}), "
-          f"{sum(1 for e in cache.values() if e['message'].startswith('CONVERGENCE'))} converged")
+def run_jobs(jobs: list[Job], config: SolverConfig, env_kwargs: dict[str, Any], pad_to: int, compile: bool,
+             workers: int, ray_address: str | None) -> Iterator[list[CachedProfile]]:
+    """Each job's results as it finishes: sequentially, in a process pool, or on Ray."""
+    args = (config, env_kwargs, pad_to, compile)
+    if ray_address:
+        try:
+            import ray
+        except ImportError:
+            raise SystemExit(f'{PROG}: error: --ray-address needs Ray: pip install -e ".[distributed]"') from None
+        ray.init(address=ray_address, ignore_reinit_error=True, log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(solve_chunk)
+        pending = [remote.remote(job, *args) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    elif workers > 1:
+        import multiprocessing
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(solve_chunk, job, *args) for job in jobs]
+            for future in as_completed(futures):
+                yield future.result()
+    else:
+        for job in jobs:
+            yield solve_chunk(job, *args)
+
+
+# --------------------------------------------------------------------------- report
+def summary(results: Sequence[dict[str, Any]] | Any) -> dict[str, Any]:
+    """Branch statistics of solved tasks: ratio to pinv, winning starts, base rotation."""
+    ratio = np.array([r["episode_torque"] / r["pinv_torque"] for r in results])
+    kinds = [r["restart_kind"] for r in results]
+    base = np.degrees(np.abs([r["base_attitude_change"] for r in results]))
+    return {"tasks": len(ratio), "successes": int(sum(bool(r["success"]) for r in results)),
+            "median_ratio": float(np.median(ratio)), "ratio_p10": float(np.percentile(ratio, 10)),
+            "ratio_p90": float(np.percentile(ratio, 90)),
+            "winners": {kind: kinds.count(kind) for kind in RESTART_KINDS if kind in kinds},
+            "median_base_turn_deg": float(np.median(base)),
+            "twin_vs_mujoco_max_rel": float(max(abs(r["twin_torque"] / r["episode_torque"] - 1) for r in results))}
+
+
+def report(cache: str, dataset: str | None) -> int:
+    if dataset:
+        from policies import profile_set
+
+        data = profile_set.load(dataset)
+        rows = [{"episode_torque": t, "pinv_torque": p, "success": s, "restart_kind": k, "base_attitude_change": b,
+                 "twin_torque": w} for t, p, s, k, b, w in zip(data.episode_torque, data.pinv_torque, data.success,
+                                                               data.restart_kind, data.base_attitude_change,
+                                                               data.twin_torque)]
+        source = dataset
+    else:
+        rows = list(load_cache(cache).values())
+        source = cache
+    if not rows:
+        print(f"{PROG}: error: no solved tasks in {source}", file=sys.stderr)
+        return 2
+    s = summary(rows)
+    print(f"{source}: {s['tasks']} tasks, {s['successes']} successful; optimum / pinv median {s['median_ratio']:.3f} "
+          f"(p10 {s['ratio_p10']:.3f}, p90 {s['ratio_p90']:.3f}); best start: "
+          + ", ".join(f"{k} {v}" for k, v in s["winners"].items())
+          + f"; median |base turn| {s['median_base_turn_deg']:.1f}°; twin vs MuJoCo torque within "
+            f"{s['twin_vs_mujoco_max_rel']:.1e}")
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m policies.solve_optimal", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", default="1000-1019", help="random-task seeds, e.g. 1000-1019 or 3,5 ('' for none)")
-    parser.add_argument("--no-reference", action="store_true", help="skip the reference task")
-    parser.add_argument("--n-coef", type=int, default=12, help="B-spline coefficients (default 12)")
-    parser.add_argument("--budget", type=float, default=150.0, help="seconds per task (default 150)")
-    parser.add_argument("--cache", default=DEFAULT_CACHE, help="cache file (default: policies/pretrained/optimal_cache.json)")
-    parser.add_argument("--force", action="store_true", help="re-solve tasks already in the cache")
-    parser.add_argument("--report", action="store_true", help="print the cache's convergence summary and exit")
-    parser.add_argument("--sweep", default="", help="comma-separated n_coef values to compare on the reference task (no caching)")
-    args = parser.parse_args(argv)
+# ----------------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--seeds", default=None,
+                   help="random-task seeds, e.g. 1000-1099 or 3,5 (default: 1000-1099 for the cache; required "
+                        "with --dataset)")
+    p.add_argument("--no-reference", action="store_true", help="skip the reference task (cache only)")
+    p.add_argument("--cache", default=DEFAULT_CACHE, help="the scoreboard cache (JSON)")
+    p.add_argument("--dataset", default=None, metavar="DIR", help="write a training set (seeds ≥ 10000) instead")
+    p.add_argument("--force", action="store_true", help="re-solve tasks already solved")
+    p.add_argument("--chunk", type=int, default=128, help="tasks per batched solve")
+    p.add_argument("--workers", type=int, default=1, help="in-process worker processes")
+    p.add_argument("--ray-address", default=None, help="run the chunks on a Ray cluster ('auto' or ADDRESS)")
+    p.add_argument("--no-compile", action="store_true", help="run the twin eagerly (slow; for tiny runs)")
+    for field in dataclasses.fields(SolverConfig):
+        if field.name in ("random_scales",):
+            continue
+        p.add_argument(f"--{field.name.replace('_', '-')}", type=type(field.default), default=field.default,
+                       help=f"SolverConfig.{field.name}")
+    p.add_argument("--report", action="store_true", help="print the summary of the cache (or --dataset) and exit")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+    def fail(message: str) -> int:
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
 
     if args.report:
-        return report(args.cache)
-    if args.sweep:
-        env = gym.make("SpaceManipulator-v0").unwrapped
-        for n in [int(x) for x in args.sweep.split(",")]:
-            env.reset()
-            row = solve_one(env, n, args.budget, None, True)
-            print(json.dumps({k: row[k] for k in ("n_coef", "episode_torque", "pinv_torque", "success", "evaluations",
-                                                  "iterations", "seconds", "final_improvement", "message")}), flush=True)
-        return 0
+        return report(args.cache, args.dataset)
+    try:
+        seeds = parse_seeds(args.seeds if args.seeds is not None else
+                            ("" if args.dataset else f"{SCOREBOARD_SEEDS.start}-{SCOREBOARD_SEEDS.stop - 1}"))
+        config = SolverConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(SolverConfig)
+                                 if f.name != "random_scales"})
+    except ValueError as err:
+        return fail(str(err))
+    if args.chunk < 1 or args.workers < 1:
+        return fail("--chunk and --workers must be at least 1")
+    if args.dataset:
+        if not seeds:
+            return fail("--dataset needs --seeds (training seeds from 10000 up)")
+        if min(seeds) < TRAINING_SEED_START:
+            return fail(f"a training set takes seeds ≥ {TRAINING_SEED_START} (below are validation and "
+                        "evaluation seeds)")
+        from policies import profile_set
 
-    jobs: list[tuple[str, int | None]] = [] if args.no_reference else [("reference", None)]
-    jobs += [("random", s) for s in parse_seeds(args.seeds)]
-    for task, seed in jobs:
-        env = gym.make("SpaceManipulator-v0", task=task).unwrapped
-        env.reset(seed=seed)
-        row = solve_one(env, args.n_coef, args.budget, args.cache, args.force)
-        print(f"{task:9s} seed={seed} torque={row['episode_torque']:.2f} pinv={row['pinv_torque']:.2f} "
-              f"ratio={row['episode_torque'] / row['pinv_torque']:.3f} success={row['success']} "
-              f"evals={row['evaluations']} iters={row['iterations']} {row['seconds']:.0f}s {row['message']}", flush=True)
-        env.close()
+        meta = {"solver": dataclasses.asdict(config), "env_kwargs": {}, "task": "random"}
+        try:
+            profile_set.write_meta(args.dataset, meta)
+        except ValueError as err:
+            return fail(str(err))
+        done = set() if args.force else profile_set.solved_seeds(args.dataset)
+        todo: list[int | None] = [s for s in seeds if s not in done]
+    else:
+        if any(s not in EVALUATION_SEEDS for s in seeds):
+            return fail("the scoreboard cache holds evaluation seeds (1000–9999); use --dataset for training seeds")
+        from policies.optimal import task_key_for
+
+        cached = set() if args.force else set(load_cache(args.cache))
+        todo = [s for s in ([None] * (not args.no_reference) + seeds) if task_key_for(s) not in cached]
+    print(f"{PROG}: {len(todo)} tasks to solve ({len(seeds) + (0 if args.dataset or args.no_reference else 1) - len(todo)} "
+          f"already solved)", flush=True)
+    if not todo:
+        return 0
+    jobs = chunks(todo, args.chunk)
+    started = time.perf_counter()
+    solved = 0
+    try:
+        for results in run_jobs(jobs, config, {}, min(args.chunk, len(todo)), not args.no_compile, args.workers,
+                                args.ray_address):
+            if args.dataset:
+                from policies import profile_set
+
+                profile_set.write_part(args.dataset, profile_set.ProfileSet.from_results(results))
+            else:
+                store_results(args.cache, results)
+            solved += len(results)
+            elapsed = time.perf_counter() - started
+            ratios = [r.ratio for r in results]
+            print(f"{solved}/{len(todo)} tasks, {elapsed:.0f} s ({60 * solved / elapsed:.1f} tasks/min); chunk median "
+                  f"optimum/pinv {np.median(ratios):.3f}, {sum(r.success for r in results)}/{len(results)} "
+                  f"successful", flush=True)
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted after {solved} tasks; finished chunks are saved, rerun to resume",
+              file=sys.stderr)
+        return 130
     return 0
 
 
