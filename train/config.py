@@ -28,6 +28,8 @@ DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 DEFAULT_ENV = "SpaceManipulator-v0"
 DEFAULT_LOG_FOLDER = "logs"
 CONFIG_FILE = "config.yml"
+#: Where PPO's samples come from (``RunConfig.vec_env``).
+VEC_ENVS = ("mujoco", "twin")
 #: PPO arguments that ``python -m train`` sets itself (from the run settings and flags).
 PPO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
@@ -47,7 +49,11 @@ class RunConfig:
         env: Gymnasium env id (a config file's block key).
         task: training task, "reference" or "random".
         env_kwargs: extra env keyword arguments.
-        n_envs: parallel envs (SubprocVecEnv when > 1).
+        n_envs: parallel envs (mujoco: SubprocVecEnv when > 1; twin: rows of one batch).
+        vec_env: where PPO collects its samples: "mujoco" (copies of the MuJoCo env) or "twin"
+            (``train.twin_vec_env.TwinVecEnv``, the batched torch twin: many envs on one core,
+            compiled from 64 envs up at a one-off 0.5–1 min; non-residual action modes and the
+            env's own reward only). Evaluation is MuJoCo's.
         normalize: VecNormalize keyword arguments ({} or None: no normalization).
     Action (see :class:`policies.action_modes.ActionSpec`):
         action_mode, residual, residual_expert, residual_expert_kwargs, residual_scale,
@@ -70,6 +76,7 @@ class RunConfig:
     task: str = "random"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     n_envs: int = 1
+    vec_env: str = "mujoco"
     normalize: dict[str, Any] | None = field(default_factory=lambda: {"norm_obs": True, "norm_reward": True})
 
     action_mode: str = _ACTION.action_mode
@@ -113,11 +120,17 @@ class RunConfig:
             raise ValueError("env_kwargs must not set the task; use the task setting (--task)")
         if self.n_envs < 1:
             raise ValueError(f"n_envs must be at least 1, got {self.n_envs}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {', '.join(VEC_ENVS)}, got {self.vec_env!r}")
+        if self.vec_env == "twin" and (self.residual or self.relative_reward):
+            raise ValueError("vec_env 'twin' runs neither residual actions nor relative_reward (their expert and "
+                             "baseline replay read the MuJoCo simulator); use vec_env 'mujoco'")
         if self.bc_warmstart < 0:
             raise ValueError(f"bc_warmstart must be non-negative, got {self.bc_warmstart}")
         if self.seed < 0:
             raise ValueError(f"seed must be non-negative, got {self.seed}")
         require_not_evaluation([self.seed], "seed")
+        require_not_evaluation(range(self.seed, self.seed + self.n_envs), "seed + env index (the training envs' seeds)")
         require_not_evaluation(self.bc_seeds, "bc_seeds")
         if not self.eval_seeds or any(s not in VALIDATION_SEEDS for s in self.eval_seeds):
             raise ValueError(f"eval_seeds must be validation seeds "
