@@ -1,0 +1,342 @@
+"""envs.twin_vector.TwinVectorEnv and its SB3 adapter: the MuJoCo env's observations, rewards,
+task draws and episode ends on the batched twin.
+
+The twin tracks q_d ideally, while MuJoCo's computed-torque loop lags it by ~1e-5 rad and
+~5e-4 rad/s. Observations that see that lag agree only to the lag's size (tolerances below,
+about 5× the worst seen on 24 validation tasks); the rest agree to float32 rounding. The DME
+features themselves are checked at identical states to 1e-9.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import torch
+from gymnasium.vector import AutoresetMode
+
+from envs.space_manipulator import SpaceManipulatorEnv
+from envs.tasks import VALIDATION_SEEDS
+from envs.twin import Twin, chain_terms, damped_pinv
+from envs.twin_vector import TwinVectorEnv, chain_derivatives, damped_gram_inverse, dme_features, wrap_axis
+
+torch.set_num_threads(1)
+
+#: (observation indices, largest |twin − MuJoCo| in observation units, why).
+OBS_TOLERANCES = [
+    (slice(0, 8), 1e-4, "cos/sin of q0, q: angles differ by the tracking lag, ~1e-5 rad"),
+    (slice(8, 11), 3e-3, "q̇: the twin's is q̇_d, MuJoCo's lags it by up to ~5e-4 rad/s"),
+    (slice(11, 12), 1e-6, "phase: the same clock"),
+    (slice(12, 14), 2e-3, "hand error /0.05 m: ideal tracking, 2e-3 is 0.1 mm"),
+    (slice(14, 16), 1e-6, "reference velocity: the same task and clock"),
+    (slice(16, 18), 1e-4, "remaining displacement /2 m: the hand position to ~2e-5 m"),
+    (slice(18, 20), 1e-6, "direction of motion: the same task"),
+    (slice(20, 23), 2e-4, "sin 2δ, cos 2δ, log(λmax/λmin)/5: functions of q, lag-sized"),
+    (slice(23, 26), 1e-4, "null vector n: a function of q"),
+    (slice(26, 27), 3e-3, "nᵀq̇: sees the q̇ lag"),
+    (slice(27, 28), 5e-4, "∂α/∂s: a function of q (and its derivative), lag-sized"),
+    (slice(28, 31), 1e-6, "previous action: the same action"),
+]
+SEEDS = [VALIDATION_SEEDS[11], VALIDATION_SEEDS[222], VALIDATION_SEEDS[333]]
+
+
+def _mujoco_envs(seeds: list[int], **kwargs) -> tuple[list[SpaceManipulatorEnv], np.ndarray]:
+    envs_ = [SpaceManipulatorEnv(task="random", **kwargs) for _ in seeds]
+    obs = np.array([e.reset(seed=s)[0] for e, s in zip(envs_, seeds)])
+    return envs_, obs
+
+
+# ----------------------------------------------------------------------------- DME features
+def test_dme_features_equal_the_envs_at_the_same_states():
+    """At MuJoCo states set by hand: the axis, eigenvalues, n and ∂α/∂s of envs.dme (eqs. 7–19)."""
+    env = SpaceManipulatorEnv()
+    env.reset(seed=0)
+    const = Twin.from_env(env).const
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-np.pi, np.pi, (12, 3))
+    q[0] = [0.0, 0.02, -0.01]  # nearly stretched: the damped J*⁺ (σ_min < SINGULAR_SIGMA)
+    q0 = rng.uniform(-np.pi, np.pi, 12)
+    expected = []
+    for qi, q0i in zip(q, q0):
+        env.data.qpos[:] = [0.3, -0.2, q0i, *qi]
+        env.data.qvel[:] = 0.0
+        mujoco.mj_forward(env.model, env.data)
+        env._invalidate()
+        sens, n = env.axis_sensitivity(), env.null_vector()
+        terms = env.terms()
+        dH, dJ = env.dynamics.reduced_derivatives(terms, env.data)
+        expected.append((sens.axis.alpha, sens.axis.lam_min, sens.axis.lam_max, n, float(sens.dalpha_dq @ n),
+                         np.einsum("kij,k->ij", dJ, n), np.einsum("kij,k->ij", dH, n)))
+    env.close()
+    qt = torch.as_tensor(q)
+    terms = chain_terms(const, qt)
+    alpha_b, lam_min, lam_max, n, dalpha = dme_features(const, qt, terms.J, terms.H, terms.F)
+    alpha = wrap_axis(alpha_b + torch.as_tensor(q0))
+    dJ_b, dH = chain_derivatives(const, qt, terms.F, n)
+    for i, (a, lo, hi, n_env, da, dJ_env, dH_env) in enumerate(expected):
+        assert abs((alpha[i].item() - a + np.pi / 2) % np.pi - np.pi / 2) < 1e-9, i
+        np.testing.assert_allclose([lam_min[i].item(), lam_max[i].item()], [lo, hi], rtol=1e-9)
+        np.testing.assert_allclose(n[i].numpy(), n_env, atol=1e-12)
+        assert abs(dalpha[i].item() - da) <= 1e-9 * max(1.0, abs(da)), (i, dalpha[i].item(), da)
+        c, s = np.cos(q0[i]), np.sin(q0[i])
+        np.testing.assert_allclose(np.array([[c, -s], [s, c]]) @ dJ_b[i].numpy(), dJ_env, atol=1e-12)  # inertial frame
+        np.testing.assert_allclose(dH[i].numpy(), dH_env, atol=1e-9 * np.abs(dH_env).max())
+    assert abs(expected[0][4]) > 10.0  # the damped state is a demanding one
+    # the damped (J*J*ᵀ + μ²I)⁻¹ is the twin's: J*⁺ = J*ᵀ A⁻¹
+    torch.testing.assert_close(terms.J.mT @ damped_gram_inverse(terms.J), damped_pinv(terms.J), rtol=0, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- vs MuJoCo
+def test_observations_and_rewards_follow_the_mujoco_env():
+    """Validation tasks, zero and random null-space actions, whole episodes: every step's
+    observation groups within OBS_TOLERANCES, rewards, episode ends and summaries."""
+    rng = np.random.default_rng(5)
+    seeds = SEEDS + SEEDS  # rows 0–2 zero action, 3–5 random ν (the env projects it into the null space)
+    B = len(seeds)
+    venv = TwinVectorEnv(B, task="random", compile=False, autoreset_mode=AutoresetMode.DISABLED)
+    obs_t, info_t = venv.reset(seed=seeds)
+    envs_, obs_m = _mujoco_envs(seeds)
+    np.testing.assert_allclose(info_t["task_target"], [e.task.target for e in envs_], atol=1e-12)
+    np.testing.assert_allclose(obs_t, obs_m, atol=1e-6)  # at rest: the same state
+    worst = np.zeros(31)
+    for step in range(100):
+        action = np.zeros((B, 3), dtype=np.float32)
+        action[3:] = rng.uniform(-0.5, 0.5, (3, 3))
+        obs_t, reward_t, term_t, trunc_t, info_t = venv.step(action)
+        results = [e.step(a) for e, a in zip(envs_, action)]
+        obs_m = np.array([r[0] for r in results])
+        info_m = [r[4] for r in results]
+        np.testing.assert_array_equal(term_t, [r[2] for r in results])
+        np.testing.assert_array_equal(trunc_t, [r[3] for r in results])
+        worst = np.maximum(worst, np.abs(obs_t - obs_m).max(axis=0))
+        # per-step torque: within 1% of the task's mean step torque so far (worst seen 0.33%, with ν
+        # jumping at every step; the episode sums agree to < 1e-3); tracking: ~2e-7 seen
+        mean_step = np.array([e.episode_torque for e in envs_]) / (step + 1)
+        torque_m = np.array([i["reward_torque"] for i in info_m])
+        assert np.all(np.abs(info_t["reward_torque"] - torque_m) <= 1e-2 * mean_step), step
+        np.testing.assert_allclose(info_t["reward_tracking"], [i["reward_tracking"] for i in info_m], atol=1e-5)
+        np.testing.assert_array_equal(info_t["reward_failure"], [i["reward_failure"] for i in info_m])
+        assert np.all(np.abs(reward_t - [r[1] for r in results]) <= 1e-2 * mean_step + 1e-5), step
+        np.testing.assert_allclose(info_t["dme_deviation"], [i["dme_deviation"] for i in info_m], atol=1e-4)
+    for group, tolerance, why in OBS_TOLERANCES:
+        assert worst[group].max() <= tolerance, (why, worst[group])
+    assert trunc_t.all() and info_t["_episode_torque"].all()
+    np.testing.assert_array_equal(info_t["success"], [i["success"] for i in info_m])
+    assert info_t["success"].all()
+    episode_m = np.array([i["episode_torque"] for i in info_m])
+    np.testing.assert_allclose(info_t["episode_torque"], episode_m, rtol=1e-3)
+    for key, atol in (("final_hand_error", 1e-4), ("max_hand_error", 1e-4), ("base_attitude_change", 1e-5),
+                      ("mean_dme_deviation", 1e-5)):
+        np.testing.assert_allclose(info_t[key], [i[key] for i in info_m], atol=atol, err_msg=key)
+    assert np.abs(info_t["base_attitude_change"]).max() > 1e-3  # the base did turn
+
+
+def test_divergence_ends_the_episode_as_the_env():
+    """A tiny divergence_error: terminated, zero observation, NaN hand error, the failure penalty."""
+    kwargs = dict(divergence_error=1e-4, duration=1.0)
+    venv = TwinVectorEnv(2, task="random", compile=False, **kwargs)
+    venv.reset(seed=SEEDS[:2])
+    envs_, _ = _mujoco_envs(SEEDS[:2], **kwargs)
+    action = np.full((2, 3), 0.9, dtype=np.float32)
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = venv.step(action)
+        results = [e.step(a) for e, a in zip(envs_, action)]
+        np.testing.assert_array_equal(terminated, [r[2] for r in results])
+        if terminated.all():
+            break
+    assert terminated.all() and not truncated.any() and info["diverged"].all()
+    assert not obs.any() and np.isnan(info["hand_error"]).all() and not info["success"].any()
+    np.testing.assert_allclose(reward, [r[1] for r in results], rtol=1e-2)
+    assert (info["reward_failure"] == -20.0).all()
+
+
+# ----------------------------------------------------------------------------- seeding, resets
+def test_seeding_reproduces_the_env_task_draws():
+    """Sub-env i of reset(seed=s) meets the tasks of a MuJoCo env reset(seed=s + i), then reset()."""
+    s, B, episodes = VALIDATION_SEEDS[40], 3, 3
+    venv = TwinVectorEnv(B, task="random", duration=0.1, compile=False)
+    _, info = venv.reset(seed=s)
+    drawn = [[info["q0"][i]] for i in range(B)]
+    zero = np.zeros((B, 3), dtype=np.float32)
+    for _ in range(episodes - 1):
+        venv.step(zero)  # one-step episodes: this one ends them
+        _, _, _, _, info = venv.step(zero)  # NEXT_STEP: the autoreset draws the next tasks
+        assert info["_q0"].all()
+        for i in range(B):
+            drawn[i].append(info["q0"][i])
+    for i in range(B):
+        env = SpaceManipulatorEnv(task="random", duration=0.1)
+        expected = [env.reset(seed=s + i)[1]["q0"]] + [env.reset()[1]["q0"] for _ in range(episodes - 1)]
+        np.testing.assert_array_equal(np.array(drawn[i]), np.array(expected))
+    # a list of seeds, and the reference task
+    _, info = venv.reset(seed=[7, None, 9])
+    np.testing.assert_array_equal(info["q0"][[0, 2]], [SpaceManipulatorEnv(task="random").reset(seed=k)[1]["q0"]
+                                                       for k in (7, 9)])
+    reference = TwinVectorEnv(2, compile=False)
+    _, info = reference.reset(seed=1)
+    np.testing.assert_allclose(info["task_target"], [SpaceManipulatorEnv().reset()[1]["task_target"]] * 2, atol=1e-12)
+
+
+def test_autoreset_modes():
+    """NEXT_STEP, SAME_STEP and DISABLED (Gymnasium 1.x semantics) on two-step episodes."""
+    zero = np.zeros((2, 3), dtype=np.float32)
+    kwargs = dict(num_envs=2, task="random", duration=0.2, compile=False)
+
+    venv = TwinVectorEnv(**kwargs)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    first, _ = venv.reset(seed=3)
+    venv.step(zero)
+    obs, reward, terminated, truncated, info = venv.step(zero)
+    assert truncated.all() and info["_episode_torque"].all() and info["_success"].all()
+    obs, reward, terminated, truncated, info = venv.step(np.ones((2, 3), dtype=np.float32))  # ignored: resets
+    assert not (terminated | truncated).any() and (reward == 0).all()
+    assert obs[:, 11].max() == 0.0 and not obs[:, 28:].any()  # phase 0, no previous action
+    assert info["_q0"].all() and not info["_torque_integral"].any()
+    assert not np.array_equal(obs, first)  # new tasks
+
+    venv = TwinVectorEnv(**kwargs, autoreset_mode="SameStep")
+    venv.reset(seed=3)
+    venv.step(zero)
+    obs, reward, terminated, truncated, info = venv.step(zero)
+    assert truncated.all() and info["_final_obs"].all() and info["_final_info"].all()
+    assert info["final_obs"][0][11] == pytest.approx(1.0) and obs[0, 11] == 0.0  # last obs vs the new episode's
+    assert info["final_info"]["_success"].all() and info["final_info"]["_episode_torque"].all()
+    assert info["_q0"].all() and not info["_torque_integral"].any()
+    assert (reward < 0).all()
+    _, _, _, truncated, info = venv.step(zero)  # the new episodes run
+    assert not truncated.any() and info["_torque_integral"].all() and "final_obs" not in info
+
+    venv = TwinVectorEnv(**kwargs, autoreset_mode=AutoresetMode.DISABLED)
+    venv.reset(seed=3)
+    venv.step(zero)
+    venv.step(zero)
+    with pytest.raises(RuntimeError, match="have ended"):
+        venv.step(zero)
+    mask = np.array([True, False])
+    obs, info = venv.reset(options={"reset_mask": mask})
+    assert info["_q0"].tolist() == [True, False] and obs[0, 11] == 0.0 and obs[1, 11] == pytest.approx(1.0)
+    _, _, _, truncated, info = venv.step_rows(zero, mask)
+    assert not truncated.any() and info["_torque_integral"].tolist() == [True, False]
+
+
+def test_make_vec_returns_the_twin_vector_env():
+    venv = gym.make_vec("envs:SpaceManipulator-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                        task="random", duration=1.0, compile=False)
+    assert isinstance(venv, TwinVectorEnv) and venv.num_envs == 3 and venv.settings.duration == 1.0
+    assert venv.observation_space.shape == (3, 31) and venv.action_space.shape == (3, 3)
+    obs, _ = venv.reset(seed=0)
+    assert obs.dtype == np.float32 and venv.observation_space.contains(obs)
+    assert venv.spec.id == "SpaceManipulator-v0"
+    sync = gym.make_vec("envs:SpaceManipulator-v0", num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)
+    sync.close()
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    ({"duration": -1.0}, ValueError, "duration must be a positive finite number"),
+    ({"num_envs": 0}, ValueError, "num_envs must be a positive integer"),
+    ({"autoreset_mode": "Sometimes"}, ValueError, "autoreset_mode must be one of"),
+    ({"render_mode": "rgb_array"}, ValueError, "does not render"),
+    ({"task": "hard"}, ValueError, "unknown task"),
+])
+def test_bad_settings_are_refused(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        TwinVectorEnv(**{"compile": False, **kwargs})
+
+
+def test_bad_actions_and_options_are_refused():
+    venv = TwinVectorEnv(2, compile=False, duration=1.0)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros((2, 3)))
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\] contain NaN"):
+        venv.step(np.array([[0.0, 0, 0], [np.nan, 0, 0]]))
+    with pytest.raises(ValueError, match=r"shape \(2, 3\)"):
+        venv.step(np.zeros(3))
+    with pytest.raises(ValueError, match="unknown reset option"):
+        venv.reset(options={"q0": [0.1, 0.2, 0.3]})
+    with pytest.raises(ValueError, match="at least one"):
+        venv.reset(options={"reset_mask": np.zeros(2, dtype=bool)})
+    _, _, _, _, info = venv.step(np.full((2, 3), 3.0))
+    assert info["action_clipped"].all() and (info["nu"] == 1.0).all()
+
+
+# ----------------------------------------------------------------------------- SB3 adapter
+def test_sb3_adapter_follows_the_action_mode_wrapper():
+    """null_accel through TwinVecEnv vs ActionModeWrapper on MuJoCo: agent observations (s appended),
+    rewards, dones, terminal_observation and TimeLimit.truncated at the episode's end."""
+    from policies.action_modes import ActionSpec
+    from train.twin_vec_env import TwinVecEnv
+    from train.wrappers import ActionModeWrapper
+
+    spec = ActionSpec(action_mode="null_accel", null_accel_step=0.2)
+    seeds, kwargs = SEEDS[:2], dict(duration=2.0)
+    venv = TwinVecEnv(2, spec, task="random", compile=False, **kwargs)
+    venv.seed(seeds[0])
+    obs = venv.reset()
+    wrapped = [ActionModeWrapper(gym.make("SpaceManipulator-v0", task="random", **kwargs), spec) for _ in seeds]
+    obs_m = np.array([w.reset(seed=s)[0] for w, s in zip(wrapped, [seeds[0], seeds[0] + 1])])
+    assert obs.shape == (2, 32) and obs.dtype == np.float32 and venv.observation_space.contains(obs[0])
+    np.testing.assert_allclose(obs, obs_m, atol=1e-6)
+    rng = np.random.default_rng(2)
+    for step in range(20):
+        action = rng.uniform(-1, 1, (2, 1)).astype(np.float32)
+        obs, reward, done, infos = venv.step(action)
+        results = [w.step(a) for w, a in zip(wrapped, action)]
+        assert reward.dtype == np.float32 and done.dtype == bool and len(infos) == 2
+        np.testing.assert_array_equal(done, [r[2] or r[3] for r in results])
+        np.testing.assert_allclose(reward, [r[1] for r in results], rtol=1e-2)  # as the per-step torque above
+        if not done.any():
+            np.testing.assert_allclose(obs[:, 31], [w.speed for w in wrapped], atol=1e-7)  # s: exact
+            np.testing.assert_allclose(obs[:, :8], np.array([r[0] for r in results])[:, :8], atol=1e-4)
+    assert done.all() and step == 19
+    for info, result in zip(infos, results):
+        terminal = info["terminal_observation"]
+        assert terminal.shape == (32,) and terminal[11] == pytest.approx(1.0)
+        np.testing.assert_allclose(terminal[:8], result[0][:8], atol=1e-4)
+        assert info["TimeLimit.truncated"] and info["success"] == result[4]["success"]
+        assert info["episode_torque"] == pytest.approx(result[4]["episode_torque"], rel=1e-3)
+    assert obs[:, 11].max() == 0.0 and not obs[:, 31].any()  # reset: the new episodes, s = 0
+    assert venv.get_attr("num_envs") == [2, 2] and venv.env_is_wrapped(gym.Wrapper) == [False, False]
+
+
+def test_sb3_adapter_refuses_residual_and_trains_ppo():
+    """A residual mode is refused; PPO learns a few hundred steps through VecMonitor and VecNormalize,
+    with episodes logged and finite statistics (VecCheckNan would raise)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor, VecNormalize
+
+    from policies.action_modes import ActionSpec
+    from train.twin_vec_env import TwinVecEnv
+
+    with pytest.raises(ValueError, match="residual"):
+        TwinVecEnv(2, ActionSpec(action_mode="null_speed", residual=True), compile=False)
+    venv = TwinVecEnv(4, ActionSpec(action_mode="null_knots", knot_hold=2), task="random", compile=False,
+                      duration=0.4)
+    monitored = VecMonitor(venv, info_keywords=("episode_torque", "success"))
+    model = PPO("MlpPolicy", VecCheckNan(VecNormalize(monitored), raise_exception=True), n_steps=8, batch_size=16,
+                n_epochs=1, seed=0, verbose=0)
+    model.learn(total_timesteps=128)  # 256 env steps
+    assert model.num_timesteps >= 128
+    episodes = list(model.ep_info_buffer)
+    assert len(episodes) >= 16 and all(e["l"] == 2 and "episode_torque" in e for e in episodes)  # 4 steps / hold 2
+
+
+def test_training_config_builds_the_twin():
+    """RunConfig(vec_env="twin") → a VecMonitor'd TwinVecEnv; what it cannot run is refused."""
+    from train.config import RunConfig
+    from train.environments import check_env, make_train_env
+    from train.twin_vec_env import TwinVecEnv
+
+    cfg = RunConfig(vec_env="twin", n_envs=3, action_mode="null_speed", env_kwargs={"duration": 1.0})
+    check_env(cfg)
+    venv = make_train_env(cfg)
+    assert isinstance(venv.unwrapped, TwinVecEnv) and venv.num_envs == 3 and not venv.unwrapped.twin_env.compile
+    assert venv.reset().shape == (3, 31)
+    with pytest.raises(ValueError, match="vec_env must be one of"):
+        RunConfig(vec_env="gpu")
+    with pytest.raises(ValueError, match="vec_env 'twin' runs neither"):
+        RunConfig(vec_env="twin", relative_reward=100.0)
+    with pytest.raises(ValueError, match="seed \\+ env index"):
+        RunConfig(seed=900, n_envs=256)
