@@ -4,6 +4,7 @@
     python -m evaluate.benchmark --quick    # a few seconds per figure
     python -m evaluate.benchmark --full     # adds one real optimal-control solve (150 s)
     python -m evaluate.benchmark --json results.json
+    python -m evaluate.benchmark --twin-envs 256,1024   # the twin vector env at these batch sizes
 
 Everything runs in one process pinned to one core (``os.sched_setaffinity``, where the
 platform has it) with one BLAS/OpenMP thread, so figures from different runs compare. On
@@ -19,6 +20,7 @@ single calls.
 | DME expert µs per action        | the same ν from a finite-difference ∂G/∂q                    |
 | PPO env steps/s, 1 / 2 workers  | the env alone (1 worker); 1 worker (2 workers)               |
 | optimal control s per rollout   | one zero-action episode                                      |
+| twin vector env agent steps/s   | the MuJoCo env's agent steps/s, random actions, same run     |
 
 The PPO figures need more than one core to show a speed-up: for them (only) the affinity
 is widened to at most two of the cores the process started with.
@@ -48,6 +50,7 @@ import numpy as np  # noqa: E402
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
 from envs import dme  # noqa: E402
 from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv  # noqa: E402
+from envs.tasks import TRAINING_SEED_START  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
 
 OPTIMAL_BUDGET_S = 150.0  # per-task wall-clock budget of policies.solve_optimal
@@ -276,9 +279,52 @@ def optimal_full_solve() -> dict[str, Any]:
             "message": result.message}
 
 
+# ------------------------------------------------------------------------------ twin vector env
+def twin_vector_throughput(num_envs: int, repeats: int, vector_steps: int) -> dict[str, Any]:
+    """Agent steps/s of the compiled twin vector env and of the MuJoCo env, interleaved.
+
+    Both run random tasks with uniform random actions in [−1, 1]³. The twin vector env
+    (``envs.twin_vector.TwinVectorEnv``, ``num_envs`` sub-envs, SAME_STEP autoreset, so every
+    step is ``num_envs`` agent steps) runs ``vector_steps`` steps per repeat; the MuJoCo env one
+    episode. Returns the best rates [agent steps/s] of ``repeats`` rounds, each round's wall
+    times [s] and the one-off compile time [s].
+    """
+    import torch
+
+    from envs.twin_vector import TwinVectorEnv
+
+    torch.set_num_threads(1)
+    venv = TwinVectorEnv(num_envs, task="random", compile=True, autoreset_mode="SameStep")
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    venv.reset(seed=TRAINING_SEED_START)
+    venv.step(np.zeros((num_envs, 3), dtype=np.float32))
+    compile_s = time.perf_counter() - start
+    env = gym.make("SpaceManipulator-v0", task="random")
+    env.reset(seed=TRAINING_SEED_START)
+    twin_times, env_times, env_rates = [], [], []
+    for _ in range(repeats):
+        actions = rng.uniform(-1.0, 1.0, (vector_steps, num_envs, 3)).astype(np.float32)
+        t0 = time.perf_counter()
+        for action in actions:
+            venv.step(action)
+        twin_times.append(time.perf_counter() - t0)
+        wall, steps = env_episode_seconds(env, 1, rng=rng)
+        env_times.append(wall)
+        env_rates.append(steps / wall)
+    env.close()
+    venv.close()
+    return {"twin": vector_steps * num_envs / min(twin_times), "env": max(env_rates), "twin_times": twin_times,
+            "env_times": env_times, "compile_s": compile_s, "torch": torch.__version__}
+
+
 # ------------------------------------------------------------------------------------- driver
-def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Measure everything; returns {"figures": [...], "meta": {...}} (JSON-ready)."""
+def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = print,
+        twin_envs: tuple[int, ...] = (256,)) -> dict[str, Any]:
+    """Measure everything; returns {"figures": [...], "meta": {...}} (JSON-ready).
+
+    ``twin_envs``: batch sizes of the twin vector env rows (each compiles once, 0.5–1 min).
+    """
     start_cores = _usable_cores()
     pinned = None
     if start_cores:
@@ -373,13 +419,24 @@ def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = pr
                                     f"torque {full_result['episode_torque']:.2f} vs pinv "
                                     f"{full_result['pinv_torque']:.2f}, success {full_result['success']}"))
 
+    twin_results = {}
+    for num_envs in twin_envs:
+        log(f"twin vector env, {num_envs} envs (compiling first) ...")
+        twin = twin_results[num_envs] = twin_vector_throughput(num_envs, repeats, 10 if quick else 40)
+        ratio = twin["twin"] / twin["env"]
+        figures.append(Figure(f"twin vector env agent steps/s, {num_envs} envs (compiled)", twin["twin"], "steps/s",
+                              "MuJoCo env agent steps/s, random actions", twin["env"], ratio, "× the MuJoCo env",
+                              "≥ 25×", ratio >= 25.0, twin["twin_times"],
+                              notes=f"one core, random tasks and actions, SAME_STEP autoreset; compiled once in "
+                                    f"{twin['compile_s']:.0f} s (torch {twin['torch']})"))
+
     meta = {
         "python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(),
         "numpy": np.__version__, "mujoco": mujoco.__version__, "gymnasium": gym.__version__,
         "pinned_core": pinned, "cores_at_start": sorted(start_cores) if start_cores else None,
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "quick": quick, "repeats": repeats, "dme_latency_raw_s": lat,
-        "optimal_full": full_result,
+        "optimal_full": full_result, "twin_vector": twin_results,
     }
     if start_cores:
         os.sched_setaffinity(0, start_cores)
@@ -419,8 +476,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--full", action="store_true",
                         help=f"also run one real optimal-control solve ({OPTIMAL_BUDGET_S:.0f} s)")
     parser.add_argument("--json", metavar="PATH", help="write the results (figures, repeats, metadata) as JSON")
+    parser.add_argument("--twin-envs", default="256", metavar="N[,N...]",
+                        help="batch sizes of the twin vector env rows (default 256; each compiles once, 0.5-1 min)")
     args = parser.parse_args(argv)
-    results = run(quick=args.quick, full=args.full, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    try:
+        twin_envs = tuple(int(n) for n in args.twin_envs.split(",") if n.strip())
+        if any(n < 1 for n in twin_envs):
+            raise ValueError
+    except ValueError:
+        parser.error(f"--twin-envs expects positive integers separated by commas, got {args.twin_envs!r}")
+    results = run(quick=args.quick, full=args.full, log=lambda msg: print(msg, file=sys.stderr, flush=True),
+                  twin_envs=twin_envs)
     print(markdown_table(results))
     if args.json:
         with open(args.json, "w") as f:
