@@ -302,41 +302,46 @@ def test_sb3_adapter_follows_the_action_mode_wrapper():
 
 
 def test_sb3_adapter_refuses_residual_and_trains_ppo():
-    """A residual mode is refused; PPO learns a few hundred steps through VecMonitor and VecNormalize,
-    with episodes logged and finite statistics (VecCheckNan would raise)."""
+    """A residual mode is refused; PPO learns a few hundred env steps through VecNormalize, with
+    Monitor-style episodes logged and finite statistics (VecCheckNan would raise)."""
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor, VecNormalize
+    from stable_baselines3.common.vec_env import VecCheckNan, VecNormalize
 
     from policies.action_modes import ActionSpec
     from train.twin_vec_env import TwinVecEnv
 
     with pytest.raises(ValueError, match="residual"):
         TwinVecEnv(2, ActionSpec(action_mode="null_speed", residual=True), compile=False)
+    with pytest.raises(ValueError, match="not episode-summary keys"):
+        TwinVecEnv(2, compile=False, info_keywords=("torque",))
     venv = TwinVecEnv(4, ActionSpec(action_mode="null_knots", knot_hold=2), task="random", compile=False,
-                      duration=0.4)
-    monitored = VecMonitor(venv, info_keywords=("episode_torque", "success"))
-    model = PPO("MlpPolicy", VecCheckNan(VecNormalize(monitored), raise_exception=True), n_steps=8, batch_size=16,
+                      duration=0.4, info_keywords=("episode_torque", "success"))
+    model = PPO("MlpPolicy", VecCheckNan(VecNormalize(venv), raise_exception=True), n_steps=8, batch_size=16,
                 n_epochs=1, seed=0, verbose=0)
     model.learn(total_timesteps=128)  # 256 env steps
     assert model.num_timesteps >= 128
     episodes = list(model.ep_info_buffer)
-    assert len(episodes) >= 16 and all(e["l"] == 2 and "episode_torque" in e for e in episodes)  # 4 steps / hold 2
+    assert len(episodes) >= 16 and all(e["l"] == 2 and e["r"] < 0 and "episode_torque" in e for e in episodes)
 
 
-def test_training_config_builds_the_twin():
-    """RunConfig(vec_env="twin") → a VecMonitor'd TwinVecEnv; what it cannot run is refused."""
+def test_python_m_train_runs_on_the_twin(tmp_path):
+    """``python -m train --hyperparams vec_env:twin``: PPO on the twin, EvalCallback on MuJoCo (their
+    VecNormalize statistics synced), a saved run; what the twin cannot run is refused (exit 2)."""
+    import yaml
+
+    from train.__main__ import main as train_main
     from train.config import RunConfig
-    from train.environments import check_env, make_train_env
-    from train.twin_vec_env import TwinVecEnv
 
-    cfg = RunConfig(vec_env="twin", n_envs=3, action_mode="null_speed", env_kwargs={"duration": 1.0})
-    check_env(cfg)
-    venv = make_train_env(cfg)
-    assert isinstance(venv.unwrapped, TwinVecEnv) and venv.num_envs == 3 and not venv.unwrapped.twin_env.compile
-    assert venv.reset().shape == (3, 31)
+    argv = ["--timesteps", "64", "--n-envs", "2", "--eval-freq", "32", "--save-freq", "0", "--no-progress-bar",
+            "-v", "0", "--seed", "3", "-f", str(tmp_path), "--name", "twin", "--env-kwargs", "duration:1.0",
+            "--hyperparams", "vec_env:twin", "residual:false", "relative_reward:0", "action_mode:null_accel",
+            "n_steps:16", "batch_size:16", "n_epochs:1", "eval_seeds:900-901"]
+    assert train_main(argv) == 0
+    folder = tmp_path / "ppo" / "twin"
+    assert (folder / "model.zip").is_file() and (folder / "best" / "model.zip").is_file()
+    assert yaml.safe_load(open(folder / "config.yml"))["SpaceManipulator-v0"]["vec_env"] == "twin"
+    assert train_main(["--hyperparams", "vec_env:twin", "-f", str(tmp_path), "--name", "refused"]) == 2  # residual
     with pytest.raises(ValueError, match="vec_env must be one of"):
         RunConfig(vec_env="gpu")
-    with pytest.raises(ValueError, match="vec_env 'twin' runs neither"):
-        RunConfig(vec_env="twin", relative_reward=100.0)
     with pytest.raises(ValueError, match="seed \\+ env index"):
         RunConfig(seed=900, n_envs=256)

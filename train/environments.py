@@ -3,8 +3,8 @@
 Wrapper order, innermost first: :class:`~train.wrappers.RelativeTorqueReward` (when
 ``relative_reward`` > 0), SB3's ``Monitor`` (so logged episode returns are the rewards the
 agent learns from), then :class:`~train.wrappers.ActionModeWrapper`. With ``vec_env: twin``
-the training envs are one :class:`~train.twin_vec_env.TwinVecEnv` (the action mode inside
-it) under SB3's ``VecMonitor``; evaluation always runs the MuJoCo env.
+the training envs are one :class:`~train.twin_vec_env.TwinVecEnv`, which applies the action
+mode and records episodes as ``Monitor`` itself; evaluation always runs the MuJoCo env.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import load_env_creator
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import envs  # noqa: F401  (registers the env in this and in worker processes)
 from train.config import RunConfig, check_numbers
@@ -86,16 +86,21 @@ def check_env(cfg: RunConfig) -> None:
 
 
 def make_twin_env(cfg: RunConfig, num_envs: int | None = None) -> VecEnv:
-    """The run's training envs on the twin: ``num_envs`` (default ``n_envs``) rows, compiled from 64 up."""
+    """The run's training envs on the twin: ``num_envs`` (default ``n_envs``) rows, compiled from 64 up.
+
+    It records episodes as ``Monitor`` does (a ``VecMonitor`` on top would break ``EvalCallback``'s
+    normalization sync, whose MuJoCo eval env has one VecEnv layer fewer).
+    """
     from train.twin_vec_env import TwinVecEnv
 
-    return TwinVecEnv(num_envs or cfg.n_envs, cfg.action_spec(), task=cfg.task, **cfg.env_kwargs)
+    return TwinVecEnv(num_envs or cfg.n_envs, cfg.action_spec(), task=cfg.task, **MONITOR_KWARGS,
+                      **cfg.env_kwargs)
 
 
 def make_train_env(cfg: RunConfig) -> VecEnv:
     """``n_envs`` training envs (MuJoCo: SubprocVecEnv when > 1; or the twin), seeded with ``cfg.seed`` + rank."""
     if cfg.vec_env == "twin":
-        venv = VecMonitor(make_twin_env(cfg), info_keywords=MONITOR_KWARGS["info_keywords"])
+        venv = make_twin_env(cfg)
         venv.seed(cfg.seed)
         return venv
     return make_vec_env(functools.partial(make_base_env, cfg), n_envs=cfg.n_envs, seed=cfg.seed,

@@ -4,7 +4,9 @@ PPO trains on the batched torch twin with the MuJoCo env's action semantics: the
 through a :class:`policies.action_modes.ActionSpec` (the same maps ``train.wrappers.ActionModeWrapper``
 applies to one MuJoCo env, here on [num_envs] arrays), and every finished episode is reset at
 once, with its last observation in ``info["terminal_observation"]`` and
-``info["TimeLimit.truncated"]`` on truncation, as SB3's ``DummyVecEnv`` does.
+``info["TimeLimit.truncated"]`` on truncation, as SB3's ``DummyVecEnv`` does. With
+``info_keywords`` it also records episodes as SB3's ``Monitor`` (``info["episode"]``), so that
+its wrapper chain matches the MuJoCo evaluation env's for ``EvalCallback``'s normalization sync.
 
 Residual modes need the expert inside the twin and are refused. Evaluation (``EvalCallback``,
 ``python -m evaluate``) stays on the MuJoCo env.
@@ -12,6 +14,7 @@ Residual modes need the expert inside the twin and are refused. Evaluation (``Ev
 
 from __future__ import annotations
 
+import time
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -46,6 +49,9 @@ class TwinVecEnv(VecEnv):
         spec: what the agent's action means (default: the env's own "joint" action).
         task: "reference" or "random".
         compile: ``torch.compile`` the twin (None: from 64 sub-envs up; see ``envs.twin_vector``).
+        info_keywords: None, or record each finished episode in ``info["episode"]`` as SB3's
+            ``Monitor`` does: return "r", length "l" (agent steps), wall time "t" since creation
+            [s], and these episode-summary keys (e.g. "episode_torque", "success").
         **env_kwargs: ``SpaceManipulator-v0`` keyword arguments.
 
     Raises:
@@ -53,7 +59,7 @@ class TwinVecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int, spec: ActionSpec | None = None, task: str = "random",
-                 compile: bool | None = None, **env_kwargs: Any) -> None:
+                 compile: bool | None = None, info_keywords: Sequence[str] | None = None, **env_kwargs: Any) -> None:
         spec = spec or ActionSpec()
         if spec.residual:
             raise ValueError("the twin vector env does not run residual actions (their expert reads the MuJoCo "
@@ -70,6 +76,13 @@ class TwinVecEnv(VecEnv):
         self.speed = np.zeros(num_envs)  # the null-speed state s [env-action units] per sub-env
         self._actions: np.ndarray | None = None
         self._obs: np.ndarray | None = None  # the env's observations [num_envs×31]
+        self.info_keywords = None if info_keywords is None else tuple(info_keywords)
+        unknown = sorted(set(self.info_keywords or ()) - set(END_KEYS))
+        if unknown:
+            raise ValueError(f"info_keywords {unknown} are not episode-summary keys ({', '.join(END_KEYS)})")
+        self._start_time = time.time()
+        self._returns = np.zeros(num_envs)
+        self._lengths = np.zeros(num_envs, dtype=int)
 
     # ----------------------------------------------------------------------- VecEnv
     def reset(self) -> VecEnvObs:
@@ -80,6 +93,8 @@ class TwinVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self.speed[:] = 0.0
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
         self._obs = obs
         self.reset_infos = _rows(info, self.num_envs)
         return self.action_spec.observe(obs, self.speed)
@@ -121,6 +136,8 @@ class TwinVecEnv(VecEnv):
             if not active.any():
                 break
         done = terminated | truncated
+        self._returns += total
+        self._lengths += 1
         agent_obs = spec.observe(obs, self.speed)
         columns = {**{k: v.tolist() for k, v in last.items() if k in STEP_KEYS},
                    **{k: v.tolist() for k, v in sums.items()}}
@@ -131,6 +148,12 @@ class TwinVecEnv(VecEnv):
                 infos[i].update({key: last[key][i].item() for key in END_KEYS})
                 infos[i]["terminal_observation"] = agent_obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                if self.info_keywords is not None:  # as stable_baselines3.common.monitor.Monitor
+                    infos[i]["episode"] = {"r": round(float(self._returns[i]), 6), "l": int(self._lengths[i]),
+                                           "t": round(time.time() - self._start_time, 6),
+                                           **{key: infos[i][key] for key in self.info_keywords}}
+            self._returns[done] = 0.0
+            self._lengths[done] = 0
             obs, reset_info = self.twin_env.reset(options={"reset_mask": done})
             self.speed[done] = 0.0
             rows = _rows(reset_info, B)
