@@ -91,8 +91,9 @@ def chain_derivatives(const: ChainConstants, q: Tensor, F: Tensor, dq: Tensor) -
     The closed forms of ``envs.twin`` in matrix form: θ = P q̄ (base frame, θ_0 = 0),
     K_kl = D_kl cos(θ_k − θ_l) + I_k δ_kl, M̄ = Pᵀ K P, F = −M̄_0q / M̄_00,
     H* = M̄_qq − M̄_0qᵀ M̄_0q / M̄_00 and J* = U⊥ diag(W) P Ȳ with U⊥'s columns u_k^⊥ and
-    Ȳ = [F; I]; differentiated by hand along dθ = P [0; dq], so that the result is exact and
-    real (``torch.compile`` fuses it; forward-mode autograd would be 20× slower eagerly).
+    Ȳ = [F; I]; differentiated by hand along dθ = P [0; dq]. Exact (tested against
+    ``FreeFloatingDynamics.reduced_derivatives``) and fused by ``torch.compile``; forward-mode
+    autograd took 40 ms per call eagerly at 256 rows and broke the compiled graph.
 
     Args:
         const: the chain's constants.
