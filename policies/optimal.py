@@ -92,6 +92,22 @@ def task_key(env: gym.Env) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
+_KEY_ENVS: dict[str, gym.Env] = {}
+
+
+def task_key_for(seed: int | None, **env_kwargs: Any) -> str:
+    """:func:`task_key` of random-task ``seed`` (None: the reference task) under ``env_kwargs``."""
+    import envs  # noqa: F401
+
+    task = "reference" if seed is None else "random"
+    name = json.dumps([task, env_kwargs], sort_keys=True)
+    if name not in _KEY_ENVS:
+        _KEY_ENVS[name] = gym.make("envs:SpaceManipulator-v0", task=task, **env_kwargs).unwrapped
+    env = _KEY_ENVS[name]
+    env.reset(seed=seed)
+    return task_key(env)
+
+
 # ------------------------------------------------------------------------ optimizer
 class BatchedLBFGS:
     """L-BFGS on B independent problems at once, each with its own memory and line search.
