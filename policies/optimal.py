@@ -229,10 +229,10 @@ class SolverConfig:
     n_coef: int = 12
     restarts: int = 8
     random_scales: tuple[float, ...] = (0.15, 0.3, 0.5)
-    coarse_control_dt: float = 0.025
-    coarse_evals: int = 80
+    coarse_control_dt: float = 0.05
+    coarse_evals: int = 50
     keep: int = 2
-    fine_evals: int = 15
+    fine_evals: int = 8
     error_weight: float = 1e3
     memory: int = 8
     bound: float = 1.0
