@@ -61,7 +61,7 @@ from gymnasium.vector.utils import batch_space
 from envs.dynamics import SINGULAR_DAMPING, SINGULAR_SIGMA
 from envs.space_manipulator import DEFAULT_XML, OBS_BOUND, OBS_SIZE, SpaceManipulatorEnv
 from envs.tasks import reference_task, sample_random_task
-from envs.twin import ChainConstants, Twin, TwinState, TwinTasks, null_vector
+from envs.twin import ChainConstants, Twin, TwinSettings, TwinState, TwinTasks, null_vector
 
 Tensor = torch.Tensor
 
@@ -186,6 +186,50 @@ def dme_features(const: ChainConstants, q: Tensor, J: Tensor, H: Tensor, F: Tens
     # eq. 19 along n: Σ_j n_j (a^j + a^0 F_j); the env's |φ⊥|² factor is 1 to rounding
     dalpha_ds = (along(dG_n) + along(dG_0) * (F * n).sum(1)) * (phi_perp * phi_perp).sum(1)
     return alpha_b, lam_min, lam_max, n, dalpha_ds
+
+
+def observation(const: ChainConstants, cfg: TwinSettings, q: Tensor, qdot: Tensor, q0: Tensor, J: Tensor, H: Tensor, F: Tensor, hand_b: Tensor,
+                    step: Tensor, start: Tensor, delta: Tensor, com: Tensor, direction: Tensor,
+                    prev_action: Tensor) -> Tensor:
+    """``SpaceManipulatorEnv._get_obs`` of B twin states: [B×32] float64, the 31 observations
+    (unclipped) and |δ| [rad] (the env's ``info["dme_deviation"]``).
+
+    The state's tensors are :class:`envs.twin.TwinState`'s (``terms`` in the base frame),
+    the task's :class:`envs.twin.TwinTasks`'; ``direction`` [B×2] is the unit direction of
+    each task's line and ``prev_action`` [B×3] the previous env action.
+    """
+    t = step.to(torch.float64) * cfg.agent_dt
+    tau = torch.clamp(t / cfg.duration, 0.0, 1.0)  # envs.tasks.MinimumJerkProfile
+    s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / cfg.duration
+    p_ref, v_ref = start + delta * s[:, None], delta * ds[:, None]
+    cos0, sin0 = torch.cos(q0), torch.sin(q0)
+    hand = com + torch.stack([cos0 * hand_b[:, 0] - sin0 * hand_b[:, 1],
+                              sin0 * hand_b[:, 0] + cos0 * hand_b[:, 1]], 1)
+    alpha_b, lam_min, lam_max, n, dalpha_ds = dme_features(const, q, J, H, F)
+    alpha = wrap_axis(alpha_b + q0)  # the inertial frame's axis (G turns with the base)
+    delta_axis = wrap_axis(alpha - torch.atan2(direction[:, 1], direction[:, 0]))  # envs.dme.signed_axis_deviation
+    ratio = torch.clamp(lam_max, min=1e-300) / torch.clamp(lam_min, min=1e-300)
+    target = start + delta
+    obs = torch.cat([
+        cos0[:, None], sin0[:, None], torch.cos(q), torch.sin(q), qdot, (t / cfg.duration)[:, None],
+        (p_ref - hand) / 0.05, v_ref * 4.0, (target - hand) / 2.0, direction,
+        torch.sin(2 * delta_axis)[:, None], torch.cos(2 * delta_axis)[:, None], (torch.log(ratio) / 5.0)[:, None],
+        n, (n * qdot).sum(1, keepdim=True), dalpha_ds[:, None], prev_action, delta_axis.abs()[:, None],
+    ], dim=1)
+    return obs
+
+
+
+def observe(twin: Twin, state: TwinState, tasks: TwinTasks, prev_action: Tensor | None = None) -> Tensor:
+    """The 31 env observations [B×31] float64 (unclipped) of twin states; ``prev_action``
+    [B×3] defaults to the state's previous ν / ν_max."""
+    direction = tasks.delta / torch.linalg.vector_norm(tasks.delta, dim=1, keepdim=True)
+    prev = state.nu / twin.settings.nu_max if prev_action is None else prev_action
+    T = state.terms
+    out = observation(twin.const, twin.settings, state.q, state.qdot, state.q0, T.J, T.H, T.F, T.hand, state.step,
+                      tasks.start, tasks.delta, tasks.com, direction, prev)
+    return out[:, :OBS_SIZE]
 
 
 # ------------------------------------------------------------------------- the vector env
@@ -489,29 +533,8 @@ class TwinVectorEnv(VectorEnv):
     def _observe_kernel(self, q: Tensor, qdot: Tensor, q0: Tensor, J: Tensor, H: Tensor, F: Tensor, hand_b: Tensor,
                         step: Tensor, start: Tensor, delta: Tensor, com: Tensor, direction: Tensor,
                         prev_action: Tensor) -> Tensor:
-        """``SpaceManipulatorEnv._get_obs`` of B twin states: [B×32] float64, the 31 observations
-        (unclipped) and |δ| [rad] (the env's ``info["dme_deviation"]``)."""
-        cfg = self.settings
-        t = step.to(torch.float64) * cfg.agent_dt
-        tau = torch.clamp(t / cfg.duration, 0.0, 1.0)  # envs.tasks.MinimumJerkProfile
-        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
-        ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / cfg.duration
-        p_ref, v_ref = start + delta * s[:, None], delta * ds[:, None]
-        cos0, sin0 = torch.cos(q0), torch.sin(q0)
-        hand = com + torch.stack([cos0 * hand_b[:, 0] - sin0 * hand_b[:, 1],
-                                  sin0 * hand_b[:, 0] + cos0 * hand_b[:, 1]], 1)
-        alpha_b, lam_min, lam_max, n, dalpha_ds = dme_features(self.twin.const, q, J, H, F)
-        alpha = wrap_axis(alpha_b + q0)  # the inertial frame's axis (G turns with the base)
-        delta_axis = wrap_axis(alpha - torch.atan2(direction[:, 1], direction[:, 0]))  # envs.dme.signed_axis_deviation
-        ratio = torch.clamp(lam_max, min=1e-300) / torch.clamp(lam_min, min=1e-300)
-        target = start + delta
-        obs = torch.cat([
-            cos0[:, None], sin0[:, None], torch.cos(q), torch.sin(q), qdot, (t / cfg.duration)[:, None],
-            (p_ref - hand) / 0.05, v_ref * 4.0, (target - hand) / 2.0, direction,
-            torch.sin(2 * delta_axis)[:, None], torch.cos(2 * delta_axis)[:, None], (torch.log(ratio) / 5.0)[:, None],
-            n, (n * qdot).sum(1, keepdim=True), dalpha_ds[:, None], prev_action, delta_axis.abs()[:, None],
-        ], dim=1)
-        return obs
+        return observation(self.twin.const, self.settings, q, qdot, q0, J, H, F, hand_b, step, start, delta, com,
+                           direction, prev_action)
 
     # ------------------------------------------------------------------------ access
     @property

@@ -62,7 +62,7 @@ def test_dme_features_equal_the_envs_at_the_same_states():
         env.data.qpos[:] = [0.3, -0.2, q0i, *qi]
         env.data.qvel[:] = 0.0
         mujoco.mj_forward(env.model, env.data)
-        env._invalidate()
+        env.invalidate_caches()
         sens, n = env.axis_sensitivity(), env.null_vector()
         terms = env.terms()
         dH, dJ = env.dynamics.reduced_derivatives(terms, env.data)
