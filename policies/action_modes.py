@@ -88,6 +88,22 @@ def residual_action(expert_action: Array, action: Array, scale: float) -> Array:
     return clip_unit(expert_action + scale * clip_unit(action))
 
 
+#: Size of :func:`task_features`.
+TASK_FEATURES = 8
+
+
+def task_features(q_start: Array, displacement: Array) -> Array:
+    """The task as the agent sees it with ``task_features``: cos and sin of the start joint
+    angles q(0) [..., 3] and the hand's displacement target − start [..., 2, m] / 2 m → [..., 8]."""
+    if _is_torch(q_start):
+        import torch
+
+        return torch.cat([torch.cos(q_start), torch.sin(q_start), displacement / 2.0], dim=-1)
+    q_start = np.asarray(q_start, dtype=np.float64)
+    return np.concatenate([np.cos(q_start), np.sin(q_start), np.asarray(displacement, dtype=np.float64) / 2.0],
+                          axis=-1)
+
+
 def augment_observation(observation: Array, speed: Array) -> Array:
     """The agent's observation in a stateful mode: the env's [..., 31] plus s, [..., 32].
 
@@ -116,6 +132,9 @@ class ActionSpec:
         expert_kwargs: its constructor arguments.
         null_accel_step: "null_accel": largest change of s per agent step [env-action units].
         knot_hold: "null_knots": env steps per knot (≥ 1).
+        drop_observations: env observation indices the agent does not see (zeroed), e.g.
+            the hand error (12, 13), which the twin's ideal tracking leaves at a tenth of MuJoCo's.
+        task_features: append the task (:func:`task_features`) to the agent's observation.
     """
 
     action_mode: str = "joint"
@@ -125,6 +144,8 @@ class ActionSpec:
     expert_kwargs: dict[str, Any] = field(default_factory=dict)
     null_accel_step: float = 0.03
     knot_hold: int = 10
+    drop_observations: tuple[int, ...] = ()
+    task_features: bool = False
 
     def __post_init__(self) -> None:
         if self.action_mode not in MODES:
@@ -135,6 +156,10 @@ class ActionSpec:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
         if isinstance(self.knot_hold, bool) or not isinstance(self.knot_hold, int) or self.knot_hold < 1:
             raise ValueError(f"knot_hold must be a positive integer number of env steps, got {self.knot_hold!r}")
+        drop = tuple(self.drop_observations)
+        if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < 31 for i in drop):
+            raise ValueError(f"drop_observations must be env observation indices 0–30, got {list(drop)!r}")
+        object.__setattr__(self, "drop_observations", tuple(sorted(set(drop))))
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -190,9 +215,33 @@ class ActionSpec:
             raise ValueError("a residual action needs the expert's action")
         return residual_action(expert_action, action, self.residual_scale)
 
-    def observe(self, observation: Array, speed: Array) -> Array:
-        """The agent's observation: the env's, plus s in stateful modes."""
-        return augment_observation(observation, speed) if self.observes_speed else observation
+    def observe(self, observation: Array, speed: Array, task: Array | None = None) -> Array:
+        """The agent's observation [..., :meth:`observation_size`]: the env's [..., 31] with
+        :attr:`drop_observations` zeroed, then s in stateful modes, then ``task`` [..., 8]
+        (:func:`task_features`) with ``task_features``."""
+        if self.drop_observations:
+            observation = observation.clone() if _is_torch(observation) else np.array(observation, copy=True)
+            observation[..., list(self.drop_observations)] = 0.0
+        if self.observes_speed:
+            observation = augment_observation(observation, speed)
+        if not self.task_features:
+            return observation
+        if task is None:
+            raise ValueError("this action spec observes the task: pass its task_features")
+        if _is_torch(observation):
+            import torch
+
+            return torch.cat([observation, task.to(observation.dtype)], dim=-1)
+        return np.concatenate([observation, np.asarray(task, dtype=np.float32)], axis=-1).astype(np.float32)
+
+    def observation_space(self, env_space: "gym.spaces.Box") -> "gym.spaces.Box":
+        """The agent's observation space for the env's [31] one."""
+        import gymnasium as gym
+
+        low, high = env_space.low, env_space.high
+        extra = int(self.observes_speed) + TASK_FEATURES * int(self.task_features)
+        return gym.spaces.Box(np.append(low, -np.ones(extra)).astype(np.float32),
+                              np.append(high, np.ones(extra)).astype(np.float32), dtype=np.float32)
 
     def imitation_target(self, target_action: Array, speed: Array, null_vector: Array,
                          expert_action: Array | None = None) -> Array:
@@ -219,7 +268,8 @@ class ActionSpec:
         """The ``policy.json`` fields (with ``schema_version``)."""
         return {"schema_version": SCHEMA_VERSION, "action_mode": self.action_mode, "residual": self.residual,
                 "residual_scale": self.residual_scale, "expert": {"name": self.expert, **self.expert_kwargs},
-                "null_accel_step": self.null_accel_step, "knot_hold": self.knot_hold}
+                "null_accel_step": self.null_accel_step, "knot_hold": self.knot_hold,
+                "drop_observations": list(self.drop_observations), "task_features": self.task_features}
 
     @classmethod
     def from_json(cls, meta: dict[str, Any]) -> ActionSpec:
@@ -247,6 +297,8 @@ class ActionSpec:
         if unknown:
             raise ValueError(f"unknown policy.json key(s) {', '.join(map(repr, unknown))} "
                              f"(schema_version {version} has: {', '.join(sorted(known | {'expert'}))})")
+        if "drop_observations" in meta:
+            meta["drop_observations"] = tuple(meta["drop_observations"])
         return cls(**meta, **kwargs)
 
 
@@ -280,6 +332,7 @@ class ActionDecoder:
         self.phase = 0
         self._action: np.ndarray | None = None
         self._env: Any = None
+        self._task: np.ndarray | None = None
 
     def reset(self, env: gym.Env) -> None:
         """Start an episode on ``env`` (any wrappers around ``SpaceManipulatorEnv``): s = 0, phase 0."""
@@ -289,6 +342,8 @@ class ActionDecoder:
         self.speed = 0.0
         self.phase = 0
         self._action = None
+        task = self._env.task
+        self._task = task_features(task.q0, task.displacement) if self.spec.task_features else None
         if self.expert is not None:
             self.expert.reset(env)
 
@@ -299,7 +354,7 @@ class ActionDecoder:
 
     def observe(self, observation: np.ndarray) -> np.ndarray:
         """The agent's observation for the env's ``observation`` [31]."""
-        return self.spec.observe(observation, np.float64(self.speed))
+        return self.spec.observe(observation, np.float64(self.speed), self._task)
 
     def expert_action(self, observation: np.ndarray) -> np.ndarray | None:
         """The residual expert's env action [3] at the current state (None without a residual)."""

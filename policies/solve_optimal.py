@@ -35,7 +35,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, parse_seeds
+from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds
 from policies.optimal import DEFAULT_CACHE, RESTART_KINDS, CachedProfile, SolverConfig, load_cache, store_results
 
 PROG = "python -m policies.solve_optimal"
@@ -163,7 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "with --dataset)")
     p.add_argument("--no-reference", action="store_true", help="skip the reference task (cache only)")
     p.add_argument("--cache", default=DEFAULT_CACHE, help="the scoreboard cache (JSON)")
-    p.add_argument("--dataset", default=None, metavar="DIR", help="write a training set (seeds ≥ 10000) instead")
+    p.add_argument("--dataset", default=None, metavar="DIR",
+                   help="write a profile set instead: training (seeds ≥ 10000) or validation (seeds 0–999) tasks")
     p.add_argument("--force", action="store_true", help="re-solve tasks already solved")
     p.add_argument("--chunk", type=int, default=128, help="tasks per batched solve")
     p.add_argument("--workers", type=int, default=1, help="in-process worker processes")
@@ -202,10 +203,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail("--chunk and --workers must be at least 1")
     if args.dataset:
         if not seeds:
-            return fail("--dataset needs --seeds (training seeds from 10000 up)")
-        if min(seeds) < TRAINING_SEED_START:
-            return fail(f"a training set takes seeds ≥ {TRAINING_SEED_START} (below are validation and "
-                        "evaluation seeds)")
+            return fail("--dataset needs --seeds (training seeds from 10000 up, or validation seeds 0–999)")
+        if any(s in EVALUATION_SEEDS for s in seeds):
+            return fail(f"a profile set takes training seeds (≥ {TRAINING_SEED_START}) or validation seeds "
+                        f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), never evaluation seeds")
         from policies import profile_set
 
         meta = {"solver": dataclasses.asdict(config), "env_kwargs": {}, "task": "random"}

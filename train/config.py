@@ -57,7 +57,7 @@ class RunConfig:
         normalize: VecNormalize keyword arguments ({} or None: no normalization).
     Action (see :class:`policies.action_modes.ActionSpec`):
         action_mode, residual, residual_expert, residual_expert_kwargs, residual_scale,
-        null_accel_step, knot_hold.
+        null_accel_step, knot_hold, drop_observations, task_features.
     Reward (see ``train.wrappers.RelativeTorqueReward``; relative_reward 0: the env's own):
         relative_reward, relative_baseline, relative_per_step, relative_normalizer.
     Behaviour cloning before PPO (``train.imitation``; bc_warmstart 0: none):
@@ -86,6 +86,8 @@ class RunConfig:
     residual_scale: float = _ACTION.residual_scale
     null_accel_step: float = _ACTION.null_accel_step
     knot_hold: int = _ACTION.knot_hold
+    drop_observations: list[int] = field(default_factory=list)
+    task_features: bool = _ACTION.task_features
 
     relative_reward: float = 0.0
     relative_baseline: str = "pinv"
@@ -141,7 +143,8 @@ class RunConfig:
         """What the agent's action means (stored in the model's ``policy.json``)."""
         return ActionSpec(action_mode=self.action_mode, residual=self.residual, residual_scale=self.residual_scale,
                           expert=self.residual_expert, expert_kwargs=dict(self.residual_expert_kwargs),
-                          null_accel_step=self.null_accel_step, knot_hold=self.knot_hold)
+                          null_accel_step=self.null_accel_step, knot_hold=self.knot_hold,
+                          drop_observations=tuple(self.drop_observations), task_features=self.task_features)
 
     # ------------------------------------------------------------------ files
     @classmethod

@@ -58,7 +58,8 @@ def make_base_env(cfg: RunConfig, task: str | None = None) -> gym.Env:
 def wrap_action(env: gym.Env, cfg: RunConfig) -> gym.Env:
     """The agent's action mode on top of ``env`` (nothing to add for a plain joint action)."""
     spec = cfg.action_spec()
-    return ActionModeWrapper(env, spec) if spec.residual or spec.action_mode != "joint" else env
+    plain = not (spec.residual or spec.action_mode != "joint" or spec.drop_observations or spec.task_features)
+    return env if plain else ActionModeWrapper(env, spec)
 
 
 def check_env(cfg: RunConfig) -> None:

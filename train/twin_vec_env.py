@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from envs.twin_vector import TwinVectorEnv
-from policies.action_modes import ActionSpec
+from policies.action_modes import ActionSpec, task_features
 
 #: Info keys summed over the env steps of one agent action (as ``ActionModeWrapper.SUMMED``).
 SUMMED = ("torque_integral", "reward_torque", "reward_tracking", "reward_failure")
@@ -67,10 +67,7 @@ class TwinVecEnv(VecEnv):
         self.action_spec = spec
         self.twin_env = TwinVectorEnv(num_envs, task=task, compile=compile, autoreset_mode=AutoresetMode.DISABLED,
                                       **env_kwargs)
-        obs_space = self.twin_env.single_observation_space
-        if spec.observes_speed:
-            obs_space = gym.spaces.Box(np.append(obs_space.low, -1.0).astype(np.float32),
-                                       np.append(obs_space.high, 1.0).astype(np.float32), dtype=np.float32)
+        obs_space = spec.observation_space(self.twin_env.single_observation_space)
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.agent_dim,), dtype=np.float32)
         super().__init__(num_envs, obs_space, action_space)
         self.speed = np.zeros(num_envs)  # the null-speed state s [env-action units] per sub-env
@@ -97,7 +94,7 @@ class TwinVecEnv(VecEnv):
         self._lengths[:] = 0
         self._obs = obs
         self.reset_infos = _rows(info, self.num_envs)
-        return self.action_spec.observe(obs, self.speed)
+        return self._agent_obs(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -138,7 +135,7 @@ class TwinVecEnv(VecEnv):
         done = terminated | truncated
         self._returns += total
         self._lengths += 1
-        agent_obs = spec.observe(obs, self.speed)
+        agent_obs = self._agent_obs(obs)
         columns = {**{k: v.tolist() for k, v in last.items() if k in STEP_KEYS},
                    **{k: v.tolist() for k, v in sums.items()}}
         infos = [dict(zip(columns, values)) for values in zip(*columns.values())]
@@ -159,11 +156,19 @@ class TwinVecEnv(VecEnv):
             rows = _rows(reset_info, B)
             for i in ended:
                 self.reset_infos[i] = rows[i]
-            agent_obs = spec.observe(obs, self.speed)
+            agent_obs = self._agent_obs(obs)
         for i in np.flatnonzero(~done):
             infos[i]["TimeLimit.truncated"] = False
         self._obs = obs
         return np.asarray(agent_obs, dtype=np.float32), total.astype(np.float32), done, infos
+
+    def _agent_obs(self, obs: np.ndarray) -> np.ndarray:
+        """The agent's observations for the env's [num_envs×31] (the task's features from the twin's tasks)."""
+        task = None
+        if self.action_spec.task_features:
+            tasks = self.twin_env.tasks
+            task = task_features(tasks.q_start.numpy(), tasks.delta.numpy())
+        return self.action_spec.observe(obs, self.speed, task)
 
     def close(self) -> None:
         self.twin_env.close()

@@ -42,10 +42,7 @@ class ActionModeWrapper(gym.Wrapper):
         self.action_spec = spec
         self.decoder = ActionDecoder(spec)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.agent_dim,), dtype=np.float32)
-        if spec.observes_speed:
-            low, high = env.observation_space.low, env.observation_space.high
-            self.observation_space = gym.spaces.Box(np.append(low, -1.0).astype(np.float32),
-                                                    np.append(high, 1.0).astype(np.float32), dtype=np.float32)
+        self.observation_space = spec.observation_space(env.observation_space)
         self._obs: np.ndarray | None = None
 
     @property

@@ -1,0 +1,83 @@
+"""DAgger on the twin solver's labels: the learner visits, the solver re-plans.
+
+One round: the current actor (its mean action) drives the exact twin on a batch of
+training tasks; at a few checkpoint steps k the batched solver (``policies.optimal``)
+re-solves the rest of each episode from the state the learner reached, warm-started from
+the task's stored optimum; the learner's own observations at steps k … k + span − 1 are
+labelled with that plan's null speed (the plan's action at step k is exact; the later ones
+are the plan's, applied to the learner's states, which stay close to the plan's over a
+short span). The labels join the behaviour-cloning data, and the actor is refitted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+
+from envs.twin import Twin, TwinState
+from envs.twin_vector import observe
+from policies.action_modes import ActionSpec, task_features
+from policies.optimal import ProfileSolver, SolverConfig, agent_step_basis
+from train.twin_gradient import ObservationNormalizer, actor_mean
+
+
+@dataclass
+class DaggerConfig:
+    """Settings of :func:`dagger_labels`.
+
+    Args:
+        tasks: training tasks per round.
+        checkpoints: agent steps at which the solver re-plans.
+        span: learner steps labelled by each re-plan.
+        solver: the re-planning solver's settings (fewer restarts than the training set's: one
+            start is the task's optimum).
+    """
+
+    tasks: int = 256
+    checkpoints: tuple[int, ...] = (10, 30, 50, 70)
+    span: int = 20
+    solver: SolverConfig = SolverConfig(restarts=4, coarse_evals=30, fine_evals=4, keep=1)
+
+
+def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients: np.ndarray, config: DaggerConfig,
+                  twin: Twin, solver: ProfileSolver | None = None, log: Callable[[str], None] = print
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(observations [M×31], labels [M]) at states the learner visits on ``seeds`` (with their
+    stored optima ``coefficients`` [N×n_coef] as warm starts)."""
+    if spec.action_mode != "null_speed" or spec.residual:
+        raise ValueError("DAgger labels the null_speed action mode (non-residual)")
+    started = time.perf_counter()
+    solver = solver or ProfileSolver(twin.settings, config.solver, compile=True)
+    normalizer = ObservationNormalizer.of(model, model.observation_space.shape[0])
+    tasks = twin.tasks_from_seeds([int(s) for s in seeds])
+    task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None
+    states: dict[int, TwinState] = {}
+    observations = []
+    state = twin.reset(tasks)
+    with torch.no_grad():
+        while not bool(twin.done(state).all()):
+            k = int(state.step.min())
+            if k in config.checkpoints:
+                states[k] = state
+            obs = observe(twin, state, tasks)
+            observations.append(obs)
+            mean = actor_mean(model, normalizer(spec.observe(obs, None, task))).to(torch.float64)
+            action, _ = spec.mode_step(mean, None, twin.null_vector(state))
+            state, _ = twin.step(state, tasks, action)
+    basis = agent_step_basis(solver.config.n_coef, twin.settings)
+    obs_out, label_out = [], []
+    for k, st in states.items():
+        plans = solver.solve(tasks, initial=torch.as_tensor(coefficients), state=st,
+                             task_seeds=[int(s) + 7919 * k for s in seeds])
+        plan_speeds = np.stack([basis @ p.coefficients for p in plans]) / twin.settings.nu_max  # [N×T]
+        for j in range(k, min(k + config.span, basis.shape[0])):
+            obs_out.append(observations[j].numpy())
+            label_out.append(plan_speeds[:, j])
+    log(f"DAgger: {len(seeds)} tasks × {len(states)} re-plans, {sum(len(x) for x in label_out)} labels, "
+        f"{time.perf_counter() - started:.0f} s")
+    return np.concatenate(obs_out).astype(np.float32), np.concatenate(label_out).astype(np.float32)

@@ -1,0 +1,192 @@
+"""Fine-tuning by gradients through the twin (analytic policy gradients).
+
+The actor's mean action is rolled out in the differentiable twin (``envs.twin``), batched
+over many training tasks, and the episode's torque relative to each task's pinv torque is
+back-propagated through the whole closed loop into the network's weights:
+
+    loss = mean over tasks of  [∫Σ(√(τ² + ε²) − ε)dt + penalty(hand errors)] / τ_pinv
+
+with the solver's penalty on hand errors past 80 % of the success limits
+(``policies.optimal.ProfileSolver.objective``). The observations the actor sees are
+computed from the twin's state without gradient (the policy is treated as open loop in
+its inputs): the loss's fixed points are then the tasks' own optima, and no gradient runs
+through the feedback of one action on the next one's observation, which keeps the
+backward pass stable. The gradient through the dynamics, the action's null vector n(q)
+included, is exact.
+
+The twin runs at ``control_dt`` (a coarser tick than the env's 5 ms changes a profile's
+torque by about 0.1 %; the score that picks the kept weights is the exact twin's).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+
+from envs.twin import Twin, TwinSettings, TwinState, TwinTasks
+from envs.twin_vector import observe
+from policies.action_modes import ActionSpec, task_features
+
+
+@dataclass
+class ObservationNormalizer:
+    """VecNormalize's observation transform as tensors: clip((o − mean)/√(var + ε), ±clip)."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+    clip: float
+
+    @classmethod
+    def of(cls, model: PPO, size: int) -> "ObservationNormalizer":
+        vec = model.get_vec_normalize_env()
+        if vec is None or not vec.norm_obs:
+            return cls(torch.zeros(size), torch.ones(size), float("inf"))
+        rms = vec.obs_rms
+        return cls(torch.as_tensor(rms.mean, dtype=torch.float32),
+                   torch.as_tensor(np.sqrt(rms.var + vec.epsilon), dtype=torch.float32), float(vec.clip_obs))
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.clamp((obs.to(torch.float32) - self.mean) / self.std, -self.clip, self.clip)
+
+
+def actor_mean(model: PPO, obs: torch.Tensor) -> torch.Tensor:
+    """The actor's mean action [B×action_dim] for normalized observations (with gradient)."""
+    policy = model.policy
+    features = policy.extract_features(obs, policy.pi_features_extractor)
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+
+def actor_parameters(model: PPO) -> list[torch.nn.Parameter]:
+    """The weights :func:`actor_mean` depends on (the critic's and log σ are left alone)."""
+    policy = model.policy
+    params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    if policy.share_features_extractor or policy.features_extractor is policy.pi_features_extractor:
+        params += list(policy.pi_features_extractor.parameters())
+    return params
+
+
+def policy_rollout(model: PPO, spec: ActionSpec, normalizer: ObservationNormalizer, twin: Twin, tasks: TwinTasks,
+                   grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Roll the actor's mean out in ``twin``: (torque [B], smooth torque [B], final error [B],
+    max error [B], success [B]), differentiable w.r.t. the actor's weights when ``grad``."""
+    if spec.residual or spec.observes_speed:
+        raise ValueError("twin-gradient training supports the stateless non-residual modes (joint, null_speed)")
+    state = twin.reset(tasks)
+    task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None
+    smooth = torch.zeros(tasks.size, dtype=torch.float64)
+    error = torch.zeros(tasks.size, dtype=torch.float64)
+    with torch.set_grad_enabled(grad):
+        while not bool(twin.done(state).all()):
+            with torch.no_grad():
+                obs = spec.observe(observe(twin, state, tasks), None, task)
+            mean = actor_mean(model, normalizer(obs)).to(torch.float64)
+            action, _ = spec.mode_step(mean, None, twin.null_vector(state))
+            active = ~twin.done(state)
+            state, result = twin.step(state, tasks, action)
+            smooth = smooth + result.smooth_torque
+            error = torch.where(active, result.error, error)
+    cfg = twin.settings
+    success = state.alive & (error < cfg.success_final_error) & (state.max_error <= cfg.success_max_error)
+    return state.torque, smooth, error, state.max_error, success
+
+
+def episode_loss(smooth: torch.Tensor, final_error: torch.Tensor, max_error: torch.Tensor, settings: TwinSettings,
+                 error_weight: float) -> torch.Tensor:
+    """The solver's objective [B]: smooth torque plus the hand-error penalty [N·m·s]."""
+    final_excess = torch.relu(final_error - 0.8 * settings.success_final_error)
+    max_excess = torch.relu(max_error - 0.8 * settings.success_max_error)
+    return smooth + error_weight * ((100 * final_excess) ** 2 + (100 * max_excess) ** 2)
+
+
+@dataclass
+class TwinGradientConfig:
+    """Settings of :func:`twin_gradient`.
+
+    Args:
+        steps: gradient steps (each one batched rollout and its backward pass).
+        batch: training tasks per step.
+        learning_rate: Adam's step size (cosine-annealed to a tenth).
+        control_dt: the training twin's tick [s].
+        grad_clip: gradient norm clip.
+        error_weight: penalty weight of :func:`episode_loss`.
+        eval_every: validate every N steps (and at the end), keeping the best weights.
+        seed: task sampling seed.
+    """
+
+    steps: int = 300
+    batch: int = 256
+    learning_rate: float = 3e-5
+    control_dt: float = 0.05
+    grad_clip: float = 1.0
+    error_weight: float = 1e3
+    eval_every: int = 25
+    seed: int = 0
+
+
+def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_pinv: np.ndarray,
+                  config: TwinGradientConfig, validate: Callable[[], float], settings: TwinSettings | None = None,
+                  compile: bool = True, log: Callable[[str], None] = print) -> dict[str, float]:
+    """Train the actor by gradients through the twin; keep the weights with the best ``validate()``.
+
+    Args:
+        model: the PPO whose actor is trained (its VecNormalize statistics stay fixed).
+        spec: the agent's action (stateless, non-residual).
+        train_seeds: [N] training-task seeds; ``train_pinv`` [N] their pinv torques [N·m·s].
+        config: :class:`TwinGradientConfig`.
+        validate: a score of the current actor, lower is better (e.g. the median ratio to
+            the optimum on validation tasks in the exact twin).
+        settings: the env settings (the training twin takes ``config.control_dt``).
+
+    Returns:
+        metrics for ``metadata.json``.
+    """
+    settings = settings or TwinSettings()
+    n_ticks = max(1, int(round(settings.agent_dt / config.control_dt)))
+    twin = Twin(settings=replace(settings, control_dt=settings.agent_dt / n_ticks), compile=compile)
+    normalizer = ObservationNormalizer.of(model, model.observation_space.shape[0])
+    params = actor_parameters(model)
+    optimizer = torch.optim.Adam(params, lr=config.learning_rate)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(config.steps, 1),
+                                                          eta_min=config.learning_rate / 10)
+    rng = np.random.default_rng(config.seed)
+    pinv = torch.as_tensor(train_pinv, dtype=torch.float64)
+    best_score, best_state = validate(), _actor_state(params)
+    first_score = best_score
+    log(f"twin gradients: start, validation score {best_score:.4f}")
+    started = time.perf_counter()
+    losses = []
+    for step in range(1, config.steps + 1):
+        idx = rng.choice(len(train_seeds), size=config.batch, replace=False)
+        tasks = twin.tasks_from_seeds([int(s) for s in train_seeds[idx]])
+        _, smooth, final_error, max_error, _ = policy_rollout(model, spec, normalizer, twin, tasks, grad=True)
+        loss = (episode_loss(smooth, final_error, max_error, twin.settings, config.error_weight) / pinv[idx]).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+        optimizer.step()
+        schedule.step()
+        losses.append(float(loss))
+        if step % config.eval_every == 0 or step == config.steps:
+            score = validate()
+            if score < best_score:
+                best_score, best_state = score, _actor_state(params)
+            log(f"twin gradients: step {step}/{config.steps}, loss {np.mean(losses[-config.eval_every:]):.4f}, "
+                f"validation score {score:.4f} (best {best_score:.4f}), {time.perf_counter() - started:.0f} s")
+    _load_actor_state(params, best_state)
+    return {"twin_gradient_steps": float(config.steps), "twin_gradient_first_score": float(first_score),
+            "twin_gradient_best_score": float(best_score), "twin_gradient_seconds": time.perf_counter() - started}
+
+
+def _actor_state(params: list[torch.nn.Parameter]) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in params]
+
+
+def _load_actor_state(params: list[torch.nn.Parameter], state: list[torch.Tensor]) -> None:
+    with torch.no_grad():
+        for p, value in zip(params, state):
+            p.copy_(value)
