@@ -482,7 +482,7 @@ class Twin:
         com = base.data.subtree_com[base.dynamics.body_ids[0], :2]
         tasks = TwinTasks(q_start=as_t(base.task.q0), start=as_t(base.task.start), target=as_t(base.task.target),
                           com=as_t(com))
-        q, qdot = as_t(base.q_d), as_t(base.qdot_d)
+        q, qdot = as_t(base.controller.q_d), as_t(base.controller.qdot_d)
         state = TwinState(q=q, qdot=qdot, q0=scalar(base.data.qpos[2]), nu=as_t(base.nu_prev),
                           step=torch.tensor([int(base.step_count)]), torque=scalar(base.episode_torque),
                           max_error=scalar(base.max_hand_error), alive=torch.ones(1, dtype=torch.bool),
