@@ -20,12 +20,17 @@ Examples::
     python -m policies.solve_optimal --dataset data/train_set --seeds 10000-10999 --ray-address auto
     python -m policies.solve_optimal --report                          # the cache's summary
     python -m policies.solve_optimal --report --dataset data/train_set
+    python -m policies.solve_optimal --dataset /tmp/short --seeds 10000-10003 --env-kwargs duration:2.0 --no-compile
+
+``--env-kwargs`` changes the env's settings (a training set records them in ``meta.json``; a
+cache entry's key covers them, so the scoreboard only finds entries of the default settings).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import json
 import os
 import sys
@@ -36,6 +41,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, parse_seeds
+from evaluate.cli import DefaultsFormatter, OneLineParser
 from policies.optimal import DEFAULT_CACHE, RESTART_KINDS, CachedProfile, SolverConfig, load_cache, store_results
 
 PROG = "python -m policies.solve_optimal"
@@ -155,9 +161,31 @@ def report(cache: str, dataset: str | None) -> int:
 
 
 # ----------------------------------------------------------------------------- main
+def check_env_kwargs(env_kwargs: dict[str, Any]) -> str | None:
+    """Why ``env_kwargs`` cannot make the env (None if they can)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from envs.space_manipulator import SpaceManipulatorEnv
+    from train.config import check_numbers
+
+    if "task" in env_kwargs:
+        return "--env-kwargs must not set the task (random seeds, and the reference task for the cache)"
+    unknown = sorted(set(env_kwargs) - set(inspect.signature(SpaceManipulatorEnv).parameters))
+    if unknown:
+        return f"--env-kwargs: SpaceManipulator-v0 has no setting {', '.join(unknown)}"
+    try:
+        check_numbers(SpaceManipulatorEnv, env_kwargs, "--env-kwargs")
+        gym.make("envs:SpaceManipulator-v0", task="random", **env_kwargs).close()
+    except ValueError as err:  # the env validates its settings
+        return str(err)
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    from train.config import KeyValueAction
+
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0], formatter_class=DefaultsFormatter)
     p.add_argument("--seeds", default=None,
                    help="random-task seeds, e.g. 1000-1099 or 3,5 (default: 1000-1099 for the cache; required "
                         "with --dataset)")
@@ -169,6 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="in-process worker processes")
     p.add_argument("--ray-address", default=None, help="run the chunks on a Ray cluster ('auto' or ADDRESS)")
     p.add_argument("--no-compile", action="store_true", help="run the twin eagerly (slow; for tiny runs)")
+    p.add_argument("--env-kwargs", nargs="+", action=KeyValueAction, default={}, metavar="K:V",
+                   help="SpaceManipulator-v0 settings, e.g. duration:2.0 (default: the env's defaults)")
     for field in dataclasses.fields(SolverConfig):
         if field.name in ("random_scales",):
             continue
@@ -200,6 +230,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(str(err))
     if args.chunk < 1 or args.workers < 1:
         return fail("--chunk and --workers must be at least 1")
+    env_kwargs = dict(args.env_kwargs)
+    if env_kwargs:
+        error = check_env_kwargs(env_kwargs)
+        if error:
+            return fail(error)
     if args.dataset:
         if not seeds:
             return fail("--dataset needs --seeds (training seeds from 10000 up)")
@@ -208,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "evaluation seeds)")
         from policies import profile_set
 
-        meta = {"solver": dataclasses.asdict(config), "env_kwargs": {}, "task": "random"}
+        meta = {"solver": dataclasses.asdict(config), "env_kwargs": env_kwargs, "task": "random"}
         try:
             profile_set.write_meta(args.dataset, meta)
         except ValueError as err:
@@ -221,7 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from policies.optimal import task_key_for
 
         cached = set() if args.force else set(load_cache(args.cache))
-        todo = [s for s in ([None] * (not args.no_reference) + seeds) if task_key_for(s) not in cached]
+        todo = [s for s in ([None] * (not args.no_reference) + seeds) if task_key_for(s, **env_kwargs) not in cached]
     print(f"{PROG}: {len(todo)} tasks to solve ({len(seeds) + (0 if args.dataset or args.no_reference else 1) - len(todo)} "
           f"already solved)", flush=True)
     if not todo:
@@ -230,8 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.perf_counter()
     solved = 0
     try:
-        for results in run_jobs(jobs, config, {}, min(args.chunk, len(todo)), not args.no_compile, args.workers,
-                                args.ray_address):
+        for results in run_jobs(jobs, config, env_kwargs, min(args.chunk, len(todo)), not args.no_compile,
+                                args.workers, args.ray_address):
             if args.dataset:
                 from policies import profile_set
 
