@@ -117,7 +117,9 @@ class BatchedLBFGS:
     Armijo condition and then takes a new L-BFGS direction (two-loop recursion on its own
     last ``memory`` pairs); otherwise it backtracks with a safeguarded quadratic step. So
     every evaluation of the batch serves every row, whatever stage its search is at. The
-    iterates stay in the box [−bound, bound] by projection.
+    iterates stay in the box [−bound, bound] by projection, and a coordinate held at a bound
+    (its descent would leave the box) drops out of the direction, so that the free ones still
+    take full steps.
 
     Attributes:
         x, f, g: each row's best (accepted) point, objective and gradient.
@@ -142,8 +144,11 @@ class BatchedLBFGS:
         self._trial: torch.Tensor | None = None
 
     def _direction(self, g: torch.Tensor) -> torch.Tensor:
-        """−H g by the two-loop recursion over each row's stored pairs, capped at ``max_step``."""
+        """−H g by the two-loop recursion over each row's stored pairs, capped at ``max_step``;
+        zero in the coordinates held at a bound (of ``self.x``)."""
         rows = torch.arange(g.shape[0])
+        held = ((self.x >= self.bound) & (g < 0)) | ((self.x <= -self.bound) & (g > 0))
+        g = torch.where(held, 0.0, g)
         q = g.clone()
         alphas = []
         for j in range(self.m):  # newest to oldest
@@ -161,7 +166,7 @@ class BatchedLBFGS:
         for a, s, y, valid, slot in reversed(alphas):  # oldest to newest
             b = valid * self.rho[rows, slot] * (y * r).sum(1)
             r = r + (a - b)[:, None] * s
-        d = -r
+        d = torch.where(held, 0.0, -r)
         scale = torch.clamp(self.max_step / torch.clamp(d.abs().amax(1), min=1e-300), max=1.0)
         return d * scale[:, None]
 
