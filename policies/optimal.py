@@ -261,7 +261,7 @@ class Solution:
         twin_torque: its episode torque in the exact twin [N·m·s].
         twin_success: whether the twin episode met the env's success conditions.
         restart: index of the winning start; ``kind`` its type (see :data:`RESTART_KINDS`).
-        candidates: every kept restart's (coefficients, twin torque, success), best first.
+        candidates: every kept restart's (coefficients, twin torque, success, restart, kind), best first.
     """
 
     coefficients: np.ndarray
@@ -269,7 +269,7 @@ class Solution:
     twin_success: bool
     restart: int
     kind: str
-    candidates: list[tuple[np.ndarray, float, bool, int]] = field(default_factory=list, repr=False)
+    candidates: list[tuple[np.ndarray, float, bool, int, str]] = field(default_factory=list, repr=False)
 
 
 class ProfileSolver:
@@ -396,9 +396,9 @@ class ProfileSolver:
         solutions = []
         for i in range(B):
             order = sorted(range(K), key=lambda k: (not bool(success[i, k]), float(torque[i, k])))
-            cands = [(x1[i * K + k].numpy().copy(), float(torque[i, k]), bool(success[i, k]), int(best[i, k]))
-                     for k in order]
-            coef, tq, ok, restart = cands[0]
+            cands = [(x1[i * K + k].numpy().copy(), float(torque[i, k]), bool(success[i, k]), int(best[i, k]),
+                      kinds[int(best[i, k])]) for k in order]
+            coef, tq, ok, restart, _ = cands[0]
             solutions.append(Solution(coefficients=coef, twin_torque=tq, twin_success=ok, restart=restart,
                                       kind=kinds[restart], candidates=cands))
         return solutions
@@ -446,7 +446,8 @@ class CachedProfile:
 
 
 def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile:
-    """Replay ``solution`` on the env's current task in MuJoCo (the next candidate if it fails)."""
+    """Replay ``solution`` on the env's current task in MuJoCo: the first candidate whose replay
+    succeeds (the best one's, unsuccessful, if none does)."""
     from policies.pinv import PseudoInverse
 
     base = unwrap(env)
@@ -454,15 +455,16 @@ def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile
     options = {"q0": base.task.q0.copy(), "target": base.task.target.copy()}
     pinv = rollout(env, PseudoInverse(), options)["episode_torque"]
     candidates = solution.candidates or [(solution.coefficients, solution.twin_torque, solution.twin_success,
-                                          solution.restart)]
-    info: dict[str, Any] = {}
-    for coefficients, twin_torque, _, _ in candidates:
-        info = replay(env, coefficients)
-        if info["success"]:
+                                          solution.restart, solution.kind)]
+    tried = []
+    for candidate in candidates:
+        tried.append((candidate, replay(env, candidate[0])))
+        if tried[-1][1]["success"]:
             break
+    (coefficients, twin_torque, _, _, kind), info = tried[-1] if tried[-1][1]["success"] else tried[0]
     return CachedProfile(task_key=key, seed=seed, n_coef=len(coefficients),
                          coefficients=[float(v) for v in coefficients], episode_torque=float(info["episode_torque"]),
-                         pinv_torque=float(pinv), success=bool(info["success"]), restart_kind=solution.kind,
+                         pinv_torque=float(pinv), success=bool(info["success"]), restart_kind=kind,
                          twin_torque=float(twin_torque), base_attitude_change=float(info["base_attitude_change"]))
 
 
