@@ -139,7 +139,11 @@ def report(cache: str, dataset: str | None) -> int:
     if dataset:
         from policies import profile_set
 
-        data = profile_set.load(dataset)
+        try:
+            data = profile_set.load(dataset)
+        except (FileNotFoundError, ValueError) as err:
+            print(f"{PROG}: error: {err}", file=sys.stderr)
+            return 2
         rows = [{"episode_torque": t, "pinv_torque": p, "success": s, "restart_kind": k, "base_attitude_change": b,
                  "twin_torque": w} for t, p, s, k, b, w in zip(data.episode_torque, data.pinv_torque, data.success,
                                                                data.restart_kind, data.base_attitude_change,
