@@ -126,6 +126,7 @@ def read_meta(folder: str) -> dict[str, Any] | None:
 
 def write_meta(folder: str, meta: dict[str, Any]) -> None:
     """Record the settings; refuse to mix a set's parts with ones made under other settings."""
+    meta = json.loads(json.dumps(meta))  # as read back (tuples become lists)
     existing = read_meta(folder)
     if existing is not None and existing != meta:
         changed = sorted(k for k in set(existing) | set(meta) if existing.get(k) != meta.get(k))
