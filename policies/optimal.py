@@ -359,7 +359,7 @@ class ProfileSolver:
         randoms = [i for i, kind in enumerate(kinds) if kind == "random"]
         scales = np.array([c.random_scales[j % len(c.random_scales)] for j in range(len(randoms))])
         for b, seed in enumerate(task_seeds if task_seeds is not None else range(B)):
-            rng = np.random.default_rng([c.seed, -1 if seed is None else int(seed) + 1])
+            rng = np.random.default_rng([c.seed, 0 if seed is None else int(seed) + 1])  # 0: the reference task
             draws = rng.uniform(-1.0, 1.0, (len(randoms), n)) * scales[:, None]
             x[b, randoms] = torch.as_tensor(draws, dtype=torch.float64)
         return x, kinds
