@@ -338,7 +338,10 @@ class ProfileSolver:
         with torch.no_grad():
             twin.rollout(tasks, policy, state=state)
         first = 0 if state is None else int(state.step.min())
-        return torch.linalg.lstsq(self.basis[first:], speeds[:, first:].T).solution.T
+        # numpy's LAPACK: torch's (MKL) gelsy answers the same call differently at the last bit
+        # from one call to the next, which would make runs (in-process against Ray) differ.
+        fit = np.linalg.lstsq(self.basis[first:].numpy(), speeds[:, first:].T.numpy(), rcond=None)[0]
+        return torch.as_tensor(fit.T.copy())
 
     def starts(self, tasks: TwinTasks, initial: torch.Tensor | None = None, state: TwinState | None = None,
                task_seeds: list[int | None] | None = None) -> tuple[torch.Tensor, list[str]]:
