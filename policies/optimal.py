@@ -497,17 +497,18 @@ class OptimalControl(NullProfilePolicy):
 
     On ``reset(env)`` it looks the task up in the JSON cache (keyed by :func:`task_key`)
     and, if missing and ``solve_missing`` is set, solves it on the twin (about a minute,
-    most of it compiling) and stores it.
+    most of it compiling; ``compile=False`` runs the twin eagerly) and stores it.
     """
 
     name = "optimal"
 
     def __init__(self, cache_path: str = DEFAULT_CACHE, solve_missing: bool = True,
-                 config: SolverConfig | None = None) -> None:
+                 config: SolverConfig | None = None, compile: bool = True) -> None:
         super().__init__(np.zeros(1))
         self.cache_path = cache_path
         self.solve_missing = solve_missing
         self.config = config or SolverConfig()
+        self.compile = bool(compile)
         self.last_result: CachedProfile | None = None
 
     def reset(self, env: gym.Env) -> None:
@@ -521,7 +522,8 @@ class OptimalControl(NullProfilePolicy):
             base = unwrap(env)
             scratch = type(base)(**{**base.constructor_kwargs, "render_mode": None})
             scratch.reset(options={"q0": base.task.q0, "target": base.task.target})
-            solver = ProfileSolver(TwinSettings.from_env(scratch), self.config, model=scratch.model, compile=True)
+            solver = ProfileSolver(TwinSettings.from_env(scratch), self.config, model=scratch.model,
+                                   compile=self.compile)
             solution = solver.solve(solver.fine.tasks(base.task.q0[None], base.task.target[None]))[0]
             self.last_result = measure(scratch, solution, seed=None)
             scratch.close()

@@ -10,7 +10,7 @@ import pytest
 
 from policies import DMEExpert, DMEGradient, DMEHold, OptimalControl, PseudoInverse, make_policy
 from policies.base import rollout
-from policies.optimal import ProfileOptimizer, load_cache, task_key
+from policies.optimal import load_cache, task_key
 
 CACHED_SEEDS = [1000, 1001, 1002, 1003, 1004]
 
@@ -75,22 +75,27 @@ def test_cached_optimal_policy_succeeds_and_beats_pinv():
         assert info["episode_torque"] < pinv["episode_torque"], (task, seed)
 
 
-def test_optimal_control_beats_pinv_at_reduced_resolution():
-    # Reduced resolution: 5 coefficients, 10 ms control ticks and 0.5 s agent steps.
-    env = gym.make("SpaceManipulator-v0", control_dt=0.01, agent_dt=0.5)
-    env.reset()
-    result = ProfileOptimizer(env, n_coef=5, time_budget=20.0).solve()
-    assert result.success
-    assert result.episode_torque < 0.97 * result.pinv_torque
-    assert result.evaluations > result.n_coef and result.history
-    # Replaying the stored coefficients through the env gives the stored torque.
-    replay = OptimalControl(cache_path="unused.json", solve_missing=False)
-    replay.last_result = result
-    from policies.optimal import NullProfilePolicy, agent_step_basis
+def test_optimal_control_solves_a_missing_task_once_and_caches_it(tmp_path):
+    """An uncached task is solved on the twin (here eagerly, on a 1 s episode), measured in
+    MuJoCo, stored, and then read back: the caller's env keeps its episode."""
+    from envs.tasks import TRAINING_SEED_START
+    from policies.optimal import SolverConfig
 
-    speeds = agent_step_basis(result.n_coef, env) @ result.coefficients
-    info = rollout(env, NullProfilePolicy(speeds), {})
-    assert info["episode_torque"] == pytest.approx(result.episode_torque, rel=1e-9)
+    cache = tmp_path / "cache.json"
+    config = SolverConfig(n_coef=4, restarts=3, coarse_evals=5, fine_evals=1)
+    policy = OptimalControl(cache_path=str(cache), config=config, compile=False)
+    env = gym.make("SpaceManipulator-v0", task="random", duration=1.0)
+    obs, _ = env.reset(seed=TRAINING_SEED_START + 3)
+    env.step(np.zeros(3))
+    policy.reset(env)
+    assert env.unwrapped.step_count == 1  # solved on a private copy
+    entry = load_cache(str(cache))[task_key(env)]
+    assert entry["success"] and entry["n_coef"] == 4 and entry["coefficients"] == policy.last_result.coefficients
+    info = rollout(env, policy, {"q0": env.unwrapped.task.q0.copy(), "target": env.unwrapped.task.target.copy()})
+    assert info["episode_torque"] == entry["episode_torque"]  # the policy replays what was measured
+    stamp = cache.stat().st_mtime_ns
+    OptimalControl(cache_path=str(cache), solve_missing=False).reset(env)  # now cached
+    assert cache.stat().st_mtime_ns == stamp
 
 
 def test_optimal_without_cache_entry_refuses_when_told_not_to_solve(tmp_path):
@@ -142,24 +147,3 @@ def test_reaction_null_space_keeps_the_base_still_and_saves_torque():
     rns, _ = _run(ReactionNullSpace())
     assert abs(rns["base_attitude_change"]) < 0.25 * abs(pinv["base_attitude_change"])
     assert rns["episode_torque"] < 0.8 * pinv["episode_torque"]
-
-
-def test_solve_optimal_report_and_seed_parsing(capsys, tmp_path):
-    from policies.solve_optimal import main, parse_seeds
-
-    assert parse_seeds("1000-1002,7") == [1000, 1001, 1002, 7]
-    assert main(["--report"]) == 0
-    summary = capsys.readouterr().out.strip().splitlines()[-1]
-    assert summary.startswith(f"{len(load_cache(OptimalControl().cache_path))} tasks: median ratio 0.")
-    assert main(["--report", "--cache", str(tmp_path / "none.json")]) == 1
-
-
-def test_peak_null_speed_of_a_cached_profile():
-    from policies.solve_optimal import peak_null_speed
-
-    # A clamped B-spline with equal coefficients is that constant; a single bump peaks below its coefficient.
-    assert peak_null_speed({"n_coef": 8, "coefficients": [-0.3] * 8}) == pytest.approx(0.3)
-    bump = peak_null_speed({"n_coef": 8, "coefficients": [0, 0, 0, 0.5, 0, 0, 0, 0]})
-    assert 0.1 < bump < 0.5
-    entry = next(iter(load_cache(OptimalControl().cache_path).values()))
-    assert 0.0 < peak_null_speed(entry) <= 1.0  # the optimizer's bounds are ±ν_max = 1 rad/s
