@@ -374,19 +374,25 @@ def test_knot_mode_model_replays_identically_through_the_loader(tiny_run):
 
 
 def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_path):
-    from policies.optimal import ProfileOptimizer, store_result
+    from envs.tasks import TRAINING_SEED_START
+    from envs.twin import TwinSettings
+    from policies.optimal import ProfileSolver, SolverConfig, measure, store_results
 
+    seed = TRAINING_SEED_START + 1
     cache = tmp_path / "cache.json"
-    env = gym.make("SpaceManipulator-v0", task="random", duration=2.0)
-    env.reset(seed=7)
-    result = ProfileOptimizer(env, n_coef=4, time_budget=5.0).solve()
-    store_result(str(cache), result)
+    env = gym.make("SpaceManipulator-v0", task="random", duration=2.0).unwrapped
+    solver = ProfileSolver(TwinSettings.from_env(env), SolverConfig(n_coef=4, restarts=4, coarse_evals=15,
+                                                                   fine_evals=2), model=env.model)
+    solution = solver.solve(solver.fine.tasks_from_seeds([seed]), task_seeds=[seed])[0]
+    env.reset(seed=seed)
+    result = measure(env, solution, seed)
+    store_results(str(cache), [result])
     config = tmp_path / "bc.yml"
     config.write_text(
         "SpaceManipulator-v0:\n"
         "  residual: false\n  action_mode: null_accel\n  null_accel_step: 0.05\n  bc_expert: optimal\n"
         f"  bc_expert_kwargs: {{cache_path: {cache}, solve_missing: false}}\n"
-        "  bc_seeds: [7]\n  bc_epochs: 300\n"
+        f"  bc_seeds: [{seed}]\n  bc_epochs: 300\n"
         "  normalize: {norm_obs: true, norm_reward: true}\n  policy_kwargs: {log_std_init: -2.0}\n")
     argv = ["--config", str(config), "--timesteps", "0", "--bc-warmstart", "200", "--eval-freq", "0",
             "--save-freq", "0", "--no-progress-bar", "-v", "0", "--env-kwargs", "duration:2.0", "-f", str(tmp_path),
@@ -398,9 +404,11 @@ def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_pa
     from evaluate.rollout import run_episode
 
     env = gym.make("SpaceManipulator-v0", task="random", duration=2.0)
-    torque = run_episode(cloned, env, seed=7).info["episode_torque"]
-    # The clone replays the optimum on its task: far closer to it than to pinv, where it started.
-    assert result.episode_torque < 0.95 * result.pinv_torque  # 0.92 after 0.5 s, 0.79 after 3 s here
+    torque = run_episode(cloned, env, seed=seed).info["episode_torque"]
+    # The clone replays the optimum on its task: far closer to it than to pinv, where it started
+    # (seen: optimum 439 N·m·s = 0.63 × pinv, clone 461; on seed 10007, whose optimum (0.60 × pinv)
+    # saturates the bound, the clone closes only 47% of the gap).
+    assert result.episode_torque < 0.8 * result.pinv_torque
     assert abs(torque - result.episode_torque) < 0.5 * (result.pinv_torque - result.episode_torque), \
         (torque, result.episode_torque, result.pinv_torque)
 
