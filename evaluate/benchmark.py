@@ -2,7 +2,7 @@
 
     python -m evaluate.benchmark            # about a minute
     python -m evaluate.benchmark --quick    # a few seconds per figure
-    python -m evaluate.benchmark --full     # adds one real optimal-control solve (150 s)
+    python -m evaluate.benchmark --solver   # adds the solver's throughput on 2 workers (about 10 min)
     python -m evaluate.benchmark --json results.json
     python -m evaluate.benchmark --twin-envs 256,1024   # the twin vector env at these batch sizes
 
@@ -19,11 +19,12 @@ single calls.
 | env agent steps/s, random       | also Gymnasium ``Reacher-v5``, random actions                |
 | DME expert µs per action        | the same ν from a finite-difference ∂G/∂q                    |
 | PPO env steps/s, 1 / 2 workers  | the env alone (1 worker); 1 worker (2 workers)               |
-| optimal control s per rollout   | one zero-action episode                                      |
+| twin vs MuJoCo, episode torque  | issue 10's goal, 1e-3 relative                               |
 | twin vector env agent steps/s   | the MuJoCo env's agent steps/s, random actions, same run     |
+| solver tasks/min, 2 workers     | the finite-difference solver it replaced: 0.4 (issue 10's figure; not re-measured) |
 
-The PPO figures need more than one core to show a speed-up: for them (only) the affinity
-is widened to at most two of the cores the process started with.
+The PPO and solver figures need more than one core to show a speed-up: for them (only) the
+affinity is widened to at most two of the cores the process started with.
 """
 
 from __future__ import annotations
@@ -50,12 +51,15 @@ import numpy as np  # noqa: E402
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
 from envs import dme  # noqa: E402
 from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv  # noqa: E402
-from envs.tasks import TRAINING_SEED_START  # noqa: E402
+from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
 
 ENV_GOAL_STEPS = 2000  # agent steps per second on one core (issue 13)
-OPTIMAL_BUDGET_S = 150.0  # per-task wall-clock budget of policies.solve_optimal
-OPTIMAL_N_COEF = 12  # its default B-spline size
+TWIN_TORQUE_GOAL = 1e-3  # issue 10: worst relative twin − MuJoCo episode_torque error
+SOLVER_GOAL = 100.0  # issue 10: tasks per minute on 2 cores, at least 8 restarts each
+#: Issue 10's figure for the finite-difference L-BFGS-B solver on MuJoCo rollouts (about 150 s
+#: per task) that the twin solver replaced; that solver is gone, so this is not re-measured.
+OLD_SOLVER_TASKS_PER_MIN = 0.4
 
 
 @dataclass
@@ -254,39 +258,83 @@ def ppo_steps_per_second(n_envs: int, total_steps: int) -> float:
     return total_steps / wall
 
 
-# ----------------------------------------------------------------------------- optimal control
-def optimal_rollout_seconds(evaluations: int) -> tuple[float, float]:
-    """Best wall time [s] of one ``ProfileOptimizer.evaluate`` (a full-episode rollout) and of
-    one zero-action episode, on the reference task."""
-    from policies.optimal import ProfileOptimizer
+# ------------------------------------------------------------------------- twin and solver
+def twin_vs_mujoco(n_tasks: int, n_coef: int = 12, scale: float = 0.3) -> dict[str, Any]:
+    """Relative |twin − MuJoCo| of ``episode_torque`` on ``n_tasks`` validation tasks (spread
+    over seeds 0–999), each with the zero action and a random ``n_coef``-coefficient null-speed
+    B-spline (uniform in ±``scale`` rad/s): one batched eager twin rollout of all 2·n_tasks
+    episodes, and their MuJoCo replays (``NullProfilePolicy``). Also whether every success
+    flag agrees, and both sides' wall times [s]."""
+    import torch
 
-    env = SpaceManipulatorEnv()
-    env.reset()
-    optimizer = ProfileOptimizer(env, n_coef=OPTIMAL_N_COEF, time_budget=OPTIMAL_BUDGET_S)
-    coefficients = np.random.default_rng(0).uniform(-0.2, 0.2, OPTIMAL_N_COEF)
+    from envs.twin import Twin
+    from policies.optimal import agent_step_basis, replay
 
-    def one_evaluation() -> float:
+    torch.set_num_threads(1)
+    seeds = list(VALIDATION_SEEDS[::max(1, len(VALIDATION_SEEDS) // n_tasks)][:n_tasks])
+    env = gym.make("envs:SpaceManipulator-v0", task="random").unwrapped
+    twin = Twin.from_env(env)
+    rng = np.random.default_rng(0)
+    coefficients = np.vstack([np.zeros((n_tasks, n_coef)), rng.uniform(-scale, scale, (n_tasks, n_coef))])
+    speeds = torch.as_tensor(coefficients @ agent_step_basis(n_coef, env).T)
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        out = twin.rollout(twin.tasks_from_seeds(seeds + seeds), twin.null_speed_policy(speeds))
+    twin_s = time.perf_counter() - t0
+    infos = []
+    t0 = time.perf_counter()
+    for seed, c in zip(seeds + seeds, coefficients):
+        env.reset(seed=seed)
+        infos.append(replay(env, c))
+    mujoco_s = time.perf_counter() - t0
+    env.close()
+    rel = np.abs(out.torque.numpy() / np.array([i["episode_torque"] for i in infos]) - 1)
+    return {"worst": float(rel.max()), "mean": float(rel.mean()), "worst_zero": float(rel[:n_tasks].max()),
+            "worst_random": float(rel[n_tasks:].max()), "tasks": n_tasks, "seeds": seeds,
+            "success_agree": bool((out.success.numpy() == [i["success"] for i in infos]).all()),
+            "successes": int(out.success.sum()), "twin_s": twin_s, "mujoco_s": mujoco_s}
+
+
+def _solver_worker(seed_chunks: list[list[int]], pad_to: int) -> dict[str, Any]:
+    """In one worker process: ``solve_chunk`` (compiled, ``SolverConfig`` defaults, MuJoCo
+    replays included) on each chunk in turn; each chunk's wall time [s] and results."""
+    from policies.optimal import SolverConfig
+    from policies.solve_optimal import solve_chunk
+
+    times, results = [], []
+    for seeds in seed_chunks:
         t0 = time.perf_counter()
-        optimizer.evaluate(coefficients)
-        return time.perf_counter() - t0
-
-    per_eval, _ = _best_of(evaluations, one_evaluation)
-    per_episode, _ = _best_of(evaluations, lambda: env_episode_seconds(env, 1)[0])
-    env.close()
-    return per_eval, per_episode
+        results.extend(solve_chunk(seeds, SolverConfig(), {}, pad_to, True))
+        times.append(time.perf_counter() - t0)
+    return {"pid": os.getpid(), "times": times, "successes": sum(r.success for r in results),
+            "ratios": [r.ratio for r in results], "tasks": len(results)}
 
 
-def optimal_full_solve() -> dict[str, Any]:
-    """One real solve of the reference task at the production budget."""
-    from policies.optimal import ProfileOptimizer
+def solver_throughput(chunk: int, workers: int = 2, chunks_per_worker: int = 2,
+                      first_seed: int = TRAINING_SEED_START + 900_000) -> dict[str, Any]:
+    """Tasks per minute of ``python -m policies.solve_optimal``'s work, compiled, on ``workers``
+    spawned processes running at once, each solving ``chunks_per_worker`` chunks of ``chunk``
+    training tasks in turn. The first chunk of each worker compiles; the rate counts the later
+    ones (sum over workers of tasks / wall time), and ``compile_s`` is the first chunk's extra
+    time over the later ones' mean (the slowest worker's)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
-    env = SpaceManipulatorEnv()
-    env.reset()
-    result = ProfileOptimizer(env, n_coef=OPTIMAL_N_COEF, time_budget=OPTIMAL_BUDGET_S).solve()
-    env.close()
-    return {"seconds": result.seconds, "evaluations": result.evaluations, "iterations": result.iterations,
-            "episode_torque": result.episode_torque, "pinv_torque": result.pinv_torque, "success": result.success,
-            "message": result.message}
+    if chunks_per_worker < 2:
+        raise ValueError("chunks_per_worker must be at least 2: the first one compiles")
+    jobs = [[list(range(first_seed + (w * chunks_per_worker + k) * chunk,
+                        first_seed + (w * chunks_per_worker + k + 1) * chunk)) for k in range(chunks_per_worker)]
+            for w in range(workers)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        done = [f.result() for f in [pool.submit(_solver_worker, job, chunk) for job in jobs]]
+    if len({d["pid"] for d in done}) != workers:
+        raise RuntimeError("the workers did not run in separate processes; the rate would be wrong")
+    rate = 60.0 * sum(chunk * (len(d["times"]) - 1) / sum(d["times"][1:]) for d in done)
+    compile_s = max(d["times"][0] - float(np.mean(d["times"][1:])) for d in done)
+    ratios = [r for d in done for r in d["ratios"]]
+    return {"tasks_per_min": rate, "compile_s": compile_s, "times": [d["times"] for d in done],
+            "tasks": sum(d["tasks"] for d in done), "successes": sum(d["successes"] for d in done),
+            "median_ratio": float(np.median(ratios)), "chunk": chunk, "workers": workers}
 
 
 # ------------------------------------------------------------------------------ twin vector env
@@ -329,11 +377,13 @@ def twin_vector_throughput(num_envs: int, repeats: int, vector_steps: int) -> di
 
 
 # ------------------------------------------------------------------------------------- driver
-def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = print,
-        twin_envs: tuple[int, ...] = (256,)) -> dict[str, Any]:
+def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str], None] = print,
+        twin_envs: tuple[int, ...] = (256,), twin_tasks: int = 20) -> dict[str, Any]:
     """Measure everything; returns {"figures": [...], "meta": {...}} (JSON-ready).
 
-    ``twin_envs``: batch sizes of the twin vector env rows (each compiles once, 0.5–1 min).
+    ``twin_envs``: batch sizes of the twin vector env rows (each compiles once, 0.5–1 min);
+    ``twin_tasks``: tasks of the twin-vs-MuJoCo row; ``solver_chunk``: tasks per chunk of the
+    solver throughput row (None: skip it; 128 takes about 10 minutes).
     """
     start_cores = _usable_cores()
     pinned = None
@@ -413,24 +463,15 @@ def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = pr
     figures.append(Figure("PPO, 2 workers (SubprocVecEnv)", ppo2, "env steps/s", "PPO, 1 worker", ppo1, ppo2 / ppo1,
                           "× (speed-up)", notes=f"{cores} core(s) available to the workers"))
 
-    log("optimal-control rollouts ...")
-    per_eval, per_episode = optimal_rollout_seconds(2 if quick else 5)
-    evals_in_budget = OPTIMAL_BUDGET_S / per_eval
-    figures.append(Figure("optimal control, one rollout evaluation", per_eval, "s", "zero-action episode", per_episode,
-                          per_eval / per_episode, "of episode",
-                          notes=f"{evals_in_budget:.0f} evaluations ≈ {evals_in_budget / (OPTIMAL_N_COEF + 2):.0f} "
-                                f"L-BFGS-B iterations (n_coef {OPTIMAL_N_COEF}, 2-point FD gradient) "
-                                f"within the {OPTIMAL_BUDGET_S:.0f} s budget"))
-    full_result = None
-    if full:
-        log(f"optimal control, one real solve ({OPTIMAL_BUDGET_S:.0f} s) ...")
-        full_result = optimal_full_solve()
-        figures.append(Figure("optimal control, one task solve", full_result["seconds"], "s", "time budget",
-                              OPTIMAL_BUDGET_S, full_result["seconds"] / OPTIMAL_BUDGET_S, "of budget",
-                              notes=f"{full_result['evaluations']} evaluations, "
-                                    f"{full_result['iterations']} iterations, "
-                                    f"torque {full_result['episode_torque']:.2f} vs pinv "
-                                    f"{full_result['pinv_torque']:.2f}, success {full_result['success']}"))
+    log(f"twin vs MuJoCo, {twin_tasks} tasks × (zero, random profile) ...")
+    accuracy = twin_vs_mujoco(twin_tasks)
+    figures.append(Figure(f"twin vs MuJoCo, worst relative episode_torque error ({2 * twin_tasks} episodes)",
+                          accuracy["worst"], "relative", "issue 10's goal", TWIN_TORQUE_GOAL,
+                          accuracy["worst"] / TWIN_TORQUE_GOAL, "of goal", f"≤ {TWIN_TORQUE_GOAL:g}",
+                          accuracy["worst"] <= TWIN_TORQUE_GOAL and accuracy["success_agree"],
+                          notes=f"validation seeds, zero action (worst {accuracy['worst_zero']:.1e}) and random "
+                                f"12-coefficient profiles in ±0.3 rad/s (worst {accuracy['worst_random']:.1e}); mean "
+                                f"{accuracy['mean']:.1e}; success flags agree: {accuracy['success_agree']}"))
 
     twin_results = {}
     for num_envs in twin_envs:
@@ -443,13 +484,31 @@ def run(quick: bool = False, full: bool = False, log: Callable[[str], None] = pr
                               notes=f"one core, random tasks and actions, SAME_STEP autoreset; compiled once in "
                                     f"{twin['compile_s']:.0f} s (torch {twin['torch']})"))
 
+    solver = None
+    if solver_chunk:
+        log(f"solver throughput, 2 workers × 2 chunks of {solver_chunk} tasks (compiling first) ...")
+        if start_cores:
+            os.sched_setaffinity(0, set(sorted(start_cores)[:2]))  # the spawned workers inherit it
+        solver = solver_throughput(solver_chunk)
+        if start_cores:
+            os.sched_setaffinity(0, {pinned})
+        rate = solver["tasks_per_min"]
+        figures.append(Figure("solver tasks/min, 2 workers (SolverConfig defaults: 8 restarts)", rate, "tasks/min",
+                              "finite-difference solver (issue 10's figure; removed)", OLD_SOLVER_TASKS_PER_MIN,
+                              rate / OLD_SOLVER_TASKS_PER_MIN, "×", f"≥ {SOLVER_GOAL:g}/min", rate >= SOLVER_GOAL,
+                              [t for times in solver["times"] for t in times[1:]],
+                              notes=f"compiled, MuJoCo pinv and replay measurements included; chunks of "
+                                    f"{solver_chunk} after each worker's first (compile: +{solver['compile_s']:.0f} "
+                                    f"s); {solver['successes']}/{solver['tasks']} successful, median optimum/pinv "
+                                    f"{solver['median_ratio']:.3f}"))
+
     meta = {
         "python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(),
         "numpy": np.__version__, "mujoco": mujoco.__version__, "gymnasium": gym.__version__,
         "pinned_core": pinned, "cores_at_start": sorted(start_cores) if start_cores else None,
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "quick": quick, "repeats": repeats, "dme_latency_raw_s": lat,
-        "optimal_full": full_result, "twin_vector": twin_results,
+        "twin_vs_mujoco": accuracy, "solver": solver, "twin_vector": twin_results,
     }
     if start_cores:
         os.sched_setaffinity(0, start_cores)
@@ -477,7 +536,7 @@ def markdown_table(results: dict[str, Any]) -> str:
                      f"{_fmt(f['anchor_value'])} | {ratio} | {goal} | {f['notes']} |")
     meta = results["meta"]
     lines.append("")
-    lines.append(f"One process pinned to core {meta['pinned_core']} (PPO rows: up to 2 cores), best of "
+    lines.append(f"One process pinned to core {meta['pinned_core']} (PPO and solver rows: up to 2 cores), best of "
                  f"{meta['repeats']} repeats; load average at the end {meta['load_average']}; "
                  f"numpy {meta['numpy']}, mujoco {meta['mujoco']}, gymnasium {meta['gymnasium']}.")
     return "\n".join(lines)
@@ -486,8 +545,13 @@ def markdown_table(results: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m evaluate.benchmark", description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs (seconds, noisier)")
-    parser.add_argument("--full", action="store_true",
-                        help=f"also run one real optimal-control solve ({OPTIMAL_BUDGET_S:.0f} s)")
+    parser.add_argument("--solver", action="store_true",
+                        help="also measure the solver's throughput on 2 workers (about 10 minutes; nothing else "
+                             "should run on the cores)")
+    parser.add_argument("--solver-chunk", type=int, default=128, metavar="N",
+                        help="tasks per chunk of the --solver row (default 128)")
+    parser.add_argument("--twin-tasks", type=int, default=None, metavar="N",
+                        help="tasks of the twin-vs-MuJoCo row (default 20, --quick 5)")
     parser.add_argument("--json", metavar="PATH", help="write the results (figures, repeats, metadata) as JSON")
     parser.add_argument("--twin-envs", default="256", metavar="N[,N...]",
                         help="batch sizes of the twin vector env rows (default 256; each compiles once, 0.5-1 min)")
@@ -498,8 +562,11 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError
     except ValueError:
         parser.error(f"--twin-envs expects positive integers separated by commas, got {args.twin_envs!r}")
-    results = run(quick=args.quick, full=args.full, log=lambda msg: print(msg, file=sys.stderr, flush=True),
-                  twin_envs=twin_envs)
+    if args.solver_chunk < 1 or (args.twin_tasks is not None and args.twin_tasks < 1):
+        parser.error("--solver-chunk and --twin-tasks must be at least 1")
+    results = run(quick=args.quick, solver_chunk=args.solver_chunk if args.solver else None,
+                  log=lambda msg: print(msg, file=sys.stderr, flush=True), twin_envs=twin_envs,
+                  twin_tasks=args.twin_tasks or (5 if args.quick else 20))
     print(markdown_table(results))
     if args.json:
         with open(args.json, "w") as f:
