@@ -117,7 +117,9 @@ class BatchedLBFGS:
     Armijo condition and then takes a new L-BFGS direction (two-loop recursion on its own
     last ``memory`` pairs); otherwise it backtracks with a safeguarded quadratic step. So
     every evaluation of the batch serves every row, whatever stage its search is at. The
-    iterates stay in the box [−bound, bound] by projection.
+    iterates stay in the box [−bound, bound] by projection, and a coordinate held at a bound
+    (its descent would leave the box) drops out of the direction, so that the free ones still
+    take full steps.
 
     Attributes:
         x, f, g: each row's best (accepted) point, objective and gradient.
@@ -142,8 +144,11 @@ class BatchedLBFGS:
         self._trial: torch.Tensor | None = None
 
     def _direction(self, g: torch.Tensor) -> torch.Tensor:
-        """−H g by the two-loop recursion over each row's stored pairs, capped at ``max_step``."""
+        """−H g by the two-loop recursion over each row's stored pairs, capped at ``max_step``;
+        zero in the coordinates held at a bound (of ``self.x``)."""
         rows = torch.arange(g.shape[0])
+        held = ((self.x >= self.bound) & (g < 0)) | ((self.x <= -self.bound) & (g > 0))
+        g = torch.where(held, 0.0, g)
         q = g.clone()
         alphas = []
         for j in range(self.m):  # newest to oldest
@@ -161,7 +166,7 @@ class BatchedLBFGS:
         for a, s, y, valid, slot in reversed(alphas):  # oldest to newest
             b = valid * self.rho[rows, slot] * (y * r).sum(1)
             r = r + (a - b)[:, None] * s
-        d = -r
+        d = torch.where(held, 0.0, -r)
         scale = torch.clamp(self.max_step / torch.clamp(d.abs().amax(1), min=1e-300), max=1.0)
         return d * scale[:, None]
 
@@ -256,7 +261,7 @@ class Solution:
         twin_torque: its episode torque in the exact twin [N·m·s].
         twin_success: whether the twin episode met the env's success conditions.
         restart: index of the winning start; ``kind`` its type (see :data:`RESTART_KINDS`).
-        candidates: every kept restart's (coefficients, twin torque, success), best first.
+        candidates: every kept restart's (coefficients, twin torque, success, restart, kind), best first.
     """
 
     coefficients: np.ndarray
@@ -264,7 +269,7 @@ class Solution:
     twin_success: bool
     restart: int
     kind: str
-    candidates: list[tuple[np.ndarray, float, bool, int]] = field(default_factory=list, repr=False)
+    candidates: list[tuple[np.ndarray, float, bool, int, str]] = field(default_factory=list, repr=False)
 
 
 class ProfileSolver:
@@ -333,7 +338,10 @@ class ProfileSolver:
         with torch.no_grad():
             twin.rollout(tasks, policy, state=state)
         first = 0 if state is None else int(state.step.min())
-        return torch.linalg.lstsq(self.basis[first:], speeds[:, first:].T).solution.T
+        # numpy's LAPACK: torch's (MKL) gelsy answers the same call differently at the last bit
+        # from one call to the next, which would make runs (in-process against Ray) differ.
+        fit = np.linalg.lstsq(self.basis[first:].numpy(), speeds[:, first:].T.numpy(), rcond=None)[0]
+        return torch.as_tensor(fit.T.copy())
 
     def starts(self, tasks: TwinTasks, initial: torch.Tensor | None = None, state: TwinState | None = None,
                task_seeds: list[int | None] | None = None) -> tuple[torch.Tensor, list[str]]:
@@ -354,7 +362,7 @@ class ProfileSolver:
         randoms = [i for i, kind in enumerate(kinds) if kind == "random"]
         scales = np.array([c.random_scales[j % len(c.random_scales)] for j in range(len(randoms))])
         for b, seed in enumerate(task_seeds if task_seeds is not None else range(B)):
-            rng = np.random.default_rng([c.seed, -1 if seed is None else int(seed) + 1])
+            rng = np.random.default_rng([c.seed, 0 if seed is None else int(seed) + 1])  # 0: the reference task
             draws = rng.uniform(-1.0, 1.0, (len(randoms), n)) * scales[:, None]
             x[b, randoms] = torch.as_tensor(draws, dtype=torch.float64)
         return x, kinds
@@ -391,9 +399,9 @@ class ProfileSolver:
         solutions = []
         for i in range(B):
             order = sorted(range(K), key=lambda k: (not bool(success[i, k]), float(torque[i, k])))
-            cands = [(x1[i * K + k].numpy().copy(), float(torque[i, k]), bool(success[i, k]), int(best[i, k]))
-                     for k in order]
-            coef, tq, ok, restart = cands[0]
+            cands = [(x1[i * K + k].numpy().copy(), float(torque[i, k]), bool(success[i, k]), int(best[i, k]),
+                      kinds[int(best[i, k])]) for k in order]
+            coef, tq, ok, restart, _ = cands[0]
             solutions.append(Solution(coefficients=coef, twin_torque=tq, twin_success=ok, restart=restart,
                                       kind=kinds[restart], candidates=cands))
         return solutions
@@ -441,7 +449,8 @@ class CachedProfile:
 
 
 def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile:
-    """Replay ``solution`` on the env's current task in MuJoCo (the next candidate if it fails)."""
+    """Replay ``solution`` on the env's current task in MuJoCo: the first candidate whose replay
+    succeeds (the best one's, unsuccessful, if none does)."""
     from policies.pinv import PseudoInverse
 
     base = unwrap(env)
@@ -449,15 +458,16 @@ def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile
     options = {"q0": base.task.q0.copy(), "target": base.task.target.copy()}
     pinv = rollout(env, PseudoInverse(), options)["episode_torque"]
     candidates = solution.candidates or [(solution.coefficients, solution.twin_torque, solution.twin_success,
-                                          solution.restart)]
-    info: dict[str, Any] = {}
-    for coefficients, twin_torque, _, _ in candidates:
-        info = replay(env, coefficients)
-        if info["success"]:
+                                          solution.restart, solution.kind)]
+    tried = []
+    for candidate in candidates:
+        tried.append((candidate, replay(env, candidate[0])))
+        if tried[-1][1]["success"]:
             break
+    (coefficients, twin_torque, _, _, kind), info = tried[-1] if tried[-1][1]["success"] else tried[0]
     return CachedProfile(task_key=key, seed=seed, n_coef=len(coefficients),
                          coefficients=[float(v) for v in coefficients], episode_torque=float(info["episode_torque"]),
-                         pinv_torque=float(pinv), success=bool(info["success"]), restart_kind=solution.kind,
+                         pinv_torque=float(pinv), success=bool(info["success"]), restart_kind=kind,
                          twin_torque=float(twin_torque), base_attitude_change=float(info["base_attitude_change"]))
 
 
@@ -487,17 +497,18 @@ class OptimalControl(NullProfilePolicy):
 
     On ``reset(env)`` it looks the task up in the JSON cache (keyed by :func:`task_key`)
     and, if missing and ``solve_missing`` is set, solves it on the twin (about a minute,
-    most of it compiling) and stores it.
+    most of it compiling; ``compile=False`` runs the twin eagerly) and stores it.
     """
 
     name = "optimal"
 
     def __init__(self, cache_path: str = DEFAULT_CACHE, solve_missing: bool = True,
-                 config: SolverConfig | None = None) -> None:
+                 config: SolverConfig | None = None, compile: bool = True) -> None:
         super().__init__(np.zeros(1))
         self.cache_path = cache_path
         self.solve_missing = solve_missing
         self.config = config or SolverConfig()
+        self.compile = bool(compile)
         self.last_result: CachedProfile | None = None
 
     def reset(self, env: gym.Env) -> None:
@@ -511,7 +522,8 @@ class OptimalControl(NullProfilePolicy):
             base = unwrap(env)
             scratch = type(base)(**{**base.constructor_kwargs, "render_mode": None})
             scratch.reset(options={"q0": base.task.q0, "target": base.task.target})
-            solver = ProfileSolver(TwinSettings.from_env(scratch), self.config, model=scratch.model, compile=True)
+            solver = ProfileSolver(TwinSettings.from_env(scratch), self.config, model=scratch.model,
+                                   compile=self.compile)
             solution = solver.solve(solver.fine.tasks(base.task.q0[None], base.task.target[None]))[0]
             self.last_result = measure(scratch, solution, seed=None)
             scratch.close()
