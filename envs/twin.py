@@ -413,6 +413,7 @@ class Twin:
             from envs.space_manipulator import DEFAULT_XML
 
             model = mujoco.MjModel.from_xml_path(DEFAULT_XML)
+        self.model = model
         self.params = robot_parameters(model)
         self.const = ChainConstants.from_model(model)
         self._floats = _Floats.of(self.const)

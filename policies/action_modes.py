@@ -234,6 +234,11 @@ class ActionSpec:
             return torch.cat([observation, task.to(observation.dtype)], dim=-1)
         return np.concatenate([observation, np.asarray(task, dtype=np.float32)], axis=-1).astype(np.float32)
 
+    @property
+    def observation_size(self) -> int:
+        """Size of the agent's observation (:meth:`observe`)."""
+        return 31 + int(self.observes_speed) + TASK_FEATURES * int(self.task_features)
+
     def observation_space(self, env_space: "gym.spaces.Box") -> "gym.spaces.Box":
         """The agent's observation space for the env's [31] one."""
         import gymnasium as gym

@@ -24,7 +24,6 @@ import gymnasium as gym
 import numpy as np
 
 from policies.action_modes import ActionDecoder, ActionSpec
-from envs.space_manipulator import OBS_SIZE
 from policies.base import Policy
 
 MODEL_FILE = "model.zip"
@@ -86,7 +85,7 @@ class LearnedPolicy(Policy):
             self.model = PPO.load(model_file, device=device)
         except Exception as err:  # SB3 raises many types for a bad archive
             raise ModelLoadError(f"could not load {model_file}: {type(err).__name__}: {err}") from err
-        expected = ((OBS_SIZE + int(self.spec.observes_speed),), (self.spec.agent_dim,))
+        expected = ((self.spec.observation_size,), (self.spec.agent_dim,))
         found = (self.model.observation_space.shape, self.model.action_space.shape)
         if found != expected:
             raise ModelLoadError(f"{model_file} has observation/action shapes {found}, but {META_FILE} "
@@ -109,6 +108,15 @@ class LearnedPolicy(Policy):
     def reset(self, env: gym.Env) -> None:
         super().reset(env)
         self.decoder.reset(env)
+
+    def twin_normalizer(self) -> "ObservationNormalizer":
+        """The same observation normalization on tensors (for twin rollouts of this model)."""
+        from policies.twin_rollout import ObservationNormalizer
+
+        if self.obs_rms is None:
+            size = self.spec.observation_size
+            return ObservationNormalizer.from_stats(np.zeros(size), np.ones(size), 0.0, float("inf"))
+        return ObservationNormalizer.from_stats(self.obs_rms.mean, self.obs_rms.var, self.epsilon, self.clip_obs)
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:

@@ -312,7 +312,7 @@ class ProfileSolver:
                 (g,) = torch.autograd.grad(torch.where(out.diverged, 0.0, f).sum(), x)
         return f.detach(), g, out
 
-    def _minimize(self, twin: Twin, tasks: TwinTasks, x0: torch.Tensor, evals: int,
+    def minimize(self, twin: Twin, tasks: TwinTasks, x0: torch.Tensor, evals: int,
                   state: TwinState | None) -> BatchedLBFGS:
         f0, g0, _ = self.objective(twin, tasks, x0, state)
         opt = BatchedLBFGS(x0, f0, torch.nan_to_num(g0), memory=self.config.memory, bound=self.config.bound)
@@ -384,7 +384,7 @@ class ProfileSolver:
         x0, kinds = self.starts(tasks, initial, state, task_seeds)
         rows = torch.arange(B).repeat_interleave(R)
         rep_state = None if state is None else state.index(rows)
-        coarse = self._minimize(self.coarse, tasks.index(rows), x0.reshape(B * R, -1), c.coarse_evals, rep_state)
+        coarse = self.minimize(self.coarse, tasks.index(rows), x0.reshape(B * R, -1), c.coarse_evals, rep_state)
         f_coarse = coarse.f.reshape(B, R)
         best = torch.argsort(f_coarse, dim=1)[:, :K]  # [B×K] restart indices
         pick = (torch.arange(B)[:, None] * R + best).reshape(-1)
@@ -392,7 +392,7 @@ class ProfileSolver:
         rows_k = torch.arange(B).repeat_interleave(K)
         fine_state = None if state is None else state.index(rows_k)
         if c.fine_evals > 0:
-            x1 = self._minimize(self.fine, tasks.index(rows_k), x1, c.fine_evals, fine_state).x
+            x1 = self.minimize(self.fine, tasks.index(rows_k), x1, c.fine_evals, fine_state).x
         _, _, out = self.objective(self.fine, tasks.index(rows_k), x1, fine_state, grad=False)
         torque = out.torque.reshape(B, K)
         success = out.success.reshape(B, K)

@@ -277,7 +277,7 @@ def test_cache_run_and_report(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--dataset", "{tmp}/d", "--seeds", "9990-10001"], "a training set takes seeds ≥ 10000"),
+    (["--dataset", "{tmp}/d", "--seeds", "9990-10001"], "never evaluation seeds"),
     (["--dataset", "{tmp}/d"], "--dataset needs --seeds"),
     (["--seeds", "10000"], "the scoreboard cache holds evaluation seeds"),
     (["--seeds", "5"], "the scoreboard cache holds evaluation seeds"),

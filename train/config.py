@@ -63,6 +63,16 @@ class RunConfig:
     Behaviour cloning before PPO (``train.imitation``; bc_warmstart 0: none):
         bc_warmstart (samples), bc_expert, bc_expert_kwargs, bc_seeds, bc_noise, bc_epochs,
         bc_learning_rate.
+    Learning from solved tasks before PPO (``train.stages``; dataset None: none):
+        dataset: a profile set of training tasks (``python -m policies.solve_optimal --dataset``);
+            dataset_tasks: use its first N (0: all); validation_dataset: a profile set of
+            validation tasks (seeds 0–999) that scores each stage.
+        clone_epochs, clone_batch, clone_learning_rate: cloning the replayed optima.
+        dagger_rounds, dagger_tasks, dagger_epochs: DAgger on the solver's re-plans.
+        twin_gradient_steps, twin_gradient_batch, twin_gradient_learning_rate,
+        twin_gradient_control_dt: gradients through the twin.
+        stage_snapshots: save each stage's agent under RUN/stages/.
+        critic_warmup: PPO updates with the actor held still (the critic learns the returns first).
     Run:
         seed: RNG seed of the model and the training envs (not an evaluation seed).
         n_timesteps: PPO env steps of this invocation (0: imitation only).
@@ -102,6 +112,22 @@ class RunConfig:
     bc_epochs: int = 30
     bc_learning_rate: float = 1e-3
 
+    dataset: str | None = None
+    dataset_tasks: int = 0
+    validation_dataset: str | None = None
+    clone_epochs: int = 40
+    clone_batch: int = 1024
+    clone_learning_rate: float = 1e-3
+    dagger_rounds: int = 0
+    dagger_tasks: int = 256
+    dagger_epochs: int = 10
+    twin_gradient_steps: int = 0
+    twin_gradient_batch: int = 256
+    twin_gradient_learning_rate: float = 3e-5
+    twin_gradient_control_dt: float = 0.05
+    stage_snapshots: bool = True
+    critic_warmup: int = 0
+
     seed: int = 0
     n_timesteps: int = 100_000
     eval_seeds: list[int] = field(default_factory=lambda: list(range(900, 910)))
@@ -115,18 +141,25 @@ class RunConfig:
         for f in dataclasses.fields(self):
             setattr(self, f.name, _checked(f.name, getattr(self, f.name), hints[f.name]))
         self.action_spec()  # validates the action settings
-        if self.n_timesteps < 0 or (self.n_timesteps == 0 and self.bc_warmstart <= 0):
-            raise ValueError(f"n_timesteps must be positive (0 only with bc_warmstart: imitation only), "
-                             f"got {self.n_timesteps}")
+        if self.n_timesteps < 0 or (self.n_timesteps == 0 and self.bc_warmstart <= 0 and not self.dataset):
+            raise ValueError(f"n_timesteps must be positive (0 only with bc_warmstart or a dataset: imitation "
+                             f"only), got {self.n_timesteps}")
+        if self.dataset and not self.validation_dataset:
+            raise ValueError("a dataset needs a validation_dataset (validation seeds 0–999) to score its stages")
+        for name in ("dataset_tasks", "dagger_rounds", "twin_gradient_steps", "clone_epochs", "dagger_epochs"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if "task" in self.env_kwargs:
             raise ValueError("env_kwargs must not set the task; use the task setting (--task)")
         if self.n_envs < 1:
             raise ValueError(f"n_envs must be at least 1, got {self.n_envs}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {', '.join(VEC_ENVS)}, got {self.vec_env!r}")
-        if self.vec_env == "twin" and (self.residual or self.relative_reward):
-            raise ValueError("vec_env 'twin' runs neither residual actions nor relative_reward (their expert and "
-                             "baseline replay read the MuJoCo simulator); use vec_env 'mujoco'")
+        if self.vec_env == "twin" and (self.residual or (self.relative_reward and (
+                self.relative_baseline != "pinv" or self.relative_per_step or self.relative_normalizer))):
+            raise ValueError("vec_env 'twin' runs no residual actions, and its relative_reward is the plain one "
+                             "against pinv (other experts and baselines read the MuJoCo simulator); use vec_env "
+                             "'mujoco'")
         if self.bc_warmstart < 0:
             raise ValueError(f"bc_warmstart must be non-negative, got {self.bc_warmstart}")
         if self.seed < 0:

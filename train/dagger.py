@@ -23,7 +23,8 @@ from envs.twin import Twin, TwinState
 from envs.twin_vector import observe
 from policies.action_modes import ActionSpec, task_features
 from policies.optimal import ProfileSolver, SolverConfig, agent_step_basis
-from train.twin_gradient import ObservationNormalizer, actor_mean
+from policies.twin_rollout import actor_mean
+from train.twin_gradient import normalizer_of
 
 
 @dataclass
@@ -53,7 +54,7 @@ def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients:
         raise ValueError("DAgger labels the null_speed action mode (non-residual)")
     started = time.perf_counter()
     solver = solver or ProfileSolver(twin.settings, config.solver, compile=True)
-    normalizer = ObservationNormalizer.of(model, model.observation_space.shape[0])
+    normalizer = normalizer_of(model)
     tasks = twin.tasks_from_seeds([int(s) for s in seeds])
     task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None
     states: dict[int, TwinState] = {}
@@ -66,7 +67,7 @@ def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients:
                 states[k] = state
             obs = observe(twin, state, tasks)
             observations.append(obs)
-            mean = actor_mean(model, normalizer(spec.observe(obs, None, task))).to(torch.float64)
+            mean = actor_mean(model.policy, normalizer(spec.observe(obs, None, task))).to(torch.float64)
             action, _ = spec.mode_step(mean, None, twin.null_vector(state))
             state, _ = twin.step(state, tasks, action)
     basis = agent_step_basis(solver.config.n_coef, twin.settings)

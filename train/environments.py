@@ -95,7 +95,7 @@ def make_twin_env(cfg: RunConfig, num_envs: int | None = None) -> VecEnv:
     from train.twin_vec_env import TwinVecEnv
 
     return TwinVecEnv(num_envs or cfg.n_envs, cfg.action_spec(), task=cfg.task, **MONITOR_KWARGS,
-                      **cfg.env_kwargs)
+                      relative_reward=cfg.relative_reward, **cfg.env_kwargs)
 
 
 def make_train_env(cfg: RunConfig) -> VecEnv:

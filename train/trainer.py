@@ -71,6 +71,11 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
         # 3. optional stages before PPO, each adding its metrics to metadata.json (a resumed model is past them)
         if cfg.bc_warmstart > 0 and not resume:
             meta.update(behaviour_cloning(model, cfg))
+        if cfg.dataset and not resume:
+            from train.stages import pretrain  # torch.compile and the twin only when asked for
+
+            meta.update(pretrain(model, cfg, folder, lambda m, path: save_agent(m, path, cfg),
+                                 log=lambda line: print(line, flush=True) if cfg.verbose else None))
 
         # 4. learn
         write_header(folder, cfg)
@@ -122,9 +127,36 @@ def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, t
         raise ValueError(f"could not build PPO from the hyperparameters: {type(err).__name__}: {err}") from None
 
 
+class CriticWarmup(BaseCallback):
+    """Hold the actor (its weights and log σ) still for PPO's first ``rollouts`` updates, so that the
+    critic is fitted to the returns of the policy that earlier stages made before the actor moves."""
+
+    def __init__(self, rollouts: int) -> None:
+        super().__init__()
+        self.rollouts = int(rollouts)
+        self.done = 0
+
+    def _actor(self) -> list:
+        policy = self.model.policy
+        return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+
+    def _on_training_start(self) -> None:
+        for p in self._actor():
+            p.requires_grad_(self.done >= self.rollouts)
+
+    def _on_rollout_end(self) -> None:  # called before each update
+        if self.done >= self.rollouts:
+            for p in self._actor():
+                p.requires_grad_(True)
+        self.done += 1
+
+    def _on_step(self) -> bool:
+        return True
+
+
 def make_callbacks(cfg: RunConfig, folder: str) -> tuple[list[BaseCallback], EvalCallback | None]:
-    """Checkpoints every ``save_freq`` and evaluation (saving ``best/``) every ``eval_freq`` env steps."""
-    callbacks: list[BaseCallback] = []
+    """Critic warm-up, checkpoints every ``save_freq`` and evaluation (saving ``best/``) every ``eval_freq`` env steps."""
+    callbacks: list[BaseCallback] = [CriticWarmup(cfg.critic_warmup)] if cfg.critic_warmup else []
     if cfg.save_freq > 0:
         callbacks.append(CheckpointCallback(max(cfg.save_freq // cfg.n_envs, 1), os.path.join(folder, "checkpoints"),
                                             save_vecnormalize=True))

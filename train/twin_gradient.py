@@ -28,41 +28,13 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 
-from envs.twin import Twin, TwinSettings, TwinState, TwinTasks
-from envs.twin_vector import observe
-from policies.action_modes import ActionSpec, task_features
-
-
-@dataclass
-class ObservationNormalizer:
-    """VecNormalize's observation transform as tensors: clip((o − mean)/√(var + ε), ±clip)."""
-
-    mean: torch.Tensor
-    std: torch.Tensor
-    clip: float
-
-    @classmethod
-    def of(cls, model: PPO, size: int) -> "ObservationNormalizer":
-        vec = model.get_vec_normalize_env()
-        if vec is None or not vec.norm_obs:
-            return cls(torch.zeros(size), torch.ones(size), float("inf"))
-        rms = vec.obs_rms
-        return cls(torch.as_tensor(rms.mean, dtype=torch.float32),
-                   torch.as_tensor(np.sqrt(rms.var + vec.epsilon), dtype=torch.float32), float(vec.clip_obs))
-
-    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.clamp((obs.to(torch.float32) - self.mean) / self.std, -self.clip, self.clip)
-
-
-def actor_mean(model: PPO, obs: torch.Tensor) -> torch.Tensor:
-    """The actor's mean action [B×action_dim] for normalized observations (with gradient)."""
-    policy = model.policy
-    features = policy.extract_features(obs, policy.pi_features_extractor)
-    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+from envs.twin import Twin, TwinSettings
+from policies.action_modes import ActionSpec
+from policies.twin_rollout import ObservationNormalizer, policy_rollout
 
 
 def actor_parameters(model: PPO) -> list[torch.nn.Parameter]:
-    """The weights :func:`actor_mean` depends on (the critic's and log σ are left alone)."""
+    """The weights the actor's mean depends on (the critic's and log σ are left alone)."""
     policy = model.policy
     params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
     if policy.share_features_extractor or policy.features_extractor is policy.pi_features_extractor:
@@ -70,29 +42,9 @@ def actor_parameters(model: PPO) -> list[torch.nn.Parameter]:
     return params
 
 
-def policy_rollout(model: PPO, spec: ActionSpec, normalizer: ObservationNormalizer, twin: Twin, tasks: TwinTasks,
-                   grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Roll the actor's mean out in ``twin``: (torque [B], smooth torque [B], final error [B],
-    max error [B], success [B]), differentiable w.r.t. the actor's weights when ``grad``."""
-    if spec.residual or spec.observes_speed:
-        raise ValueError("twin-gradient training supports the stateless non-residual modes (joint, null_speed)")
-    state = twin.reset(tasks)
-    task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None
-    smooth = torch.zeros(tasks.size, dtype=torch.float64)
-    error = torch.zeros(tasks.size, dtype=torch.float64)
-    with torch.set_grad_enabled(grad):
-        while not bool(twin.done(state).all()):
-            with torch.no_grad():
-                obs = spec.observe(observe(twin, state, tasks), None, task)
-            mean = actor_mean(model, normalizer(obs)).to(torch.float64)
-            action, _ = spec.mode_step(mean, None, twin.null_vector(state))
-            active = ~twin.done(state)
-            state, result = twin.step(state, tasks, action)
-            smooth = smooth + result.smooth_torque
-            error = torch.where(active, result.error, error)
-    cfg = twin.settings
-    success = state.alive & (error < cfg.success_final_error) & (state.max_error <= cfg.success_max_error)
-    return state.torque, smooth, error, state.max_error, success
+def normalizer_of(model: PPO) -> ObservationNormalizer:
+    """The model's frozen VecNormalize observation transform."""
+    return ObservationNormalizer.from_vec_normalize(model.get_vec_normalize_env(), model.observation_space.shape[0])
 
 
 def episode_loss(smooth: torch.Tensor, final_error: torch.Tensor, max_error: torch.Tensor, settings: TwinSettings,
@@ -115,6 +67,7 @@ class TwinGradientConfig:
         grad_clip: gradient norm clip.
         error_weight: penalty weight of :func:`episode_loss`.
         eval_every: validate every N steps (and at the end), keeping the best weights.
+        observation_grad: differentiate the observations too (the full closed-loop gradient).
         seed: task sampling seed.
     """
 
@@ -125,10 +78,11 @@ class TwinGradientConfig:
     grad_clip: float = 1.0
     error_weight: float = 1e3
     eval_every: int = 25
+    observation_grad: bool = True
     seed: int = 0
 
 
-def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_pinv: np.ndarray,
+def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_reference: np.ndarray,
                   config: TwinGradientConfig, validate: Callable[[], float], settings: TwinSettings | None = None,
                   compile: bool = True, log: Callable[[str], None] = print) -> dict[str, float]:
     """Train the actor by gradients through the twin; keep the weights with the best ``validate()``.
@@ -136,7 +90,8 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_p
     Args:
         model: the PPO whose actor is trained (its VecNormalize statistics stay fixed).
         spec: the agent's action (stateless, non-residual).
-        train_seeds: [N] training-task seeds; ``train_pinv`` [N] their pinv torques [N·m·s].
+        train_seeds: [N] training-task seeds; ``train_reference`` [N] a torque scale per task
+            [N·m·s] (e.g. its optimum's): the loss is the mean log of cost / scale.
         config: :class:`TwinGradientConfig`.
         validate: a score of the current actor, lower is better (e.g. the median ratio to
             the optimum on validation tasks in the exact twin).
@@ -148,13 +103,13 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_p
     settings = settings or TwinSettings()
     n_ticks = max(1, int(round(settings.agent_dt / config.control_dt)))
     twin = Twin(settings=replace(settings, control_dt=settings.agent_dt / n_ticks), compile=compile)
-    normalizer = ObservationNormalizer.of(model, model.observation_space.shape[0])
+    normalizer = normalizer_of(model)
     params = actor_parameters(model)
     optimizer = torch.optim.Adam(params, lr=config.learning_rate)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(config.steps, 1),
                                                           eta_min=config.learning_rate / 10)
     rng = np.random.default_rng(config.seed)
-    pinv = torch.as_tensor(train_pinv, dtype=torch.float64)
+    reference = torch.as_tensor(train_reference, dtype=torch.float64)
     best_score, best_state = validate(), _actor_state(params)
     first_score = best_score
     log(f"twin gradients: start, validation score {best_score:.4f}")
@@ -163,8 +118,10 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_p
     for step in range(1, config.steps + 1):
         idx = rng.choice(len(train_seeds), size=config.batch, replace=False)
         tasks = twin.tasks_from_seeds([int(s) for s in train_seeds[idx]])
-        _, smooth, final_error, max_error, _ = policy_rollout(model, spec, normalizer, twin, tasks, grad=True)
-        loss = (episode_loss(smooth, final_error, max_error, twin.settings, config.error_weight) / pinv[idx]).mean()
+        out = policy_rollout(model.policy, spec, normalizer, twin, tasks, grad=True,
+                             observation_grad=config.observation_grad)
+        cost = episode_loss(out.smooth_torque, out.final_error, out.max_error, twin.settings, config.error_weight)
+        loss = torch.log(cost / reference[idx]).mean()
         optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, config.grad_clip)

@@ -10,6 +10,11 @@ its wrapper chain matches the MuJoCo evaluation env's for ``EvalCallback``'s nor
 
 Residual modes need the expert inside the twin and are refused. Evaluation (``EvalCallback``,
 ``python -m evaluate``) stays on the MuJoCo env.
+
+With ``relative_reward`` = c > 0 the torque term of each step becomes −c · torque / τ_pinv,
+τ_pinv being the task's zero-action torque in the twin (one batched, no-gradient rollout of
+every sub-env after each reset, on a twin with a 50 ms tick), so that an episode's torque
+return is −c × its ratio to pinv, as ``train.wrappers.RelativeTorqueReward`` gives on MuJoCo.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ class TwinVecEnv(VecEnv):
         info_keywords: None, or record each finished episode in ``info["episode"]`` as SB3's
             ``Monitor`` does: return "r", length "l" (agent steps), wall time "t" since creation
             [s], and these episode-summary keys (e.g. "episode_torque", "success").
+        relative_reward: c of the relative torque reward (0: the env's own torque term).
         **env_kwargs: ``SpaceManipulator-v0`` keyword arguments.
 
     Raises:
@@ -59,7 +65,8 @@ class TwinVecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int, spec: ActionSpec | None = None, task: str = "random",
-                 compile: bool | None = None, info_keywords: Sequence[str] | None = None, **env_kwargs: Any) -> None:
+                 compile: bool | None = None, info_keywords: Sequence[str] | None = None,
+                 relative_reward: float = 0.0, **env_kwargs: Any) -> None:
         spec = spec or ActionSpec()
         if spec.residual:
             raise ValueError("the twin vector env does not run residual actions (their expert reads the MuJoCo "
@@ -77,6 +84,11 @@ class TwinVecEnv(VecEnv):
         unknown = sorted(set(self.info_keywords or ()) - set(END_KEYS))
         if unknown:
             raise ValueError(f"info_keywords {unknown} are not episode-summary keys ({', '.join(END_KEYS)})")
+        if not np.isfinite(relative_reward) or relative_reward < 0:
+            raise ValueError(f"relative_reward must be a non-negative number, got {relative_reward!r}")
+        self.relative_reward = float(relative_reward)
+        self.pinv_torque = np.ones(num_envs)
+        self._baseline_twin = None
         self._start_time = time.time()
         self._returns = np.zeros(num_envs)
         self._lengths = np.zeros(num_envs, dtype=int)
@@ -94,6 +106,7 @@ class TwinVecEnv(VecEnv):
         self._lengths[:] = 0
         self._obs = obs
         self.reset_infos = _rows(info, self.num_envs)
+        self._update_baseline(np.ones(self.num_envs, dtype=bool))
         return self._agent_obs(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -119,6 +132,10 @@ class TwinVecEnv(VecEnv):
             env_action, speed = spec.mode_step(actions, self.speed, null_vector, phase)
             self.speed = np.where(active, speed, self.speed)
             obs, reward, term, trunc, info = self.twin_env.step_rows(np.asarray(env_action, dtype=np.float32), active)
+            if self.relative_reward:  # the torque term relative to the task's pinv torque
+                relative = -self.relative_reward * info["torque_integral"] / self.pinv_torque
+                reward = np.where(active, reward - info["reward_torque"] + relative, reward)
+                info = {**info, "reward_torque": np.where(active, relative, info["reward_torque"])}
             total += reward
             for key in SUMMED:
                 sums[key] += np.where(active, info[key], 0.0)
@@ -152,6 +169,7 @@ class TwinVecEnv(VecEnv):
             self._returns[done] = 0.0
             self._lengths[done] = 0
             obs, reset_info = self.twin_env.reset(options={"reset_mask": done})
+            self._update_baseline(done)
             self.speed[done] = 0.0
             rows = _rows(reset_info, B)
             for i in ended:
@@ -161,6 +179,27 @@ class TwinVecEnv(VecEnv):
             infos[i]["TimeLimit.truncated"] = False
         self._obs = obs
         return np.asarray(agent_obs, dtype=np.float32), total.astype(np.float32), done, infos
+
+    def _update_baseline(self, rows: np.ndarray) -> None:
+        """τ_pinv of the (new) tasks of ``rows`` (all sub-envs' rolled out at once, fixed batch shape)."""
+        if not self.relative_reward:
+            return
+        import dataclasses
+
+        import torch
+
+        from envs.twin import Twin
+
+        if self._baseline_twin is None:
+            settings = self.twin_env.settings
+            n_ticks = max(1, int(round(settings.agent_dt / 0.05)))
+            self._baseline_twin = Twin(self.twin_env.twin.model,
+                                       dataclasses.replace(settings, control_dt=settings.agent_dt / n_ticks),
+                                       compile=self.twin_env.compile)
+        twin = self._baseline_twin
+        with torch.no_grad():
+            out = twin.rollout(self.twin_env.tasks, lambda st, tk: torch.zeros(tk.size, 3, dtype=torch.float64))
+        self.pinv_torque = np.where(rows, np.maximum(out.torque.numpy(), 1e-9), self.pinv_torque)
 
     def _agent_obs(self, obs: np.ndarray) -> np.ndarray:
         """The agent's observations for the env's [num_envs×31] (the task's features from the twin's tasks)."""

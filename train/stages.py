@@ -1,0 +1,173 @@
+"""The stages before PPO that learn from solved tasks: cloning, DAgger, twin gradients.
+
+Read top to bottom, as :func:`pretrain` runs them (each is skipped when its setting is 0):
+
+1. **Clone** the optimal profiles of the training set (``RunConfig.dataset``), replayed in
+   the exact twin as (observation, action) pairs (``train.dataset``), by MSE on the actor's
+   mean. VecNormalize's observation statistics are fitted on those observations first and
+   stay frozen afterwards, so every later stage (and the loader) sees the same inputs.
+2. **DAgger** (``train.dagger``): the clone drives the twin, the solver re-plans from the
+   states it reaches, and the actor is refitted on all labels so far.
+3. **Twin gradients** (``train.twin_gradient``): the episode torque is back-propagated
+   through the twin into the actor.
+
+After each stage the actor is scored on validation tasks (``RunConfig.validation_dataset``,
+seeds 0–999 solved like the training set): the median over tasks of the actor's exact-twin
+torque over the optimum's. With ``stage_snapshots`` each stage's agent is saved under
+``RUN/stages/NAME/`` (loadable with ``make_policy("ppo:RUN/stages/NAME")``), so that the
+stage table is measured in MuJoCo.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+
+from envs.twin import Twin, TwinSettings
+from policies import profile_set
+from policies.action_modes import task_features
+from policies.twin_rollout import actor_mean, policy_rollout
+from train.config import RunConfig
+from train.dagger import DaggerConfig, dagger_labels
+from train.dataset import replay
+from train.twin_gradient import TwinGradientConfig, normalizer_of, twin_gradient
+
+Log = Callable[[str], None]
+
+
+@dataclass
+class Demonstrations:
+    """Agent-view observations [M×obs] (float32, unnormalized) and action labels [M×action_dim]."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+
+    def __add__(self, other: "Demonstrations") -> "Demonstrations":
+        return Demonstrations(np.concatenate([self.observations, other.observations]),
+                              np.concatenate([self.actions, other.actions]))
+
+
+def agent_view(cfg: RunConfig, observations: np.ndarray, seeds: np.ndarray, twin: Twin) -> np.ndarray:
+    """The agent's observations [N×T×obs] of env observations [N×T×31] on tasks ``seeds``."""
+    spec = cfg.action_spec()
+    task = None
+    if spec.task_features:
+        tasks = twin.tasks_from_seeds([int(s) for s in seeds])
+        task = np.repeat(task_features(tasks.q_start.numpy(), tasks.delta.numpy())[:, None], observations.shape[1], 1)
+    return spec.observe(observations, None, task)
+
+
+def fit_actor(model: PPO, data: Demonstrations, epochs: int, learning_rate: float, batch: int, seed: int) -> float:
+    """MSE of the actor's mean on ``data`` (normalized with the model's frozen statistics); the last epoch's loss."""
+    normalizer = normalizer_of(model)
+    obs = normalizer(torch.as_tensor(data.observations))
+    target = torch.as_tensor(data.actions, dtype=torch.float32)
+    optimizer = torch.optim.Adam(model.policy.parameters(), lr=learning_rate)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(epochs, 1), eta_min=learning_rate / 20)
+    generator = torch.Generator().manual_seed(seed)
+    loss_sum = float("nan")
+    for _ in range(epochs):
+        order = torch.randperm(len(obs), generator=generator)
+        loss_sum = 0.0
+        for start in range(0, len(obs), batch):
+            idx = order[start:start + batch]
+            loss = torch.nn.functional.mse_loss(actor_mean(model.policy, obs[idx]), target[idx])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            loss_sum += float(loss) * len(idx)
+        schedule.step()
+        loss_sum /= len(obs)
+    return loss_sum
+
+
+class Validation:
+    """The median over validation tasks of the actor's exact-twin torque / the optimum's (lower is better)."""
+
+    def __init__(self, cfg: RunConfig, twin: Twin) -> None:
+        data = profile_set.load(cfg.validation_dataset)
+        if any(int(s) >= 1000 for s in data.seed):
+            raise ValueError(f"{cfg.validation_dataset} must hold validation seeds (0–999) only")
+        self.twin, self.spec = twin, cfg.action_spec()
+        self.tasks = twin.tasks_from_seeds([int(s) for s in data.seed])
+        self.optimum = torch.as_tensor(data.twin_torque)
+        self.pinv = torch.as_tensor(data.pinv_torque)
+
+    def scores(self, model: PPO) -> dict[str, float]:
+        with torch.no_grad():
+            out = policy_rollout(model.policy, self.spec, normalizer_of(model), self.twin, self.tasks)
+        return {"to_optimum": float(torch.median(out.torque / self.optimum)),
+                "to_pinv": float(torch.median(out.torque / self.pinv)), "success": float(out.success.float().mean())}
+
+    def __call__(self, model: PPO) -> float:
+        return self.scores(model)["to_optimum"]
+
+
+def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO, str], None],
+             log: Log = print) -> dict[str, float]:
+    """Run the configured stages on ``model``; returns metrics for ``metadata.json``."""
+    torch.manual_seed(cfg.seed)
+    settings = TwinSettings.from_env(__import__("gymnasium").make(cfg.env, task="random", **cfg.env_kwargs))
+    twin = Twin(settings=settings, compile=True)
+    data = profile_set.load(cfg.dataset)
+    if any(int(s) < 10_000 for s in data.seed):
+        raise ValueError(f"{cfg.dataset} must hold training seeds (≥ 10000) only")
+    if cfg.dataset_tasks:
+        data = data.select(slice(0, cfg.dataset_tasks))
+    validation = Validation(cfg, twin)
+    metrics: dict[str, float] = {"dataset_tasks": float(len(data))}
+
+    def checkpoint(name: str) -> None:
+        scores = validation.scores(model)
+        metrics.update({f"{name}_validation_{k}": v for k, v in scores.items()})
+        log(f"stage {name}: validation median torque / optimum {scores['to_optimum']:.4f}, / pinv "
+            f"{scores['to_pinv']:.4f}, success {scores['success']:.3f}")
+        if cfg.stage_snapshots and folder is not None:
+            save(model, os.path.join(folder, "stages", name))
+
+    # 1. clone the optima
+    started = time.perf_counter()
+    traj = replay(data, settings, batch=256, twin=twin)
+    demos = Demonstrations(agent_view(cfg, traj.observations, data.seed, twin).reshape(-1, cfg.action_spec().observation_size),
+                           traj.actions.reshape(-1, 1))
+    vec_normalize = model.get_vec_normalize_env()
+    if vec_normalize is not None and vec_normalize.norm_obs:
+        vec_normalize.obs_rms.update(demos.observations)
+        vec_normalize.training = False  # frozen from here on: the actor is fitted to these statistics
+    metrics["clone_loss"] = fit_actor(model, demos, cfg.clone_epochs, cfg.clone_learning_rate, cfg.clone_batch,
+                                      cfg.seed)
+    metrics["clone_seconds"] = time.perf_counter() - started
+    checkpoint("clone")
+
+    # 2. DAgger
+    rng = np.random.default_rng(cfg.seed)
+    dagger = DaggerConfig(tasks=cfg.dagger_tasks)
+    for round_ in range(1, cfg.dagger_rounds + 1):
+        started = time.perf_counter()
+        idx = rng.choice(len(data), size=min(cfg.dagger_tasks, len(data)), replace=False)
+        obs, labels = dagger_labels(model, cfg.action_spec(), data.seed[idx], data.coefficients[idx], dagger, twin,
+                                    log=log)
+        task_seeds = np.tile(data.seed[idx], len(obs) // len(idx))
+        view = agent_view(cfg, obs[:, None], task_seeds, twin)[:, 0]
+        demos = demos + Demonstrations(view, labels[:, None])
+        metrics[f"dagger{round_}_loss"] = fit_actor(model, demos, cfg.dagger_epochs, cfg.clone_learning_rate / 3,
+                                                    cfg.clone_batch, cfg.seed + round_)
+        metrics[f"dagger{round_}_seconds"] = time.perf_counter() - started
+    if cfg.dagger_rounds:
+        checkpoint("dagger")
+
+    # 3. twin gradients
+    if cfg.twin_gradient_steps:
+        config = TwinGradientConfig(steps=cfg.twin_gradient_steps, batch=cfg.twin_gradient_batch,
+                                    learning_rate=cfg.twin_gradient_learning_rate,
+                                    control_dt=cfg.twin_gradient_control_dt, seed=cfg.seed)
+        metrics.update(twin_gradient(model, cfg.action_spec(), data.seed, data.twin_torque, config,
+                                     lambda: validation(model), settings, log=log))
+        checkpoint("twin_gradient")
+    return metrics
