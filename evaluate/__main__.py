@@ -36,16 +36,16 @@ from typing import Any, Sequence
 
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from evaluate import scoreboard
-from evaluate.cli import DefaultsFormatter, OneLineParser
+from envs.cli import DefaultsFormatter, OneLineParser
 from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
 from evaluate.scoreboard import BASELINE, PolicyEntry, portable_path
 from policies import LearnedPolicy, OptimalControl, Policy
 from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
 
 PROG = "python -m evaluate"
-DEFAULT_POLICIES = ("pinv", "dme", "dme-gradient", "rns", "optimal", "ppo")
+DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
-DEFAULT_EPISODES = 20
+DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
 VERSIONED = ("numpy", "mujoco", "gymnasium", "stable-baselines3", "torch", "scipy", "matplotlib", "imageio")
 RENDER_FIX = ("headless rendering needs MUJOCO_GL=egl (with libegl1), or MUJOCO_GL=osmesa with Debian's "
@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="random-task seeds as a list, e.g. '1000-1019' or '1000,1005,1010-1012' "
                              "(instead of --seed/--episodes; default: the --seed/--episodes range)")
     parser.add_argument("--out", default="results", metavar="DIR", help="output folder")
-    parser.add_argument("--workers", type=_positive, default=1, help="worker processes, each with its own env")
+    parser.add_argument("--workers", type=_positive, default=2, help="worker processes, each with its own env")
     parser.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True, help="draw the figures")
     parser.add_argument("--figure-task", default="reference", metavar="reference|SEED",
                         help="task of the figures and the GIF: 'reference' or a random-task seed")

@@ -15,7 +15,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from evaluate.cli import DefaultsFormatter, OneLineParser
+from envs.cli import DefaultsFormatter, OneLineParser
 
 
 def paired_ratios(episodes: list[dict], policy: str, baseline: str, task: str) -> list[float]:

@@ -41,7 +41,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds
-from evaluate.cli import DefaultsFormatter, OneLineParser
+from envs.cli import DefaultsFormatter, OneLineParser
 from policies.optimal import DEFAULT_CACHE, RESTART_KINDS, CachedProfile, SolverConfig, load_cache, store_results
 
 PROG = "python -m policies.solve_optimal"

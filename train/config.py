@@ -72,6 +72,7 @@ class RunConfig:
         twin_gradient_steps, twin_gradient_batch, twin_gradient_learning_rate,
         twin_gradient_control_dt: gradients through the twin.
         stage_snapshots: save each stage's agent under RUN/stages/.
+        compile_twin: compile the twin's ticks in these stages (off: eager, for tiny runs and tests).
         critic_warmup: PPO updates with the actor held still (the critic learns the returns first).
     Run:
         seed: RNG seed of the model and the training envs (not an evaluation seed).
@@ -126,6 +127,7 @@ class RunConfig:
     twin_gradient_learning_rate: float = 3e-5
     twin_gradient_control_dt: float = 0.05
     stage_snapshots: bool = True
+    compile_twin: bool = True
     critic_warmup: int = 0
 
     seed: int = 0

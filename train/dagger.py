@@ -46,14 +46,15 @@ class DaggerConfig:
 
 
 def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients: np.ndarray, config: DaggerConfig,
-                  twin: Twin, solver: ProfileSolver | None = None, log: Callable[[str], None] = print
+                  twin: Twin, solver: ProfileSolver | None = None, compile: bool = True,
+                  log: Callable[[str], None] = print
                   ) -> tuple[np.ndarray, np.ndarray]:
     """(observations [M×31], labels [M]) at states the learner visits on ``seeds`` (with their
     stored optima ``coefficients`` [N×n_coef] as warm starts)."""
     if spec.action_mode != "null_speed" or spec.residual:
         raise ValueError("DAgger labels the null_speed action mode (non-residual)")
     started = time.perf_counter()
-    solver = solver or ProfileSolver(twin.settings, config.solver, compile=True)
+    solver = solver or ProfileSolver(twin.settings, config.solver, model=twin.model, compile=compile)
     normalizer = normalizer_of(model)
     tasks = twin.tasks_from_seeds([int(s) for s in seeds])
     task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None

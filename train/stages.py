@@ -81,7 +81,7 @@ def fit_actor(model: PPO, data: Demonstrations, epochs: int, learning_rate: floa
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            loss_sum += float(loss) * len(idx)
+            loss_sum += loss.item() * len(idx)
         schedule.step()
         loss_sum /= len(obs)
     return loss_sum
@@ -114,7 +114,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
     """Run the configured stages on ``model``; returns metrics for ``metadata.json``."""
     torch.manual_seed(cfg.seed)
     settings = TwinSettings.from_env(__import__("gymnasium").make(cfg.env, task="random", **cfg.env_kwargs))
-    twin = Twin(settings=settings, compile=True)
+    twin = Twin(settings=settings, compile=cfg.compile_twin)
     data = profile_set.load(cfg.dataset)
     if any(int(s) < 10_000 for s in data.seed):
         raise ValueError(f"{cfg.dataset} must hold training seeds (≥ 10000) only")
@@ -152,7 +152,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
         started = time.perf_counter()
         idx = rng.choice(len(data), size=min(cfg.dagger_tasks, len(data)), replace=False)
         obs, labels = dagger_labels(model, cfg.action_spec(), data.seed[idx], data.coefficients[idx], dagger, twin,
-                                    log=log)
+                                    compile=cfg.compile_twin, log=log)
         task_seeds = np.tile(data.seed[idx], len(obs) // len(idx))
         view = agent_view(cfg, obs[:, None], task_seeds, twin)[:, 0]
         demos = demos + Demonstrations(view, labels[:, None])
@@ -168,6 +168,6 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
                                     learning_rate=cfg.twin_gradient_learning_rate,
                                     control_dt=cfg.twin_gradient_control_dt, seed=cfg.seed)
         metrics.update(twin_gradient(model, cfg.action_spec(), data.seed, data.twin_torque, config,
-                                     lambda: validation(model), settings, log=log))
+                                     lambda: validation(model), settings, compile=cfg.compile_twin, log=log))
         checkpoint("twin_gradient")
     return metrics

@@ -127,6 +127,16 @@ def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, t
         raise ValueError(f"could not build PPO from the hyperparameters: {type(err).__name__}: {err}") from None
 
 
+class EvalFromStart(EvalCallback):
+    """``EvalCallback`` that also evaluates the agent PPO starts from, so that ``best/`` is
+    never worse than what the stages before PPO made."""
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        if self.eval_freq > 0 and self.n_calls == 0:
+            self._on_step()  # n_calls % eval_freq == 0: one evaluation now
+
+
 class CriticWarmup(BaseCallback):
     """Hold the actor (its weights and log σ) still for PPO's first ``rollouts`` updates, so that the
     critic is fitted to the returns of the policy that earlier stages made before the actor moves."""
@@ -166,7 +176,7 @@ def make_callbacks(cfg: RunConfig, folder: str) -> tuple[list[BaseCallback], Eva
     if cfg.normalize:
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                 **{k: v for k, v in cfg.normalize.items() if k in ("clip_obs", "epsilon")})
-    evaluation = EvalCallback(eval_env, callback_on_new_best=SaveAgentCallback(os.path.join(folder, "best"), cfg),
+    evaluation = EvalFromStart(eval_env, callback_on_new_best=SaveAgentCallback(os.path.join(folder, "best"), cfg),
                               n_eval_episodes=len(cfg.eval_seeds), eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
                               log_path=folder, deterministic=True, verbose=cfg.verbose)
     return [*callbacks, evaluation], evaluation

@@ -1,29 +1,50 @@
-# PPO hyperparameters for SpaceManipulator-v0 (rl-zoo3 style: one block per env id).
-# Keys are run settings (train/config.py RunConfig) or stable_baselines3.PPO arguments; others are refused.
-# The shipped model: residual PPO on the reaction-null-space expert, 1-D null-acceleration
-# action, torque reward relative to pinv (see README "Training").
+# Settings of the shipped agent (rl-zoo3 style: one block per env id). Keys are run settings
+# (train/config.py RunConfig) or stable_baselines3.PPO arguments; others are refused.
+#
+# The agent learns from the training set of solved tasks (train/data/optimal_profiles, made by
+# `python -m policies.solve_optimal --dataset train/data/optimal_profiles --seeds 10000-15119`),
+# in stages (train/stages.py): cloning the optima, DAgger on the solver's re-plans, gradients
+# through the twin, then PPO fine-tuning on the twin vector env. See README "Training".
 SpaceManipulator-v0:
-  n_timesteps: 150000
-  n_envs: 2
   task: random
-  residual: true
-  residual_expert: rns
-  residual_scale: 1.0
-  bc_warmstart: 0
-  normalize: {norm_obs: true, norm_reward: true, gamma: 0.995, clip_obs: 10.0}
-  env_kwargs: {}
+  vec_env: twin
+  n_envs: 256
+  seed: 0
+  # what the agent sees and does: the null speed along n(q); the env's observations without the
+  # hand error, joint rates, null speed and previous action (a field over the configuration), and
+  # the task (start configuration and displacement)
+  action_mode: null_speed
+  drop_observations: [8, 9, 10, 12, 13, 26, 28, 29, 30]
+  task_features: true
+  normalize: {norm_obs: true, norm_reward: false, clip_obs: 10.0}
+  # stages before PPO
+  dataset: train/data/optimal_profiles
+  validation_dataset: train/data/validation_profiles
+  clone_epochs: 40
+  clone_batch: 1024
+  clone_learning_rate: 1.0e-3
+  dagger_rounds: 2
+  dagger_tasks: 256
+  dagger_epochs: 10
+  twin_gradient_steps: 400
+  twin_gradient_batch: 256
+  twin_gradient_learning_rate: 1.0e-4
+  twin_gradient_control_dt: 0.05
+  # PPO on the twin: torque relative to pinv, small exploration, the critic fitted first
+  relative_reward: 10.0
+  critic_warmup: 4
+  n_timesteps: 204800
+  eval_seeds: 900-949
+  eval_freq: 51200
+  save_freq: 0
   policy: MlpPolicy
-  n_steps: 1000
-  batch_size: 200
+  policy_kwargs: {net_arch: {pi: [256, 256], vf: [256, 256]}, log_std_init: -4.6}
+  n_steps: 100
+  batch_size: 2560
   n_epochs: 5
-  gamma: 0.995
+  gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: 1.0e-4
-  target_kl: 0.02
-  clip_range: 0.2
+  learning_rate: 1.0e-5
+  clip_range: 0.1
+  target_kl: 0.01
   ent_coef: 0.0
-  use_sde: false
-  policy_kwargs: {log_std_init: -2.3, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: true}
-  action_mode: null_accel
-  null_accel_step: 0.03
-  relative_reward: 100.0

@@ -1,4 +1,4 @@
-"""The command lines' shared argparse pieces: one-line errors (exit status 2) and help that shows defaults."""
+"""argparse pieces shared by every command line of the project: one-line errors (exit status 2) and help that shows defaults."""
 
 from __future__ import annotations
 
