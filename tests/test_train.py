@@ -23,14 +23,15 @@ from train.config import RunConfig
 from train.wrappers import ActionModeWrapper, RelativeTorqueReward
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = ["--timesteps", "128", "--n-envs", "1", "--eval-freq", "64", "--save-freq", "64", "--no-progress-bar",
+MUJOCO_CONFIG = os.path.join(ROOT, "train", "configs", "ppo_mujoco.yml")  # PPO alone, on MuJoCo
+TINY = ["--config", MUJOCO_CONFIG, "--timesteps", "128", "--n-envs", "1", "--eval-freq", "64", "--save-freq", "64", "--no-progress-bar",
         "-v", "0", "--hyperparams", "n_steps:64", "batch_size:32", "n_epochs:2",
         "--env-kwargs", "duration:2.0"]
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    """A tiny run of the shipped config in "null_knots" mode, seed 7, verbosity 0."""
+    """A tiny run of the MuJoCo config in "null_knots" mode, seed 7, verbosity 0."""
     folder = tmp_path_factory.mktemp("logs")
     argv = [*TINY, "--hyperparams", "action_mode:null_knots", "knot_hold:5", "--seed", "7", "-f", str(folder),
             "--name", "tiny"]
@@ -122,6 +123,8 @@ def test_bad_settings_exit_2_with_one_line_and_write_nothing(argv, message, tmp_
         (tmp_path / "typo.yml").write_text("SpaceManipulator-v0:\n  n_timestep: 100\n")
         argv = ["--config", str(tmp_path / "typo.yml")]
     logs = tmp_path / "logs"
+    if "--config" not in argv:
+        argv = ["--config", MUJOCO_CONFIG, *argv]  # no stages, so nothing slow runs if a check is missing
     assert train_main([*argv, "-f", str(logs), "--no-progress-bar"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("python -m train: error: ") and message in err[0], err
@@ -145,7 +148,7 @@ def _wait_for(path: str, process: subprocess.Popen, timeout: float = 120.0) -> N
 def test_ctrl_c_with_two_workers_saves_everything_and_exits_130(tmp_path):
     """SIGINT to the whole process group, as a terminal's Ctrl-C: the main process, both
     SubprocVecEnv workers, and the ``tee`` its output is piped through, which dies too."""
-    train = [sys.executable, "-m", "train", "-n", "1000000", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0",
+    train = [sys.executable, "-m", "train", "--config", MUJOCO_CONFIG, "-n", "1000000", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0",
              "--env-kwargs", "duration:2.0", "--hyperparams", "n_steps:64", "batch_size:64", "n_epochs:1",
              "relative_reward:0", "-f", str(tmp_path), "--name", "run"]
     line = (f"{' '.join(train)} 2> {tmp_path / 'err.txt'} | tee {tmp_path / 'out.txt'}; "

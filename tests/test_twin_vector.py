@@ -9,6 +9,8 @@ features themselves are checked at identical states to 1e-9.
 
 from __future__ import annotations
 
+import os
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -332,7 +334,9 @@ def test_python_m_train_runs_on_the_twin(tmp_path):
     from train.__main__ import main as train_main
     from train.config import RunConfig
 
-    argv = ["--timesteps", "64", "--n-envs", "2", "--eval-freq", "32", "--save-freq", "0", "--no-progress-bar",
+    mujoco_config = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "train", "configs",
+                                 "ppo_mujoco.yml")  # PPO alone, no stages
+    argv = ["--config", mujoco_config, "--timesteps", "64", "--n-envs", "2", "--eval-freq", "32", "--save-freq", "0", "--no-progress-bar",
             "-v", "0", "--seed", "3", "-f", str(tmp_path), "--name", "twin", "--env-kwargs", "duration:1.0",
             "--hyperparams", "vec_env:twin", "residual:false", "relative_reward:0", "action_mode:null_accel",
             "n_steps:16", "batch_size:16", "n_epochs:1", "eval_seeds:900-901"]
@@ -340,7 +344,8 @@ def test_python_m_train_runs_on_the_twin(tmp_path):
     folder = tmp_path / "ppo" / "twin"
     assert (folder / "model.zip").is_file() and (folder / "best" / "model.zip").is_file()
     assert yaml.safe_load(open(folder / "config.yml"))["SpaceManipulator-v0"]["vec_env"] == "twin"
-    assert train_main(["--hyperparams", "vec_env:twin", "-f", str(tmp_path), "--name", "refused"]) == 2  # residual
+    assert train_main(["--config", mujoco_config, "--hyperparams", "vec_env:twin", "-f", str(tmp_path), "--name",
+                       "refused"]) == 2  # residual
     with pytest.raises(ValueError, match="vec_env must be one of"):
         RunConfig(vec_env="gpu")
     with pytest.raises(ValueError, match="seed \\+ env index"):

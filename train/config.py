@@ -22,6 +22,7 @@ from typing import Any
 import yaml
 
 from envs.tasks import VALIDATION_SEEDS, parse_seeds, require_not_evaluation
+from policies import POLICY_NAMES
 from policies.action_modes import ActionSpec
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
@@ -146,6 +147,14 @@ class RunConfig:
         if self.n_timesteps < 0 or (self.n_timesteps == 0 and self.bc_warmstart <= 0 and not self.dataset):
             raise ValueError(f"n_timesteps must be positive (0 only with bc_warmstart or a dataset: imitation "
                              f"only), got {self.n_timesteps}")
+        expert = self.residual_expert.partition(":")[0].strip().lower()
+        if expert not in POLICY_NAMES:
+            raise ValueError(f"residual_expert: unknown policy {self.residual_expert!r}; expected one of "
+                             f"{', '.join(POLICY_NAMES)}")
+        if self.dataset and (self.action_mode != "null_speed" or self.residual):
+            raise ValueError(f"the stages (dataset) teach the null_speed action mode, not residual; got action_mode "
+                             f"{self.action_mode!r}{' residual' if self.residual else ''} (set dataset: null to skip "
+                             f"them)")
         if self.dataset and not self.validation_dataset:
             raise ValueError("a dataset needs a validation_dataset (validation seeds 0–999) to score its stages")
         for name in ("dataset_tasks", "dagger_rounds", "twin_gradient_steps", "clone_epochs", "dagger_epochs"):
