@@ -50,6 +50,9 @@ MODES = ("joint", "null_speed", "null_accel", "null_knots")
 #: Modes whose null-speed state s is integrated over steps and shown to the agent.
 STATEFUL_MODES = ("null_accel", "null_knots")
 #: ``policy.json`` layout written by this version; files without ``schema_version`` are version 1.
+#: Bump it when a key is removed or changes meaning. A key added with a default that keeps the
+#: older files' behaviour (``drop_observations``, ``task_features``) keeps the version: older
+#: files load unchanged, and older readers refuse the unknown key by name.
 SCHEMA_VERSION = 1
 #: ``policy.json`` keys besides the action's own that the trainer records (ignored on load).
 INFO_KEYS = ("env_kwargs", "task")

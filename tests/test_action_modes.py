@@ -10,11 +10,13 @@ import torch
 from policies.action_modes import (
     MODES,
     SCHEMA_VERSION,
+    TASK_FEATURES,
     ActionDecoder,
     ActionSpec,
     augment_observation,
     integrate_null_speed,
     ramp_to_knot,
+    task_features,
 )
 
 torch.set_num_threads(1)
@@ -158,3 +160,113 @@ def test_a_bound_decoder_pickles_without_its_env():
         clone.env_action(np.array([0.5]), obs)
     clone.reset(env)
     np.testing.assert_array_equal(clone.env_action(np.array([0.5]), obs), expected)
+
+
+# ----------------------------------------------------------------------------- what the agent sees
+def test_task_features_are_cos_sin_of_the_start_and_half_the_displacement():
+    q = np.array([[0.3, -1.2, 2.0], [np.pi, 0.0, -np.pi / 2]])
+    d = np.array([[-1.2, 0.7], [2.0, -0.4]])
+    features = task_features(q, d)
+    assert features.shape == (2, TASK_FEATURES) == (2, 8)
+    np.testing.assert_array_equal(features, np.hstack([np.cos(q), np.sin(q), d / 2.0]))
+    torch_features = task_features(torch.as_tensor(q), torch.as_tensor(d))
+    assert torch_features.dtype == torch.float64
+    np.testing.assert_allclose(torch_features.numpy(), features, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(task_features(q[0], d[0]), features[0])  # unbatched
+
+
+def test_dropped_observations_are_zeroed_and_the_task_appended_in_numpy_and_torch():
+    spec = ActionSpec("null_accel", drop_observations=(13, 12, 8, 12), task_features=True)
+    assert spec.drop_observations == (8, 12, 13)  # sorted, once each
+    assert spec.observation_size == 31 + 1 + 8
+    rng = np.random.default_rng(3)
+    obs = rng.uniform(-2, 2, (4, 31)).astype(np.float32)
+    before = obs.copy()
+    speed = rng.uniform(-1, 1, 4)
+    task = task_features(rng.uniform(-3, 3, (4, 3)), rng.uniform(-2, 2, (4, 2)))
+    out = spec.observe(obs, speed, task)
+    assert out.shape == (4, 40) and out.dtype == np.float32
+    np.testing.assert_array_equal(obs, before)  # the env's observation is not written to
+    assert not out[:, [8, 12, 13]].any()
+    kept = [i for i in range(31) if i not in (8, 12, 13)]
+    np.testing.assert_array_equal(out[:, kept], obs[:, kept])
+    np.testing.assert_array_equal(out[:, 31], speed.astype(np.float32))
+    np.testing.assert_array_equal(out[:, 32:], task.astype(np.float32))
+    # the batched torch form (the twin's) is the same map, and keeps the tensor's dtype
+    obs_t = torch.as_tensor(obs, dtype=torch.float64)
+    out_t = spec.observe(obs_t, torch.as_tensor(speed), torch.as_tensor(task))
+    assert out_t.dtype == torch.float64 and out_t.shape == (4, 40)
+    assert torch.equal(obs_t, torch.as_tensor(before, dtype=torch.float64))
+    np.testing.assert_allclose(out_t.numpy(), out, rtol=0, atol=1e-7)  # float32 rounding of s and the task
+    # stateless modes: only the dropped indices and the task
+    plain = ActionSpec("null_speed", drop_observations=[0], task_features=True)
+    assert plain.observation_size == 39 and plain.observe(obs, None, task).shape == (4, 39)
+    assert ActionSpec("null_speed", drop_observations=[0]).observe(obs[0], None).shape == (31,)
+    with pytest.raises(ValueError, match="pass its task_features"):
+        spec.observe(obs, speed)
+
+
+@pytest.mark.parametrize("bad", [[31], [-1], [True], [1.5], ["12"]])
+def test_bad_dropped_observation_indices_are_refused(bad):
+    with pytest.raises(ValueError, match="drop_observations must be env observation indices 0–30"):
+        ActionSpec(drop_observations=bad)
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("task", [False, True])
+def test_observation_space_holds_what_the_agent_sees(mode, task):
+    env = gym.make("SpaceManipulator-v0", task="random", duration=1.0)
+    spec = ActionSpec(mode, drop_observations=(12, 13), task_features=task)
+    space = spec.observation_space(env.observation_space)
+    assert space.shape == (spec.observation_size,) and space.dtype == np.float32
+    np.testing.assert_array_equal(space.low[:31], env.observation_space.low)
+    np.testing.assert_array_equal(space.high[:31], env.observation_space.high)
+    assert np.all(space.low[31:] == -1.0) and np.all(space.high[31:] == 1.0)  # s, cos, sin, displacement/2 m
+    decoder = ActionDecoder(spec)
+    for seed in (0, 1, 2):
+        obs, _ = env.reset(seed=seed)
+        decoder.reset(env)
+        assert space.contains(decoder.observe(obs))
+    # a displacement of the random tasks' largest 2 m stays within the bounds
+    assert np.abs(task_features(np.zeros(3), np.array([2.0, 0.0]))).max() <= 1.0
+
+
+def test_the_decoder_shows_the_bound_envs_task_and_the_twin_the_same():
+    from envs.twin import Twin
+
+    env = gym.make("SpaceManipulator-v0", task="random", duration=1.0)
+    spec = ActionSpec("null_speed", task_features=True)
+    decoder = ActionDecoder(spec)
+    seen = []
+    for seed in (5, 6):
+        obs, _ = env.reset(seed=seed)
+        decoder.reset(env)
+        task = env.unwrapped.task
+        expected = task_features(task.q0, task.target - task.start).astype(np.float32)
+        np.testing.assert_array_equal(decoder.observe(obs)[31:], expected)
+        for _ in range(3):  # the task, not the state: constant over the episode
+            obs, *_ = env.step(decoder.env_action(np.array([0.5]), obs))
+            np.testing.assert_array_equal(decoder.observe(obs)[31:], expected)
+        seen.append(expected)
+    assert not np.array_equal(*seen)  # a new task, new features
+    # the twin's tasks of the same seeds give the same features (twin rollouts and TwinVecEnv use them)
+    tasks = Twin(compile=False).tasks_from_seeds([5, 6])
+    np.testing.assert_allclose(task_features(tasks.q_start, tasks.delta).numpy(), np.array(seen), atol=1e-6)
+
+
+def test_policy_json_round_trip_of_the_observation_settings():
+    """The observation keys join schema version 1: every older version-1 file (without them) loads as
+    before (nothing dropped, no task), and older readers refuse the new keys by name, never misread."""
+    import json
+
+    spec = ActionSpec("null_speed", drop_observations=(26, 8, 12), task_features=True)
+    meta = json.loads(json.dumps(spec.to_json()))  # as written to and read from policy.json
+    assert meta["schema_version"] == SCHEMA_VERSION == 1
+    assert meta["drop_observations"] == [8, 12, 26] and meta["task_features"] is True
+    again = ActionSpec.from_json(meta)
+    assert again == spec and again.drop_observations == (8, 12, 26) and again.observation_size == 39
+    older = {key: value for key, value in meta.items() if key not in ("drop_observations", "task_features")}
+    assert ActionSpec.from_json(older) == ActionSpec("null_speed")
+    assert ActionSpec.from_json(older).observation_size == 31
+    with pytest.raises(ValueError, match="drop_observations must be env observation indices"):
+        ActionSpec.from_json({**meta, "drop_observations": [40]})
