@@ -12,7 +12,7 @@ that the optimum applies there, a = s(t_{k+1}) / ν_max (env action a·n, as
 
 from __future__ import annotations
 
-import argparse
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -21,10 +21,13 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from envs.cli import DefaultsFormatter, OneLineParser
 from envs.twin import Twin, TwinSettings
 from envs.twin_vector import observe
 from policies import profile_set
 from policies.optimal import agent_step_basis
+
+PROG = "python -m train.dataset"
 
 
 @dataclass
@@ -88,8 +91,7 @@ def replay(profiles: profile_set.ProfileSet, settings: TwinSettings | None = Non
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m train.dataset", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0], formatter_class=DefaultsFormatter)
     parser.add_argument("--dataset", default="train/data/optimal_profiles", help="a profile set folder")
     parser.add_argument("--out", required=True, help="output .npz of (observation, action) trajectories")
     parser.add_argument("--tasks", type=int, default=0, help="replay only the first N tasks (0: all)")
@@ -100,13 +102,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     if args.tasks < 0 or args.batch < 1:
-        print("python -m train.dataset: error: --tasks must be ≥ 0 and --batch ≥ 1", file=sys.stderr)
-        return 2
+        return _fail("--tasks must be ≥ 0 and --batch ≥ 1")
+    out_folder = os.path.dirname(os.path.abspath(args.out))
+    if not args.out.endswith(".npz") or not os.path.isdir(out_folder):  # before the replay, not after it
+        return _fail(f"--out must be a .npz file in an existing folder, got {args.out!r}")
     try:
         profiles = profile_set.load(args.dataset)
     except (FileNotFoundError, ValueError) as err:
-        print(f"python -m train.dataset: error: {err}", file=sys.stderr)
-        return 2
+        return _fail(str(err))
     if args.tasks:
         profiles = profiles.select(slice(0, args.tasks))
     torch.set_num_threads(1)
@@ -116,6 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{len(traj.seed)} tasks × {traj.actions.shape[1]} steps to {args.out} in {time.perf_counter() - started:.0f} s; "
           f"twin replays successful {int(traj.success.sum())}/{len(traj.seed)}")
     return 0
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
