@@ -24,7 +24,7 @@ from envs.twin import Twin, TwinSettings
 from policies.base import unwrap
 from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy
 from policies.optimal import NullProfilePolicy, ProfileSolver, SolverConfig, agent_step_basis
-from policies.twin_rollout import policy_rollout
+from policies.twin_rollout import policy_rollout, require_twin_spec
 
 
 class Planner(NullProfilePolicy):
@@ -47,6 +47,10 @@ class Planner(NullProfilePolicy):
             raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
         self.iterations = int(iterations)
         self.agent = LearnedPolicy(model_path)
+        try:
+            require_twin_spec(self.agent.spec)  # at construction, not at the first episode
+        except ValueError as err:
+            raise ValueError(f"the planner cannot plan with {self.agent.path}: {err}") from None
         self.control_dt = float(control_dt)
         self.n_coef = int(n_coef)
         self.compile = bool(compile)

@@ -67,6 +67,15 @@ class PolicyOutcome:
     speeds: torch.Tensor
 
 
+def require_twin_spec(spec: ActionSpec) -> None:
+    """Raise ``ValueError`` unless :func:`policy_rollout` runs ``spec``: a non-residual mode (the
+    expert reads the MuJoCo simulator) with one env step per agent action (not "null_knots")."""
+    if spec.residual:
+        raise ValueError("twin rollouts support the non-residual action modes")
+    if spec.hold != 1:
+        raise ValueError("twin rollouts support one env step per agent action (not null_knots)")
+
+
 def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormalizer, twin: Twin, tasks: TwinTasks,
                    grad: bool = False, observation_grad: bool = False) -> PolicyOutcome:
     """Roll the actor's mean out in ``twin`` on ``tasks`` (non-residual modes).
@@ -76,16 +85,13 @@ def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormali
     they are computed from the state without gradient, and only the action's effect on the
     dynamics, the mode's own state s and the null vector n(q) carry gradient).
     """
-    if spec.residual:
-        raise ValueError("twin rollouts support the non-residual action modes")
+    require_twin_spec(spec)
     state = twin.reset(tasks)
     task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None
     speed = torch.zeros(tasks.size, dtype=torch.float64)
     smooth = torch.zeros(tasks.size, dtype=torch.float64)
     error = torch.zeros(tasks.size, dtype=torch.float64)
     speeds = []
-    if spec.hold != 1:
-        raise ValueError("twin rollouts support one env step per agent action (not null_knots)")
     with torch.set_grad_enabled(grad):
         while not bool(twin.done(state).all()):
             with torch.set_grad_enabled(grad and observation_grad):
