@@ -345,3 +345,62 @@ def test_python_m_train_runs_on_the_twin(tmp_path):
         RunConfig(vec_env="gpu")
     with pytest.raises(ValueError, match="seed \\+ env index"):
         RunConfig(seed=900, n_envs=256)
+
+
+def test_relative_reward_is_the_episodes_torque_over_the_twins_pinv_torque():
+    """relative_reward = c: the torque term sums to −c × episode torque / τ_pinv over each episode, τ_pinv
+    the task's zero-action torque on the twin at a 50 ms tick (a new one after each reset); tracking and
+    failure terms are the env's own. c = 0 leaves the env's reward as it is."""
+    import dataclasses
+
+    from envs.twin import Twin
+    from policies.action_modes import ActionSpec
+    from train.twin_vec_env import TwinVecEnv
+
+    spec, kwargs, c, B = ActionSpec(action_mode="null_speed"), dict(duration=1.0), 2.5, 3
+    relative = TwinVecEnv(B, spec, task="random", compile=False, relative_reward=c, **kwargs)
+    plain = TwinVecEnv(B, spec, task="random", compile=False, **kwargs)
+    direct = TwinVectorEnv(B, task="random", compile=False, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
+    for venv in (relative, plain):
+        venv.seed(SEEDS[0])
+        venv.reset()
+    direct.reset(seed=SEEDS[0])
+    settings = dataclasses.replace(direct.settings, control_dt=0.05)  # 2 ticks per 100 ms agent step
+    twin = Twin(settings=settings)
+
+    def pinv_torque() -> np.ndarray:
+        zero = twin.rollout(direct.tasks, lambda state, tasks: torch.zeros(tasks.size, 3, dtype=torch.float64))
+        return zero.torque.numpy()
+
+    expected_pinv = pinv_torque()
+    np.testing.assert_array_equal(relative.pinv_torque, expected_pinv)
+    assert np.all(expected_pinv > 1.0)
+    rng = np.random.default_rng(0)
+    sums = np.zeros(B)
+    for episode in range(2):
+        for step in range(10):
+            action = rng.uniform(-0.3, 0.3, (B, 1)).astype(np.float32)
+            _, reward_r, done_r, infos_r = relative.step(action)
+            _, reward_p, done_p, infos_p = plain.step(action)
+            obs_d, reward_d, term_d, trunc_d, info_d = direct.step(
+                (action.astype(np.float64) * direct.null_vector()).astype(np.float32))
+            np.testing.assert_array_equal(reward_p, reward_d.astype(np.float32))  # c = 0: the env's reward
+            np.testing.assert_array_equal(done_r, done_p)
+            torque_r = np.array([i["reward_torque"] for i in infos_r])
+            np.testing.assert_allclose(torque_r, -c * info_d["torque_integral"] / expected_pinv, rtol=1e-12)
+            # only the torque term changed
+            for key in ("reward_tracking", "reward_failure"):
+                assert [i[key] for i in infos_r] == [i[key] for i in infos_p], key
+            others = np.array([i["reward_tracking"] + i["reward_failure"] for i in infos_r])
+            np.testing.assert_allclose(reward_r, torque_r + others, rtol=1e-6, atol=1e-7)  # float32 rewards
+            sums += torque_r
+        assert done_r.all() and (term_d | trunc_d).all()
+        episode_torque = np.array([i["episode_torque"] for i in infos_r])
+        np.testing.assert_allclose(sums, -c * episode_torque / expected_pinv, rtol=1e-9)
+        sums[:] = 0.0
+        direct.reset(options={"reset_mask": np.ones(B, dtype=bool)})  # the next tasks, as the adapter drew them
+        np.testing.assert_array_equal(direct.tasks.target.numpy(), relative.twin_env.tasks.target.numpy())
+        expected_pinv = pinv_torque()
+        np.testing.assert_array_equal(relative.pinv_torque, expected_pinv)
+    with pytest.raises(ValueError, match="relative_reward must be a non-negative number"):
+        TwinVecEnv(1, spec, compile=False, relative_reward=-1.0)
