@@ -441,3 +441,68 @@ def test_run_config_has_one_default_per_key_and_refuses_unknown_keys(tmp_path):
     cfg.save(str(tmp_path))
     again = RunConfig.from_run_folder(str(tmp_path))
     assert again == cfg and again.ppo_kwargs == {"n_steps": 64}
+
+
+# ----------------------------------------------------------------------------- trainer callbacks
+def test_critic_warmup_holds_the_actor_for_its_rollouts_then_lets_it_move():
+    """CriticWarmup(2): the actor's weights and log σ are those PPO started with through the first two
+    updates, while the critic learns; from the third update on the actor moves too."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from train.trainer import CriticWarmup
+    from train.twin_vec_env import TwinVecEnv
+
+    class Snapshots(BaseCallback):
+        """The weights before every rollout (after 0, 1, 2, … updates) and at the end."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.actor: list[list[torch.Tensor]] = []
+            self.critic: list[list[torch.Tensor]] = []
+
+        def _take(self) -> None:
+            policy = self.model.policy
+            self.actor.append([p.detach().clone() for p in (*policy.mlp_extractor.policy_net.parameters(),
+                                                            *policy.action_net.parameters(), policy.log_std)])
+            self.critic.append([p.detach().clone() for p in (*policy.mlp_extractor.value_net.parameters(),
+                                                             *policy.value_net.parameters())])
+
+        def _on_rollout_start(self) -> None:
+            self._take()
+
+        def _on_training_end(self) -> None:
+            self._take()
+
+        def _on_step(self) -> bool:
+            return True
+
+    venv = TwinVecEnv(2, ActionSpec(action_mode="null_speed"), task="random", compile=False, duration=0.5)
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=2, learning_rate=1e-3, seed=0, verbose=0)
+    warmup, snapshots = CriticWarmup(2), Snapshots()
+    model.learn(total_timesteps=4 * 16, callback=[warmup, snapshots])  # 4 rollouts, 4 updates
+    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a, b))  # noqa: E731
+    assert len(snapshots.actor) == 5  # before rollouts 1–4, and after update 4
+    assert same(snapshots.actor[0], snapshots.actor[1]) and same(snapshots.actor[0], snapshots.actor[2])
+    assert not same(snapshots.actor[2], snapshots.actor[3]) and not same(snapshots.actor[3], snapshots.actor[4])
+    assert not same(snapshots.critic[0], snapshots.critic[1])  # the critic learns from the first update on
+    assert all(p.requires_grad for p in model.policy.parameters())
+
+
+def test_a_run_shorter_than_eval_freq_still_evaluates_its_start_and_saves_best(tmp_path):
+    """EvalFromStart: one evaluation before the first rollout, at 0 steps, so best/ is the agent PPO
+    started from (what earlier stages made), even when no evaluation falls due during the run."""
+    from stable_baselines3 import PPO
+
+    argv = ["--config", MUJOCO_CONFIG, "--timesteps", "32", "--n-envs", "2", "--eval-freq", "1000", "--save-freq", "0", "--no-progress-bar",
+            "-v", "0", "-f", str(tmp_path), "--name", "short", "--env-kwargs", "duration:0.5",
+            "--hyperparams", "vec_env:twin", "residual:false", "relative_reward:0", "action_mode:null_speed",
+            "n_steps:16", "batch_size:16", "n_epochs:1", "eval_seeds:900-901", "critic_warmup:1"]
+    assert train_main(argv) == 0
+    folder = tmp_path / "ppo" / "short"
+    with np.load(folder / "evaluations.npz") as log:
+        assert log["timesteps"].tolist() == [0] and log["results"].shape == (1, 2)
+    assert PPO.load(folder / "best" / "model.zip").num_timesteps == 0
+    assert PPO.load(folder / "model.zip").num_timesteps == 32
+    assert (folder / "best" / "vecnormalize.pkl").is_file() and (folder / "best" / "policy.json").is_file()
