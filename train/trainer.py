@@ -128,12 +128,12 @@ def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, t
 
 
 class EvalFromStart(EvalCallback):
-    """``EvalCallback`` that also evaluates the agent PPO starts from, so that ``best/`` is
-    never worse than what the stages before PPO made."""
+    """``EvalCallback`` that also evaluates the agent a new run's PPO starts from, so that ``best/``
+    is never worse than what the stages before PPO made (a resumed run keeps its own ``best/``)."""
 
     def _on_training_start(self) -> None:
         super()._on_training_start()
-        if self.eval_freq > 0 and self.n_calls == 0:
+        if self.eval_freq > 0 and self.n_calls == 0 and self.model.num_timesteps == 0:
             self._on_step()  # n_calls % eval_freq == 0: one evaluation now
 
 

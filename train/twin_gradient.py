@@ -127,7 +127,7 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_r
         torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
         optimizer.step()
         schedule.step()
-        losses.append(float(loss))
+        losses.append(loss.item())
         if step % config.eval_every == 0 or step == config.steps:
             score = validate()
             if score < best_score:
