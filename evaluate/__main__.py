@@ -352,9 +352,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if skipped:
             _warn(f"{label}: {len(skipped)} of {sum(r['policy'] == label for r in rows)} tasks skipped "
                   f"(not in the optimal-control cache; --solve-missing solves them)")
+    decision_ms = scoreboard.decision_times(rows)  # timings go to run_metadata.json only
     aggregates = scoreboard.aggregate(rows)
     table = scoreboard.format_scoreboard(aggregates, task_sets)
     print(table)
+    for label, t in decision_ms.items():
+        print(f"{label}: {t['median_ms']:.0f} ms per decision (median of {t['episodes']} episodes; p90 "
+              f"{t['p90_ms']:.0f}, max {t['max_ms']:.0f}; one decision per episode)")
     eval_seconds = time.perf_counter() - started
 
     # The results first, in files that depend only on the tree: a rerun rewrites the same bytes.
@@ -388,7 +392,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "git_commit": _git_commit(), "platform": platform.platform(), "versions": _versions(),
         "argv": list(sys.argv[1:] if argv is None else argv), "cwd": os.getcwd(), "out": os.path.abspath(args.out),
         "workers": args.workers, "evaluation_seconds": round(eval_seconds, 2),
-        "total_seconds": round(time.perf_counter() - started, 2), "outputs": outputs,
+        "total_seconds": round(time.perf_counter() - started, 2), "decision_ms": decision_ms, "outputs": outputs,
         "model_paths": {e.label: e.model_path for e in entries if e.model_path},
     })
     print(f"\nwrote {', '.join(written)} and {RUN_METADATA} to {args.out} ({time.perf_counter() - started:.1f} s)")

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any, Iterable, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from envs.tasks import EVALUATION_SEEDS
@@ -113,6 +114,8 @@ def run_job(job: Job) -> dict[str, Any]:
     if env is None:
         env = _ENVS[job.task] = make_env(job.task)
     row: dict[str, Any] = {"index": job.index, "policy": job.label, "spec": entry.spec}
+    decisions = getattr(policy, "decision_seconds", None)  # a planner's wall time per decision
+    decided = len(decisions) if decisions is not None else 0
     try:
         result = run_episode(policy, env, seed=job.seed)
     except KeyError as err:
@@ -124,7 +127,22 @@ def run_job(job: Job) -> dict[str, Any]:
         return row
     row.update(status="ok", reason="")
     row.update(result.row())
+    if decisions is not None and len(decisions) > decided:
+        row[DECISION_MS] = 1000.0 * sum(decisions[decided:])  # a timing: kept out of results.json
     return row
+
+
+DECISION_MS = "decision_ms"  # key of a planner's planning time in an episode's row [ms]
+
+
+def decision_times(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Pop the planning times out of ``rows``; {policy: {median_ms, p90_ms, max_ms, episodes}}."""
+    times: dict[str, list[float]] = {}
+    for row in rows:
+        if DECISION_MS in row:
+            times.setdefault(row["policy"], []).append(row.pop(DECISION_MS))
+    return {label: {"median_ms": round(float(np.median(v)), 1), "p90_ms": round(float(np.percentile(v, 90)), 1),
+                    "max_ms": round(float(np.max(v)), 1), "episodes": len(v)} for label, v in times.items()}
 
 
 def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,

@@ -352,3 +352,15 @@ def test_seed_lists_and_the_help_shows_every_default(tmp_path):
     for default in ("(default: 100)", "(default: 1000)", "(default: results)", "(default: both)", "(default: 2)",
                     "(default: reference)", "(default: pinv, dme, dme-hold, dme-gradient, rns, optimal, ppo"):
         assert default in " ".join(help_text.split()), default
+
+
+def test_planning_times_leave_the_rows_for_run_metadata_only():
+    """A planner's ms per decision is a timing: popped from the rows (results.json regenerates
+    byte-identical) and summarised per policy for run_metadata.json."""
+    from evaluate.scoreboard import DECISION_MS, decision_times
+
+    rows = [{"policy": "planner", DECISION_MS: ms, "episode_torque": 1.0} for ms in (10.0, 20.0, 30.0)]
+    rows.append({"policy": "pinv", "episode_torque": 2.0})
+    times = decision_times(rows)
+    assert times == {"planner": {"median_ms": 20.0, "p90_ms": 28.0, "max_ms": 30.0, "episodes": 3}}
+    assert all(DECISION_MS not in row for row in rows)

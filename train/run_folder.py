@@ -125,7 +125,7 @@ def write_header(folder: str, cfg: RunConfig) -> None:
     os.makedirs(folder, exist_ok=True)
     cfg.save(folder)
     with open(os.path.join(folder, "command.txt"), "a") as f:
-        f.write(shlex.join([sys.executable, "-m", "train", *sys.argv[1:]]) + "\n")
+        f.write(shlex.join(["python", "-m", "train", *sys.argv[1:]]) + "\n")
 
 
 def package_version() -> str:

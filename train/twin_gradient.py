@@ -1,21 +1,22 @@
 """Fine-tuning by gradients through the twin (analytic policy gradients).
 
 The actor's mean action is rolled out in the differentiable twin (``envs.twin``), batched
-over many training tasks, and the episode's torque relative to each task's pinv torque is
+over many training tasks, and the episode's torque relative to each task's optimum is
 back-propagated through the whole closed loop into the network's weights:
 
-    loss = mean over tasks of  [∫Σ(√(τ² + ε²) − ε)dt + penalty(hand errors)] / τ_pinv
+    loss = mean over tasks of  log([∫Σ(√(τ² + ε²) − ε)dt + penalty(hand errors)] / τ_opt)
 
 with the solver's penalty on hand errors past 80 % of the success limits
-(``policies.optimal.ProfileSolver.objective``). The observations the actor sees are
-computed from the twin's state without gradient (the policy is treated as open loop in
-its inputs): the loss's fixed points are then the tasks' own optima, and no gradient runs
-through the feedback of one action on the next one's observation, which keeps the
-backward pass stable. The gradient through the dynamics, the action's null vector n(q)
-included, is exact.
+(``policies.optimal.ProfileSolver.objective``) and τ_opt the task's optimum in the exact twin.
+With ``observation_grad`` (the default) the gradient also runs through each observation the
+actor sees (the full closed-loop gradient); without it the observations are constants and the
+policy is differentiated as if open loop in its inputs. The gradient through the dynamics, the
+action's null vector n(q) included, is exact. A step whose loss or gradient is not finite (a
+diverging task) is skipped.
 
-The twin runs at ``control_dt`` (a coarser tick than the env's 5 ms changes a profile's
-torque by about 0.1 %; the score that picks the kept weights is the exact twin's).
+The twin runs at ``control_dt``. The 50 ms tick is a poor proxy here: it scores the same agent
+about 1.2 × worse than the exact 5 ms twin, and its gradients raised the exact validation score;
+the score that picks the kept weights is always the exact twin's.
 """
 
 from __future__ import annotations
@@ -114,7 +115,8 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_r
     first_score = best_score
     log(f"twin gradients: start, validation score {best_score:.4f}")
     started = time.perf_counter()
-    losses = []
+    losses: list[float] = []
+    skipped = 0
     for step in range(1, config.steps + 1):
         idx = rng.choice(len(train_seeds), size=config.batch, replace=False)
         tasks = twin.tasks_from_seeds([int(s) for s in train_seeds[idx]])
@@ -124,19 +126,24 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_r
         loss = torch.log(cost / reference[idx]).mean()
         optimizer.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-        optimizer.step()
+        norm = torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+        if torch.isfinite(loss) and torch.isfinite(norm):
+            optimizer.step()
+            losses.append(loss.item())
+        else:  # a non-finite loss or gradient (a diverging task) would turn every weight into NaN
+            skipped += 1
         schedule.step()
-        losses.append(loss.item())
         if step % config.eval_every == 0 or step == config.steps:
             score = validate()
             if score < best_score:
                 best_score, best_state = score, _actor_state(params)
             log(f"twin gradients: step {step}/{config.steps}, loss {np.mean(losses[-config.eval_every:]):.4f}, "
-                f"validation score {score:.4f} (best {best_score:.4f}), {time.perf_counter() - started:.0f} s")
+                f"validation score {score:.4f} (best {best_score:.4f}), {skipped} non-finite steps skipped, "
+                f"{time.perf_counter() - started:.0f} s")
     _load_actor_state(params, best_state)
     return {"twin_gradient_steps": float(config.steps), "twin_gradient_first_score": float(first_score),
-            "twin_gradient_best_score": float(best_score), "twin_gradient_seconds": time.perf_counter() - started}
+            "twin_gradient_best_score": float(best_score), "twin_gradient_skipped_steps": float(skipped),
+            "twin_gradient_seconds": time.perf_counter() - started}
 
 
 def _actor_state(params: list[torch.nn.Parameter]) -> list[torch.Tensor]:

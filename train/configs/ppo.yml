@@ -3,8 +3,8 @@
 #
 # The agent learns from the training set of solved tasks (train/data/optimal_profiles, made by
 # `python -m policies.solve_optimal --dataset train/data/optimal_profiles --seeds 10000-15119`),
-# in stages (train/stages.py): cloning the optima, DAgger on the solver's re-plans, gradients
-# through the twin, then PPO fine-tuning on the twin vector env. See README "Training".
+# in stages (train/stages.py): cloning the optima, DAgger on the solver's re-plans, then PPO
+# fine-tuning on the twin vector env. See README "Training".
 SpaceManipulator-v0:
   task: random
   vec_env: twin
@@ -26,10 +26,9 @@ SpaceManipulator-v0:
   dagger_rounds: 2
   dagger_tasks: 256
   dagger_epochs: 10
-  twin_gradient_steps: 400
-  twin_gradient_batch: 256
-  twin_gradient_learning_rate: 1.0e-4
-  twin_gradient_control_dt: 0.05
+  # gradients through the twin (train/twin_gradient.py) are off: from the DAgger agent they raised
+  # the validation torque (1.35 → 1.44 → 1.63 × optimum after 25 and 50 steps at lr 1e-4)
+  twin_gradient_steps: 0
   # PPO on the twin: torque relative to pinv, small exploration, the critic fitted first
   relative_reward: 10.0
   critic_warmup: 4

@@ -1,18 +1,61 @@
-run:
-  n_timesteps: 150000
-  n_envs: 2
+# Settings of this run (python -m train). --resume RUN continues it with them;
+# --config RUN/config.yml starts a new run with them.
+SpaceManipulator-v0:
   task: random
-  residual: true
-  residual_expert: rns
-  residual_scale: 1.0
-  bc_warmstart: 0
-  bc_expert: dme
+  env_kwargs: {}
+  n_envs: 256
+  vec_env: twin
   normalize:
     norm_obs: true
-    norm_reward: true
-    gamma: 0.995
+    norm_reward: false
     clip_obs: 10.0
-  env_kwargs: {}
+  action_mode: null_speed
+  residual: false
+  residual_expert: dme
+  residual_expert_kwargs: {}
+  residual_scale: 0.5
+  null_accel_step: 0.03
+  knot_hold: 10
+  drop_observations:
+  - 8
+  - 9
+  - 10
+  - 12
+  - 13
+  - 26
+  - 28
+  - 29
+  - 30
+  task_features: true
+  relative_reward: 10.0
+  relative_baseline: pinv
+  relative_per_step: false
+  relative_normalizer: null
+  bc_warmstart: 0
+  bc_expert: dme
+  bc_expert_kwargs: {}
+  bc_seeds: []
+  bc_noise: 0.0
+  bc_epochs: 30
+  bc_learning_rate: 0.001
+  dataset: train/data/optimal_profiles
+  dataset_tasks: 0
+  validation_dataset: train/data/validation_profiles
+  clone_epochs: 40
+  clone_batch: 1024
+  clone_learning_rate: 0.001
+  dagger_rounds: 2
+  dagger_tasks: 256
+  dagger_epochs: 10
+  twin_gradient_steps: 0
+  twin_gradient_batch: 256
+  twin_gradient_learning_rate: 3.0e-05
+  twin_gradient_control_dt: 0.05
+  stage_snapshots: true
+  compile_twin: true
+  critic_warmup: 4
+  seed: 0
+  n_timesteps: 204800
   eval_seeds:
   - 900
   - 901
@@ -24,30 +67,65 @@ run:
   - 907
   - 908
   - 909
-  action_mode: null_accel
-  null_accel_step: 0.03
-  relative_reward: 100.0
-ppo:
+  - 910
+  - 911
+  - 912
+  - 913
+  - 914
+  - 915
+  - 916
+  - 917
+  - 918
+  - 919
+  - 920
+  - 921
+  - 922
+  - 923
+  - 924
+  - 925
+  - 926
+  - 927
+  - 928
+  - 929
+  - 930
+  - 931
+  - 932
+  - 933
+  - 934
+  - 935
+  - 936
+  - 937
+  - 938
+  - 939
+  - 940
+  - 941
+  - 942
+  - 943
+  - 944
+  - 945
+  - 946
+  - 947
+  - 948
+  - 949
+  eval_freq: 51200
+  save_freq: 0
+  verbose: 1
   policy: MlpPolicy
-  n_steps: 1000
-  batch_size: 200
-  n_epochs: 5
-  gamma: 0.995
-  gae_lambda: 0.95
-  learning_rate: 0.0001
-  target_kl: 0.02
-  clip_range: 0.2
-  ent_coef: 0.0
-  use_sde: false
   policy_kwargs:
-    log_std_init: -2.3
     net_arch:
       pi:
-      - 64
-      - 64
+      - 256
+      - 256
       vf:
-      - 64
-      - 64
-    ortho_init: true
-seed: 0
-env: SpaceManipulator-v0
+      - 256
+      - 256
+    log_std_init: -4.6
+  n_steps: 100
+  batch_size: 2560
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 1.0e-05
+  clip_range: 0.1
+  target_kl: 0.01
+  ent_coef: 0.0
