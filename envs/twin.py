@@ -34,7 +34,6 @@ Shapes: a leading batch dimension B on every state tensor; angles [rad], lengths
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
 from typing import Any, Callable
 
@@ -249,6 +248,11 @@ class TwinSettings:
     def n_ticks(self) -> int:
         """Control ticks per agent step."""
         return int(round(self.agent_dt / self.control_dt))
+
+    def with_tick(self, control_dt: float) -> "TwinSettings":
+        """These settings with a control tick of about ``control_dt`` [s] that divides the agent
+        step (at least one tick per step); e.g. 0.05 gives the solver's and planner's coarse twin."""
+        return replace(self, control_dt=self.agent_dt / max(1, int(round(self.agent_dt / control_dt))))
 
     @classmethod
     def from_env(cls, env: Any) -> "TwinSettings":

@@ -188,9 +188,9 @@ def dme_features(const: ChainConstants, q: Tensor, J: Tensor, H: Tensor, F: Tens
     return alpha_b, lam_min, lam_max, n, dalpha_ds
 
 
-def observation(const: ChainConstants, cfg: TwinSettings, q: Tensor, qdot: Tensor, q0: Tensor, J: Tensor, H: Tensor, F: Tensor, hand_b: Tensor,
-                    step: Tensor, start: Tensor, delta: Tensor, com: Tensor, direction: Tensor,
-                    prev_action: Tensor) -> Tensor:
+def observation(const: ChainConstants, cfg: TwinSettings, q: Tensor, qdot: Tensor, q0: Tensor, J: Tensor, H: Tensor,
+                F: Tensor, hand_b: Tensor, step: Tensor, start: Tensor, delta: Tensor, com: Tensor, direction: Tensor,
+                prev_action: Tensor) -> Tensor:
     """``SpaceManipulatorEnv._get_obs`` of B twin states: [B×32] float64, the 31 observations
     (unclipped) and |δ| [rad] (the env's ``info["dme_deviation"]``).
 
@@ -218,7 +218,6 @@ def observation(const: ChainConstants, cfg: TwinSettings, q: Tensor, qdot: Tenso
         n, (n * qdot).sum(1, keepdim=True), dalpha_ds[:, None], prev_action, delta_axis.abs()[:, None],
     ], dim=1)
     return obs
-
 
 
 def observe(twin: Twin, state: TwinState, tasks: TwinTasks, prev_action: Tensor | None = None) -> Tensor:

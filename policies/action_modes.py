@@ -238,16 +238,20 @@ class ActionSpec:
         return np.concatenate([observation, np.asarray(task, dtype=np.float32)], axis=-1).astype(np.float32)
 
     @property
+    def _extra_observations(self) -> int:
+        """What :meth:`observe` appends to the env's observation: s, then the task."""
+        return int(self.observes_speed) + TASK_FEATURES * int(self.task_features)
+
+    @property
     def observation_size(self) -> int:
         """Size of the agent's observation (:meth:`observe`)."""
-        return 31 + int(self.observes_speed) + TASK_FEATURES * int(self.task_features)
+        return 31 + self._extra_observations
 
     def observation_space(self, env_space: "gym.spaces.Box") -> "gym.spaces.Box":
         """The agent's observation space for the env's [31] one."""
         import gymnasium as gym
 
-        low, high = env_space.low, env_space.high
-        extra = int(self.observes_speed) + TASK_FEATURES * int(self.task_features)
+        low, high, extra = env_space.low, env_space.high, self._extra_observations
         return gym.spaces.Box(np.append(low, -np.ones(extra)).astype(np.float32),
                               np.append(high, np.ones(extra)).astype(np.float32), dtype=np.float32)
 

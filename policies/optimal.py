@@ -29,8 +29,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -288,8 +287,7 @@ class ProfileSolver:
         self.config = config or SolverConfig()
         self.fine = Twin(model, self.settings, compile=compile)
         coarse_dt = max(self.config.coarse_control_dt, self.settings.control_dt)
-        coarse_settings = replace(self.settings, control_dt=self.settings.agent_dt / max(
-            1, int(round(self.settings.agent_dt / coarse_dt))))
+        coarse_settings = self.settings.with_tick(coarse_dt)
         self.coarse = Twin(model, coarse_settings, compile=compile) if coarse_settings != self.settings else self.fine
         self.basis = torch.as_tensor(agent_step_basis(self.config.n_coef, self.settings), dtype=torch.float64)
         self.evaluations = 0

@@ -13,7 +13,6 @@ Each decision's wall time is kept in ``decision_seconds`` (milliseconds on the s
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -62,10 +61,8 @@ class Planner(NullProfilePolicy):
     def _planning_solver(self, env: Any) -> ProfileSolver:
         settings = TwinSettings.from_env(env)
         if self._solver is None or settings != self._settings:
-            n_ticks = max(1, int(round(settings.agent_dt / self.control_dt)))
-            coarse = replace(settings, control_dt=settings.agent_dt / n_ticks)
             self._settings = settings
-            self._solver = ProfileSolver(coarse, SolverConfig(n_coef=self.n_coef), model=unwrap(env).model,
+            self._solver = ProfileSolver(settings.with_tick(self.control_dt), SolverConfig(n_coef=self.n_coef), model=unwrap(env).model,
                                          compile=self.compile)
         return self._solver
 

@@ -33,12 +33,11 @@ class ObservationNormalizer:
         """From a VecNormalize (or None: the identity) for observations of ``size``."""
         if vec is None or not vec.norm_obs:
             return cls(torch.zeros(size), torch.ones(size), float("inf"))
-        rms = vec.obs_rms
-        return cls(torch.as_tensor(rms.mean, dtype=torch.float32),
-                   torch.as_tensor(np.sqrt(rms.var + vec.epsilon), dtype=torch.float32), float(vec.clip_obs))
+        return cls.from_stats(vec.obs_rms.mean, vec.obs_rms.var, vec.epsilon, vec.clip_obs)
 
     @classmethod
     def from_stats(cls, mean: np.ndarray, var: np.ndarray, epsilon: float, clip: float) -> "ObservationNormalizer":
+        """From running statistics (mean, var [obs]), VecNormalize's ε and clip."""
         return cls(torch.as_tensor(mean, dtype=torch.float32),
                    torch.as_tensor(np.sqrt(var + epsilon), dtype=torch.float32), float(clip))
 

@@ -24,6 +24,8 @@ import yaml
 from envs.tasks import VALIDATION_SEEDS, parse_seeds, require_not_evaluation
 from policies import POLICY_NAMES
 from policies.action_modes import ActionSpec
+from train.dagger import DaggerConfig
+from train.twin_gradient import TwinGradientConfig
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 DEFAULT_ENV = "SpaceManipulator-v0"
@@ -35,6 +37,8 @@ VEC_ENVS = ("mujoco", "twin")
 PPO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
 _ACTION = ActionSpec()  # the action settings' defaults live in policies.action_modes
+_DAGGER = DaggerConfig()  # the stages' defaults live with the stages
+_TWIN_GRADIENT = TwinGradientConfig()
 
 
 @dataclass
@@ -121,12 +125,12 @@ class RunConfig:
     clone_batch: int = 1024
     clone_learning_rate: float = 1e-3
     dagger_rounds: int = 0
-    dagger_tasks: int = 256
+    dagger_tasks: int = _DAGGER.tasks
     dagger_epochs: int = 10
     twin_gradient_steps: int = 0
-    twin_gradient_batch: int = 256
-    twin_gradient_learning_rate: float = 3e-5
-    twin_gradient_control_dt: float = 0.05
+    twin_gradient_batch: int = _TWIN_GRADIENT.batch
+    twin_gradient_learning_rate: float = _TWIN_GRADIENT.learning_rate
+    twin_gradient_control_dt: float = _TWIN_GRADIENT.control_dt
     stage_snapshots: bool = True
     compile_twin: bool = True
     critic_warmup: int = 0

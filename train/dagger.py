@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO
 
 from envs.twin import Twin, TwinState
 from envs.twin_vector import observe
@@ -25,6 +24,9 @@ from policies.action_modes import ActionSpec, task_features
 from policies.optimal import ProfileSolver, SolverConfig, agent_step_basis
 from policies.twin_rollout import actor_mean
 from train.twin_gradient import normalizer_of
+
+if TYPE_CHECKING:  # annotations only: train.config reads this module's defaults without SB3
+    from stable_baselines3 import PPO
 
 
 @dataclass

@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
@@ -113,7 +114,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
              log: Log = print) -> dict[str, float]:
     """Run the configured stages on ``model``; returns metrics for ``metadata.json``."""
     torch.manual_seed(cfg.seed)
-    settings = TwinSettings.from_env(__import__("gymnasium").make(cfg.env, task="random", **cfg.env_kwargs))
+    settings = TwinSettings.from_env(gym.make(cfg.env, task="random", **cfg.env_kwargs))
     twin = Twin(settings=settings, compile=cfg.compile_twin)
     data = profile_set.load(cfg.dataset)
     if any(int(s) < 10_000 for s in data.seed):

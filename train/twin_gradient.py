@@ -22,16 +22,18 @@ the score that picks the kept weights is always the exact twin's.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
-from typing import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO
 
 from envs.twin import Twin, TwinSettings
 from policies.action_modes import ActionSpec
 from policies.twin_rollout import ObservationNormalizer, policy_rollout
+
+if TYPE_CHECKING:  # annotations only: train.config reads this module's defaults without SB3
+    from stable_baselines3 import PPO
 
 
 def actor_parameters(model: PPO) -> list[torch.nn.Parameter]:
@@ -102,8 +104,7 @@ def twin_gradient(model: PPO, spec: ActionSpec, train_seeds: np.ndarray, train_r
         metrics for ``metadata.json``.
     """
     settings = settings or TwinSettings()
-    n_ticks = max(1, int(round(settings.agent_dt / config.control_dt)))
-    twin = Twin(settings=replace(settings, control_dt=settings.agent_dt / n_ticks), compile=compile)
+    twin = Twin(settings=settings.with_tick(config.control_dt), compile=compile)
     normalizer = normalizer_of(model)
     params = actor_parameters(model)
     optimizer = torch.optim.Adam(params, lr=config.learning_rate)

@@ -184,17 +184,12 @@ class TwinVecEnv(VecEnv):
         """τ_pinv of the (new) tasks of ``rows`` (all sub-envs' rolled out at once, fixed batch shape)."""
         if not self.relative_reward:
             return
-        import dataclasses
-
         import torch
 
         from envs.twin import Twin
 
         if self._baseline_twin is None:
-            settings = self.twin_env.settings
-            n_ticks = max(1, int(round(settings.agent_dt / 0.05)))
-            self._baseline_twin = Twin(self.twin_env.twin.model,
-                                       dataclasses.replace(settings, control_dt=settings.agent_dt / n_ticks),
+            self._baseline_twin = Twin(self.twin_env.twin.model, self.twin_env.settings.with_tick(0.05),
                                        compile=self.twin_env.compile)
         twin = self._baseline_twin
         with torch.no_grad():
