@@ -127,15 +127,30 @@ def summary(results: Sequence[dict[str, Any]] | Any) -> dict[str, Any]:
     ratio = np.array([r["episode_torque"] / r["pinv_torque"] for r in results])
     kinds = [r["restart_kind"] for r in results]
     base = np.degrees(np.abs([r["base_attitude_change"] for r in results]))
+    twin_error = np.array([abs(r["twin_torque"] / r["episode_torque"] - 1) for r in results if r["success"]])
+    twin_error = twin_error if len(twin_error) else np.full(1, np.nan)
     return {"tasks": len(ratio), "successes": int(sum(bool(r["success"]) for r in results)),
             "median_ratio": float(np.median(ratio)), "ratio_p10": float(np.percentile(ratio, 10)),
             "ratio_p90": float(np.percentile(ratio, 90)),
             "winners": {kind: kinds.count(kind) for kind in RESTART_KINDS if kind in kinds},
             "median_base_turn_deg": float(np.median(base)),
-            "twin_vs_mujoco_max_rel": float(max(abs(r["twin_torque"] / r["episode_torque"] - 1) for r in results))}
+            "twin_vs_mujoco_max_rel": float(max(abs(r["twin_torque"] / r["episode_torque"] - 1) for r in results)),
+            "twin_vs_mujoco_median_rel_successful": float(np.median(twin_error)),
+            "twin_vs_mujoco_p99_rel_successful": float(np.percentile(twin_error, 99))}
 
 
-def report(cache: str, dataset: str | None) -> int:
+def comparison(new: dict[str, dict[str, Any]], old: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """The cache ``new`` against ``old`` on the tasks both hold: MuJoCo torque ratios new / old."""
+    shared = sorted(set(new) & set(old))
+    if not shared:
+        return None
+    ratio = np.array([new[k]["episode_torque"] / old[k]["episode_torque"] for k in shared])
+    return {"tasks": len(shared), "median_ratio": float(np.median(ratio)), "min_ratio": float(ratio.min()),
+            "max_ratio": float(ratio.max()), "worse": int((ratio > 1).sum()),
+            "successes": int(sum(bool(new[k]["success"]) for k in shared))}
+
+
+def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
     if dataset:
         from policies import profile_set
 
@@ -150,7 +165,8 @@ def report(cache: str, dataset: str | None) -> int:
                                                                data.twin_torque)]
         source = dataset
     else:
-        rows = list(load_cache(cache).values())
+        entries = load_cache(cache)
+        rows = list(entries.values())
         source = cache
     if not rows:
         print(f"{PROG}: error: no solved tasks in {source}", file=sys.stderr)
@@ -160,7 +176,22 @@ def report(cache: str, dataset: str | None) -> int:
           f"(p10 {s['ratio_p10']:.3f}, p90 {s['ratio_p90']:.3f}); best start: "
           + ", ".join(f"{k} {v}" for k, v in s["winners"].items())
           + f"; median |base turn| {s['median_base_turn_deg']:.1f}°; twin vs MuJoCo torque within "
-            f"{s['twin_vs_mujoco_max_rel']:.1e}")
+            f"{s['twin_vs_mujoco_max_rel']:.1e} (successful tasks: median {s['twin_vs_mujoco_median_rel_successful']:.1e}"
+            f", p99 {s['twin_vs_mujoco_p99_rel_successful']:.1e})")
+    if compare:
+        if dataset:
+            print(f"{PROG}: error: --compare compares two caches (not --dataset)", file=sys.stderr)
+            return 2
+        if not os.path.isfile(compare):
+            print(f"{PROG}: error: --compare: no cache at {compare}", file=sys.stderr)
+            return 2
+        c = comparison(entries, load_cache(compare))
+        if c is None:
+            print(f"{PROG}: error: {cache} and {compare} share no task", file=sys.stderr)
+            return 2
+        print(f"against {compare}: {c['tasks']} shared tasks, torque ratio median {c['median_ratio']:.3f} "
+              f"(min {c['min_ratio']:.3f}, max {c['max_ratio']:.3f}), {c['worse']} worse; "
+              f"{c['successes']}/{c['tasks']} replays successful")
     return 0
 
 
@@ -210,6 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{field.name.replace('_', '-')}", type=type(field.default), default=field.default,
                        help=f"SolverConfig.{field.name}")
     p.add_argument("--report", action="store_true", help="print the summary of the cache (or --dataset) and exit")
+    p.add_argument("--compare", metavar="CACHE", default=None,
+                   help="with --report: the cache's MuJoCo torques against another cache's, on the tasks both hold")
     return p
 
 
@@ -225,7 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     if args.report:
-        return report(args.cache, args.dataset)
+        return report(args.cache, args.dataset, args.compare)
     try:
         seeds = parse_seeds(args.seeds if args.seeds is not None else
                             ("" if args.dataset else f"{SCOREBOARD_SEEDS.start}-{SCOREBOARD_SEEDS.stop - 1}"))

@@ -274,6 +274,16 @@ def test_cache_run_and_report(tmp_path, capsys):
     assert rc == 0 and "0 tasks to solve (1 already solved)" in out
     rc, out, _ = _main(["--report", "--cache", cache], capsys)
     assert rc == 0 and out.startswith(f"{cache}: 1 tasks, 1 successful")
+    # --compare: against a copy whose torque is 10 % higher, the cache's ratio is 1/1.1
+    old = load_cache(cache)
+    for entry in old.values():
+        entry["episode_torque"] *= 1.1
+    with open(tmp_path / "old.json", "w") as f:
+        json.dump(old, f)
+    rc, out, _ = _main(["--report", "--cache", cache, "--compare", str(tmp_path / "old.json")], capsys)
+    assert rc == 0 and "1 shared tasks, torque ratio median 0.909 (min 0.909, max 0.909), 0 worse; 1/1 replays" in out
+    rc, _, err = _main(["--report", "--cache", cache, "--compare", str(tmp_path / "none.json")], capsys)
+    assert rc == 2 and "--compare: no cache at" in err
 
 
 @pytest.mark.parametrize("argv, message", [
