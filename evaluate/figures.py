@@ -167,10 +167,65 @@ def plot_motion(results: Mapping[str, EpisodeResult], path: str, snapshots: int 
     return _save(fig, path)
 
 
+#: A torque more than this many times a panel's 98th-percentile |τ| is a spike (fewer than 2 % of the
+#: samples): Fig. 4 clips its axis to the rest of the data and annotates the clipped peak.
+SPIKE_FACTOR = 4.0
+Y_MARGIN = 0.08  # of the data's range, above and below
+
+
+def clip_spikes(series: np.ndarray) -> tuple[tuple[float, float], list[tuple[int, int, float]]]:
+    """y limits for ``series`` [n×3] and the peaks they clip: ((lo, hi), [(joint, sample, value)]).
+
+    Values beyond :data:`SPIKE_FACTOR` × the 98th percentile of |series| are spikes; the
+    limits hold every other value (and 0) with a margin of :data:`Y_MARGIN` of their range
+    (±1 if all are 0). Each joint with values outside the limits gives its largest one
+    (sample index, value [unit of ``series``]).
+    """
+    finite = np.isfinite(series)
+    magnitudes = np.abs(series[finite])
+    if not len(magnitudes):
+        return (-1.0, 1.0), []
+    spike = SPIKE_FACTOR * float(np.percentile(magnitudes, 98))
+    kept = series[finite & (np.abs(series) <= spike) if spike > 0 else finite]
+    lo, hi = min(float(kept.min()), 0.0), max(float(kept.max()), 0.0)
+    pad = Y_MARGIN * (hi - lo) if hi > lo else 1.0  # all zero: ±1
+    lo, hi = lo - pad, hi + pad
+    peaks = []
+    for i in range(series.shape[1]):
+        outside = np.where(finite[:, i], np.maximum(series[:, i] - hi, lo - series[:, i]), -np.inf)
+        if outside.max() > 0:
+            k = int(np.argmax(np.where(outside > 0, np.abs(series[:, i]), -np.inf)))
+            peaks.append((i, k, float(series[k, i])))
+    return (lo, hi), peaks
+
+
+def _annotate_clipped(ax, t: np.ndarray, peaks: Sequence[tuple[int, int, float]], symbol: str, unit: str) -> None:
+    """A marker on the clipped edge at each peak's time and, in a box on that side, the peak values."""
+    lo, hi = ax.get_ylim()
+    lines = []
+    for k in sorted({k for _, k, _ in peaks}):
+        here = [(i, value) for i, kk, value in peaks if kk == k]
+        if any(value > 0 for _, value in here):
+            ax.plot(t[k], hi, "^", color="k", ms=7, clip_on=False, zorder=6)
+        if any(value < 0 for _, value in here):
+            ax.plot(t[k], lo, "v", color="k", ms=7, clip_on=False, zorder=6)
+        lines.append(f"t = {t[k]:.1f} s: " + ", ".join(f"{symbol}{i + 1} {value:.1f}" for i, value in here)
+                     + f" {unit}")
+    top = any(value > 0 for _, _, value in peaks)
+    ax.text(0.97, 0.95 if top else 0.05, f"clipped peaks ({'▲' if top else '▼'}):\n" + "\n".join(lines),
+            transform=ax.transAxes, ha="right", va="top" if top else "bottom", multialignment="left", fontsize=8,
+            zorder=7, bbox=dict(boxstyle="round,pad=0.3", facecolor="white", edgecolor="0.6", alpha=0.9))
+
+
 def _plot_per_joint(results: Mapping[str, EpisodeResult], path: str, values: Callable[[EpisodeTrace], np.ndarray],
-                    symbol: str, ylabel: str, title: str, zero_line: bool) -> str:
-    """One panel per policy, one line per joint of ``values(trace)`` [n×3] against time [s]."""
-    fig, axes = _panels(len(results), sharex=True, sharey=True, size=(4.6, 3.4))
+                    symbol: str, unit: str, ylabel: str, title: str, zero_line: bool, own_limits: bool) -> str:
+    """One panel per policy, one line per joint of ``values(trace)`` [n×3, ``unit``] against time [s].
+
+    ``own_limits``: each panel gets its own y limits, a spike clipped and annotated
+    (:func:`clip_spikes`), and the legend sits below all panels; else the panels share
+    one y axis and the legend sits in the first.
+    """
+    fig, axes = _panels(len(results), sharex=True, sharey=not own_limits, size=(4.6, 3.4))
     for ax, (label, result) in zip(axes, results.items()):
         trace = _trace(result)
         series = values(trace)
@@ -178,25 +233,37 @@ def _plot_per_joint(results: Mapping[str, EpisodeResult], path: str, values: Cal
             ax.plot(trace.t, series[:, i], color=JOINT_COLORS[i], label=f"{symbol}{i + 1}")
         if zero_line:
             ax.axhline(0.0, color="k", lw=0.6)
+        if own_limits:
+            limits, peaks = clip_spikes(series)
+            ax.set_ylim(*limits)
+            if peaks:
+                _annotate_clipped(ax, trace.t, peaks, symbol, unit)
         ax.set_title(f"{label}: {_outcome(result)}" if zero_line else label)
         ax.grid(True, alpha=0.3)
     _label_bottom(axes, "t [s]")
-    axes[0].set_ylabel(ylabel)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
+    cols = axes[0].get_subplotspec().get_gridspec().ncols
+    for ax in axes[::cols] if own_limits else axes[:1]:
+        ax.set_ylabel(ylabel)
+    if own_limits:
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), frameon=False)
+    else:
+        axes[0].legend(fontsize=8)
+    fig.suptitle(title + (" (each panel on its own scale)" if own_limits else ""))
     return _save(fig, path)
 
 
 def plot_joint_angles(results: Mapping[str, EpisodeResult], path: str) -> str:
     """Figs. 3/6: joint angles q1–q3 [deg] vs time [s], one panel per policy."""
-    return _plot_per_joint(results, path, lambda tr: np.degrees(tr.q), "q", "joint angle [deg]", "Joint angles",
-                           zero_line=False)
+    return _plot_per_joint(results, path, lambda tr: np.degrees(tr.q), "q", "deg", "joint angle [deg]",
+                           "Joint angles", zero_line=False, own_limits=False)
 
 
 def plot_joint_torques(results: Mapping[str, EpisodeResult], path: str) -> str:
-    """Figs. 4/7: joint torques τ1–τ3 [N·m] (end of each agent step) vs time [s]."""
-    return _plot_per_joint(results, path, lambda tr: tr.tau, "τ", "joint torque [N·m]", "Joint torques",
-                           zero_line=True)
+    """Figs. 4/7: joint torques τ1–τ3 [N·m] (end of each agent step) vs time [s], each panel on
+    its own y scale, a short spike (the optimum's first step) clipped and its peak annotated."""
+    return _plot_per_joint(results, path, lambda tr: tr.tau, "τ", "N·m", "joint torque [N·m]", "Joint torques",
+                           zero_line=True, own_limits=True)
 
 
 def _single_axis(title: str) -> tuple[Figure, object]:
@@ -282,15 +349,32 @@ def ellipse_axes(G: np.ndarray) -> tuple[float, float, float]:
     return 1.0 / math.sqrt(max(axis.lam_min, 1e-300)), 1.0 / math.sqrt(max(axis.lam_max, 1e-300)), axis.alpha
 
 
+def _path_indices(trace: EpisodeTrace, count: int) -> np.ndarray:
+    """``count`` sample indices evenly spaced along the hand path's length [m], first and last
+    included (evenly in time where the hand does not move)."""
+    steps = np.linalg.norm(np.diff(trace.hand, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(steps), steps, 0.0))])
+    if arc[-1] <= 1e-9:
+        return _snapshot_indices(trace, count)
+    return np.unique([int(np.argmin(np.abs(arc - s))) for s in np.linspace(0.0, arc[-1], count)])
+
+
+#: Time colours of the DME ellipses: viridis without its palest yellow (which would vanish at 30 % fill).
+ELLIPSE_CMAP = colors.ListedColormap(cm.viridis(np.linspace(0.0, 0.85, 256)), name="viridis_dark")
+
+
 def plot_dme_ellipses(results: Mapping[str, EpisodeResult], path: str, instants: int = 5,
                       size: float = 0.3) -> str:
-    """DME at the hand at ``instants`` times, zoomed on the hand path.
+    """DME at the hand at ``instants`` points evenly spaced along the hand path (the hand
+    slows down near the start and the target, so instants evenly spaced in time would stack
+    there), zoomed on the hand path; colour = time [s], with a colour bar.
 
     One scale for all panels: the largest major semi-axis drawn is ``size`` × the longest
-    hand path's extent. The line through each ellipse is its major axis.
+    hand path's extent. The line through each ellipse is its major axis; the colour bar's
+    ticks are the instants drawn.
     """
     traces = [_trace(r) for r in results.values()]
-    picks = {label: _snapshot_indices(_trace(r), instants) for label, r in results.items()}
+    picks = {label: _path_indices(_trace(r), instants) for label, r in results.items()}
     majors = [ellipse_axes(t.G[k])[0] for t, ks in zip(traces, picks.values()) for k in ks
               if np.all(np.isfinite(t.G[k]))]
     hands = np.concatenate([t.hand for t in traces])
@@ -298,7 +382,7 @@ def plot_dme_ellipses(results: Mapping[str, EpisodeResult], path: str, instants:
     extent = float(np.max(np.ptp(hands, axis=0))) if len(hands) else 1.0
     scale = size * extent / max(majors) if majors else 1.0
     fig, axes = _map_panels(len(results), *_limits(hands, pad=1.15 * size * extent))
-    cmap = colors.LinearSegmentedColormap.from_list("time", ["#fdae6b", "#7f2704"])
+    norm = colors.Normalize(0.0, max(float(t.t[-1]) for t in traces))
     for ax, (label, result) in zip(axes, results.items()):
         trace = _trace(result)
         for k in picks[label]:
@@ -307,21 +391,25 @@ def plot_dme_ellipses(results: Mapping[str, EpisodeResult], path: str, instants:
         ax.plot(trace.hand[:, 0], trace.hand[:, 1], "-", color="crimson", lw=2.4, alpha=0.8, label="hand path",
                 zorder=3)
         ax.plot([], [], "-", color="0.55", alpha=0.5, lw=1.2, label="arm (and base) at the DME instants")
-        for n, k in enumerate(picks[label]):
-            if not np.all(np.isfinite(trace.G[k])):
-                continue
-            color = cmap(n / max(len(picks[label]) - 1, 1))
+        drawn = [k for k in picks[label] if np.all(np.isfinite(trace.G[k]))]
+        for n, k in enumerate(drawn):
+            color = ELLIPSE_CMAP(norm(trace.t[k]))
             major, minor, alpha = ellipse_axes(trace.G[k])
             centre = trace.hand[k]
             ax.add_patch(Ellipse(centre, 2 * scale * major, 2 * scale * minor, angle=math.degrees(alpha),
-                                 facecolor=color, edgecolor=color, alpha=0.3, lw=1.5))
+                                 facecolor=(*color[:3], 0.25), edgecolor=color, lw=1.5,
+                                 label="DME ellipse (colour: t)" if n == 0 else None))
             tip = scale * major * np.array([math.cos(alpha), math.sin(alpha)])
             ax.plot([centre[0] - tip[0], centre[0] + tip[0]], [centre[1] - tip[1], centre[1] + tip[1]], "-",
-                    color=color, lw=1.8, label=f"DME at t = {trace.t[k]:.1f} s")
+                    color=color, lw=1.8, label="its major axis" if n == 0 else None)
         ax.set_title(f"{label}: mean deviation {np.degrees(np.nanmean(trace.dme_deviation[1:])):.1f}°")
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 5), fontsize=8, frameon=False)
-    fig.suptitle(f"DME at the hand: semi-axes 1/√λ of G, drawn at {scale:.3g} m per (m/s²)/(N·m)")
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 4), fontsize=8, frameon=False)
+    bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap=ELLIPSE_CMAP), ax=axes, label="t [s] (DME instants)",
+                       shrink=0.8)
+    bar.set_ticks(sorted({round(float(_trace(r).t[k]), 1) for label, r in results.items() for k in picks[label]}))
+    fig.suptitle(f"DME at the hand at {instants} points evenly spaced along the path: semi-axes 1/√λ of G, "
+                 f"drawn at {scale:.3g} m per (m/s²)/(N·m)")
     return _save(fig, path)
 
 
