@@ -25,8 +25,9 @@ only; default 0–19) and writes one CSV row per setting and task set:
 | kept_fraction       | s²/(s² + μ²) at median_s: the fraction of the undamped law kept             |
 | chosen              | the shipped setting of its policy (see :func:`choose`)                      |
 
-and a heatmap of the median ratio and the final deviation (cells that keep less than
-``--min-kept`` of the law hatched, the chosen settings framed).
+and a heatmap of the median ratio (log colour scale on each side of 1) and the final
+deviation (cells that keep less than ``--min-kept`` of the law hatched, the chosen settings
+framed); ``--plot-only`` redraws it from the CSV without running the sweep.
 
 The rule that picks the shipped settings (:func:`choose`), on the validation rows only:
 among the settings that solve every task pinv solves and keep at least half of the law
@@ -37,6 +38,7 @@ Examples::
 
     python -m studies.dme_sweep                      # the recorded study, ~5 min on one core
     python -m studies.dme_sweep --seeds 0-3 --gains 0,0.01 --dampings 0.05,1 --out /tmp/sweep
+    python -m studies.dme_sweep --plot-only          # redraw results/dme/dme_sweep.png from its CSV
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ import math
 import os
 import sys
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -57,9 +59,14 @@ from tqdm import tqdm  # noqa: E402
 
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
 from envs import dme  # noqa: E402
+from envs.cli import OneLineParser  # noqa: E402
 from envs.tasks import VALIDATION_SEEDS, parse_seeds  # noqa: E402
 from policies import DMEExpert, DMEHold, Policy, PseudoInverse, unwrap  # noqa: E402
 from policies.base import rollout  # noqa: E402
+
+if TYPE_CHECKING:  # matplotlib is imported only when drawing
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
 
 PROG = "python -m studies.dme_sweep"
 DEFAULT_OUT = os.path.join("results", "dme")
@@ -189,10 +196,15 @@ def sweep(gains: Sequence[float], dampings: Sequence[float], seeds: Sequence[int
     finally:
         for env in env_of.values():
             env.close()
+    mark_chosen(rows, min_kept)
+    return rows
+
+
+def mark_chosen(rows: Sequence[dict[str, Any]], min_kept: float = MIN_KEPT) -> None:
+    """Set each row's ``chosen``: whether it is the setting :func:`choose` picks for its policy."""
     picks = {policy: choose(rows, policy, min_kept=min_kept) for policy in ("dme", "dme-hold")}
     for row in rows:
         row["chosen"] = picks.get(row["policy"]) == (row["gain"], row["h_damping"])
-    return rows
 
 
 def choose(rows: Sequence[dict[str, Any]], policy: str, task_set: str = "validation",
@@ -226,9 +238,80 @@ def _cell(value: Any) -> Any:
     return value
 
 
-def plot_heatmap(rows: Sequence[dict[str, Any]], path: str, min_kept: float = MIN_KEPT) -> str:
-    """2×2 heatmap: median ratio and final deviation [deg], reference task and validation set."""
+def read_csv(path: str) -> list[dict[str, Any]]:
+    """The rows :func:`write_csv` wrote to ``path``, typed as :func:`sweep` returns them."""
+    with open(path, newline="") as f:
+        return [{k: _parse_cell(k, v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _parse_cell(column: str, text: str) -> Any:
+    """One CSV cell back: names as str, counts as int, ``chosen`` as bool, other numbers as
+    float (empty: NaN, ``inf``: ∞)."""
+    if column in ("task_set", "policy"):
+        return text
+    if column in ("tasks", "successes"):
+        return int(text)
+    if column == "chosen":
+        return text == "True"
+    return float(text) if text else math.nan
+
+
+#: The ratio colour scale holds at least ±25 % of pinv (0.8–1.25), widened to the data's min and max.
+RATIO_SPAN = (0.8, 1.25)
+#: Colour-bar ticks of the ratio, most wanted first; one closer than ``TICK_GAP`` of the bar to a kept one is dropped.
+RATIO_TICKS = (1.0, 10.0, 100.0, 1000.0, 0.8, 0.9, 2.0, 5.0, 20.0, 50.0, 200.0, 500.0, 0.5, 0.6, 0.7, 1.5, 3.0,
+               0.95, 1.1, 1.2)
+TICK_GAP = 0.04
+
+
+def ratio_norm(values: np.ndarray) -> Normalize:
+    """Colour norm of the torque ratios τ/τ_pinv: logarithmic on each side of 1, with 1 in the
+    middle, spanning :data:`RATIO_SPAN` widened to min..max of the finite ``values``.
+
+    Below 1 it is ``log v / |log vmin|``, above 1 ``log v / log vmax`` (then scaled to 0..1),
+    so vmin, 1, vmax map to 0, ½, 1 and equal factors on one side to equal steps of colour.
+    """
     from matplotlib import colors
+
+    finite = values[np.isfinite(values) & (values > 0)]
+    lo = min(float(finite.min()), RATIO_SPAN[0]) if len(finite) else RATIO_SPAN[0]
+    hi = max(float(finite.max()), RATIO_SPAN[1]) if len(finite) else RATIO_SPAN[1]
+    low, high = -math.log(lo), math.log(hi)
+
+    def forward(v: np.ndarray) -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):  # the colour bar probes 0: log 0 = −∞ is right
+            return np.log(v) / np.where(v < 1.0, low, high)
+
+    def inverse(y: np.ndarray) -> np.ndarray:
+        y = np.asarray(y, dtype=float)
+        return np.exp(y * np.where(y < 0.0, low, high))
+
+    return colors.FuncNorm((forward, inverse), vmin=lo, vmax=hi)
+
+
+def ratio_ticks(norm: Normalize) -> list[float]:
+    """The :data:`RATIO_TICKS` inside ``norm``'s range, taken in order unless within
+    :data:`TICK_GAP` (fraction of the colour bar) of one already taken; sorted."""
+    kept: list[float] = []
+    for tick in RATIO_TICKS:
+        if norm.vmin <= tick <= norm.vmax and all(abs(norm(tick) - norm(k)) >= TICK_GAP for k in kept):
+            kept.append(tick)
+    return sorted(kept)
+
+
+def _three_digits(value: float) -> str:
+    """``value`` to three significant digits in fixed point (0.888, 1.00, 86.3, 112)."""
+    return np.format_float_positional(value, precision=3, unique=False, fractional=False, trim="k").rstrip(".")
+
+
+def heatmap_figure(rows: Sequence[dict[str, Any]], min_kept: float = MIN_KEPT) -> Figure:
+    """2×2 heatmap: median ratio (colour scale :func:`ratio_norm`) and final deviation
+    [deg], reference task and validation set; a Matplotlib Figure.
+
+    Each cell's value sits on a box of its own colour, so the hatching (cells that keep less
+    than ``min_kept`` of the law) never runs through the digits.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
@@ -244,20 +327,24 @@ def plot_heatmap(rows: Sequence[dict[str, Any]], path: str, min_kept: float = MI
         cells = {(r["gain"], r["h_damping"]): r for r in grid if r["task_set"] == task_set}
         n_tasks = pinv[task_set]["tasks"]
         what = "reference task" if task_set == "reference" else f"validation set ({n_tasks} tasks, median)"
-        for j, (key, label) in enumerate((("median_ratio", "τ / τ_pinv"),
+        for j, (key, label) in enumerate((("median_ratio", "τ / τ_pinv (log scale on each side of 1)"),
                                           ("final_deviation_deg", "final axis deviation [deg]"))):
             ax = axes[i][j]
             values = np.array([[cells[(g, m)][key] for m in mus] for g in gains], dtype=float)
             if key == "median_ratio":
-                finite = values[np.isfinite(values)]
-                vmin = min(0.8, float(finite.min())) if len(finite) else 0.8
-                norm = colors.TwoSlopeNorm(vcenter=1.0, vmin=vmin, vmax=1.6)
-                image = ax.imshow(np.where(np.isfinite(values), values, 1.6), cmap="RdBu_r", norm=norm, aspect="auto")
+                norm = ratio_norm(values)
+                shown = np.where(np.isfinite(values), values, norm.vmax)  # a failed setting (∞) at the top
+                image = ax.imshow(shown, cmap="RdBu_r", norm=norm, aspect="auto")
                 title = f"{what}: {'' if task_set == 'reference' else 'median '}torque ratio to pinv"
+                bar = fig.colorbar(image, ax=ax, label=label, shrink=0.85)
+                ticks = ratio_ticks(norm)
+                bar.set_ticks(ticks, labels=[f"{t:g}" for t in ticks])
+                bar.minorticks_off()
             else:
+                shown = values
                 image = ax.imshow(values, cmap="viridis", vmin=0.0, vmax=90.0, aspect="auto")
                 title = f"{what}: final deviation (pinv {pinv[task_set][key]:.1f}°)"
-            fig.colorbar(image, ax=ax, label=label, shrink=0.85)
+                fig.colorbar(image, ax=ax, label=label, shrink=0.85)
             for a, g in enumerate(gains):
                 for b, m in enumerate(mus):
                     row = cells[(g, m)]
@@ -265,15 +352,16 @@ def plot_heatmap(rows: Sequence[dict[str, Any]], path: str, min_kept: float = MI
                     if not math.isfinite(value):
                         text = "∞" if math.isinf(value) else ""
                     else:
-                        text = f"{value:.3f}" if key == "median_ratio" else f"{value:.0f}°"
+                        text = _three_digits(value) if key == "median_ratio" else f"{value:.0f}°"
                     if row["successes"] < row["tasks"]:
                         text += f"\n{row['successes']}/{row['tasks']} ok"
-                    r_, g_, b_, _ = image.cmap(image.norm(value if math.isfinite(value) else 1.6))
-                    dark = 0.299 * r_ + 0.587 * g_ + 0.114 * b_ < 0.5
-                    ax.text(b, a, text, ha="center", va="center", fontsize=8, color="w" if dark else "k")
                     if not row["kept_fraction"] >= min_kept:
-                        ax.add_patch(Rectangle((b - 0.5, a - 0.5), 1, 1, fill=False, hatch="///", lw=0,
-                                               edgecolor="0.45"))
+                        ax.add_patch(Rectangle((b - 0.5, a - 0.5), 1, 1, fill=False, hatch="//", lw=0,
+                                               edgecolor=(0.5, 0.5, 0.5, 0.6)))
+                    cell = image.cmap(image.norm(shown[a, b]))
+                    dark = 0.299 * cell[0] + 0.587 * cell[1] + 0.114 * cell[2] < 0.5
+                    ax.text(b, a, text, ha="center", va="center", fontsize=9, color="w" if dark else "k",
+                            bbox=dict(boxstyle="round,pad=0.25", facecolor=cell, edgecolor="none"))
                     if row["chosen"]:
                         ax.add_patch(Rectangle((b - 0.47, a - 0.47), 0.94, 0.94, fill=False, lw=2.5, edgecolor="k"))
             ax.set_xticks(range(len(mus)), [f"{m:g}" for m in mus])
@@ -285,8 +373,13 @@ def plot_heatmap(rows: Sequence[dict[str, Any]], path: str, min_kept: float = MI
                  "s²/(s²+μ²) at the median visited state of the panel's tasks.\n"
                  "Framed: the shipped dme and dme-hold settings, chosen on the validation set (see the README's rule)",
                  fontsize=10)
+    return fig
+
+
+def plot_heatmap(rows: Sequence[dict[str, Any]], path: str, min_kept: float = MIN_KEPT) -> str:
+    """:func:`heatmap_figure` of ``rows`` saved as a PNG at ``path``."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path)
+    heatmap_figure(rows, min_kept).savefig(path)
     return path
 
 
@@ -325,7 +418,7 @@ def _float_list(text: str) -> list[float]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", default=DEFAULT_SEEDS, help=f"validation seeds, 0–999 (default {DEFAULT_SEEDS})")
     parser.add_argument("--gains", type=_float_list, default=list(DEFAULT_GAINS),
                         help="alignment gains [1/s], 0 = dme-hold (default %(default)s)")
@@ -335,6 +428,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="the rule's least fraction s²/(s²+μ²) of the law kept (default %(default)s)")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--plot-only", action="store_true",
+                        help=f"redraw OUT/{FIGURE_FILE} from OUT/{CSV_FILE} without running the sweep "
+                             "(--seeds, --gains and --dampings are then ignored)")
     args = parser.parse_args(argv)
     try:
         seeds = parse_seeds(args.seeds)
@@ -346,15 +442,21 @@ def main(argv: Sequence[str] | None = None) -> int:
                      + (f"; got {outside[0]}" if outside else ""))
     if 0.0 in args.dampings:
         parser.error("--dampings must be positive (μ = 0 is the undamped inverse, unbounded where s → 0)")
-    rows = sweep(args.gains, args.dampings, seeds, args.min_kept, progress=not args.quiet)
     csv_path = os.path.join(args.out, CSV_FILE)
-    write_csv(csv_path, rows)
+    if args.plot_only:
+        if not os.path.isfile(csv_path):
+            parser.error(f"--plot-only needs {csv_path}; run the sweep first")
+        rows = read_csv(csv_path)
+        mark_chosen(rows, args.min_kept)
+    else:
+        rows = sweep(args.gains, args.dampings, seeds, args.min_kept, progress=not args.quiet)
+        write_csv(csv_path, rows)
     figure = plot_heatmap(rows, os.path.join(args.out, FIGURE_FILE), args.min_kept)
     print(format_table(rows))
     for policy in ("dme", "dme-hold"):
         pick = choose(rows, policy, min_kept=args.min_kept)
         print(f"chosen {policy}: " + ("no setting qualifies" if pick is None else f"gain {pick[0]:g}, μ {pick[1]:g}"))
-    print(f"wrote {csv_path} and {figure}")
+    print(f"wrote {figure}" if args.plot_only else f"wrote {csv_path} and {figure}")
     return 0
 
 

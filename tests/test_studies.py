@@ -1,4 +1,4 @@
-"""The one-off studies: the DME sweep, its selection rule, the alignment study, the gain tuner."""
+"""The one-off studies: the DME sweep, its selection rule and heatmap, the alignment study, the gain tuner."""
 
 from __future__ import annotations
 
@@ -56,12 +56,72 @@ def test_sweep_writes_its_table_and_heatmap(tmp_path, capsys):
     assert "chosen dme:" in printed and "chosen dme-hold:" in printed
 
 
+def _grid_rows(ratios: dict[tuple[float, float], float], task_set: str) -> list[dict]:
+    """pinv and one row per (gain, μ) → ratio of ``task_set``, every CSV column filled."""
+    pinv = {"task_set": task_set, "policy": "pinv", "gain": math.nan, "h_damping": math.nan, "tasks": 20,
+            "successes": 20, "median_ratio": 1.0, "p10_ratio": 1.0, "best_ratio": 1.0, "final_deviation_deg": 52.0,
+            "mean_deviation_deg": 42.0, "mean_abs_nu": 0.0, "median_s": 0.13, "kept_fraction": math.nan,
+            "chosen": False}
+    rows = [pinv]
+    for (gain, mu), ratio in ratios.items():
+        rows.append({**pinv, "policy": "dme-hold" if gain == 0 else "dme", "gain": gain, "h_damping": mu,
+                     "successes": 20 if math.isfinite(ratio) else 19, "median_ratio": ratio, "p10_ratio": ratio,
+                     "best_ratio": ratio, "final_deviation_deg": 30.0 + 100 * gain, "mean_abs_nu": 0.1 * gain,
+                     "kept_fraction": 0.13**2 / (0.13**2 + mu**2)})
+    return rows
+
+
+RATIOS = {(0.0, 0.1): 0.888, (0.0, 1.0): 1.004, (0.1, 0.1): 3.521, (0.1, 1.0): 1.02,
+          (0.3, 0.1): 111.82, (0.3, 1.0): math.inf}
+
+
+def test_ratio_colour_scale_is_logarithmic_about_1_and_spans_the_data():
+    norm = dme_sweep.ratio_norm(np.array([0.5, 1.3, 111.8, math.inf, math.nan]))
+    assert (norm.vmin, norm.vmax) == (0.5, 111.8)
+    assert norm(1.0) == pytest.approx(0.5)
+    assert norm(math.sqrt(111.8)) == pytest.approx(0.75) and norm(math.sqrt(0.5)) == pytest.approx(0.25)
+    narrow = dme_sweep.ratio_norm(np.array([1.01, 1.1]))  # widened to ±25 % of pinv
+    assert (narrow.vmin, narrow.vmax) == dme_sweep.RATIO_SPAN
+    ticks = dme_sweep.ratio_ticks(norm)
+    assert {1.0, 10.0, 100.0} <= set(ticks) and min(np.diff([norm(t) for t in ticks])) >= dme_sweep.TICK_GAP
+
+
+def test_heatmap_spans_every_ratio_and_boxes_its_three_digit_texts():
+    rows = [r for task_set in ("reference", "validation") for r in _grid_rows(RATIOS, task_set)]
+    fig = dme_sweep.heatmap_figure(rows)
+    ratio_panel = fig.axes[0]
+    norm = ratio_panel.images[0].norm
+    assert norm.vmin == 0.8 and norm.vmax == 111.82  # 0.888 inside the ±25 % floor; ∞ drawn at the top
+    assert norm(math.sqrt(111.82)) == pytest.approx(0.75)
+    texts = {t.get_text() for t in ratio_panel.texts}
+    assert {"0.888", "1.00", "3.52", "112", "∞\n19/20 ok"} <= texts
+    assert all(t.get_bbox_patch() is not None for ax in fig.axes[:4] for t in ax.texts)
+    assert "log" in fig.axes[4].get_ylabel()  # the colour bars follow the four panels
+
+
+def test_plot_only_redraws_the_heatmap_from_the_csv_without_sweeping(tmp_path, capsys, monkeypatch):
+    rows = [r for task_set in ("reference", "validation") for r in _grid_rows(RATIOS, task_set)]
+    dme_sweep.mark_chosen(rows)
+    dme_sweep.write_csv(str(tmp_path / dme_sweep.CSV_FILE), rows)
+    written = (tmp_path / dme_sweep.CSV_FILE).read_bytes()
+    back = dme_sweep.read_csv(str(tmp_path / "dme_sweep.csv"))
+    assert [type(back[1][k]) for k in ("tasks", "chosen", "gain", "policy")] == [int, bool, float, str]
+    dme_sweep.write_csv(str(tmp_path / "again.csv"), back)  # the CSV's 6 digits survive the round trip
+    assert (tmp_path / "again.csv").read_bytes() == written
+    monkeypatch.setattr(dme_sweep, "sweep", lambda *a, **k: pytest.fail("--plot-only ran the sweep"))
+    assert dme_sweep.main(["--plot-only", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / dme_sweep.FIGURE_FILE).read_bytes().startswith(b"\x89PNG")
+    assert (tmp_path / dme_sweep.CSV_FILE).read_bytes() == written
+    assert "chosen dme: gain 0.1, μ 0.1" in capsys.readouterr().out  # the only dme keeping half the law
+
+
 @pytest.mark.parametrize("module, args", [
     (dme_sweep, ["--seeds", "1000-1003"]),
     (dme_sweep, ["--seeds", "10000"]),
     (dme_sweep, ["--seeds", "3-1"]),
     (dme_sweep, ["--dampings", "0,0.1"]),
     (dme_sweep, ["--gains", "x"]),
+    (dme_sweep, ["--plot-only", "--out", "/nonexistent/dme"]),
     (tune_gains, ["--seeds", "999-1000"]),
     (dme_alignment, ["--seeds", "0-1"]),
     (dme_alignment, ["--starts", "1"]),
