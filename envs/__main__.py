@@ -49,8 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     p = env.params
     print(f"masses [kg] {p.masses.tolist()}  Izz [kg m^2] {p.inertias_zz.tolist()}  "
           f"link lengths [m] {p.link_lengths.tolist()}  mount offset [m] {p.mount_offset}")
-    print(f"MuJoCo step {env.model.opt.timestep * 1e3:g} ms (RK4), control tick {env.control_dt * 1e3:g} ms, "
-          f"agent step {env.agent_dt * 1e3:g} ms")
+    print(f"MuJoCo step {env.model.opt.timestep * 1e3:g} ms (RK4), control tick {env.settings.control_dt * 1e3:g} ms, "
+          f"agent step {env.settings.agent_dt * 1e3:g} ms")
     info = zero_action_episode(env)
     print(f"reference task, zero action (pinv): episode_torque {info['episode_torque']:.4f} N·m·s, "
           f"∫‖τ‖dt {info['episode_torque_l2']:.4f} N·m·s, final hand error {1e3 * info['final_hand_error']:.4f} mm, "

@@ -1,9 +1,11 @@
-"""argparse pieces shared by every command line of the project: one-line errors (exit status 2) and help that shows defaults."""
+"""argparse pieces shared by every command line of the project: one-line errors (exit status 2), help that
+shows defaults, and ``k:v`` pairs (rl-zoo3's ``--env-kwargs`` style)."""
 
 from __future__ import annotations
 
 import argparse
-from typing import NoReturn
+import ast
+from typing import Any, NoReturn
 
 
 class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -18,3 +20,29 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def parse_value(text: str) -> Any:
+    """'3' → 3, '0.5' → 0.5, 'true' → True, '[1, 2]' → [1, 2], anything else stays a string."""
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    if lowered in ("none", "null"):
+        return None
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+class KeyValueAction(argparse.Action):
+    """Collect ``k:v`` pairs into a dict, as rl-zoo3's ``--env-kwargs`` does."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        out = dict(getattr(namespace, self.dest) or {})
+        for item in values:
+            key, sep, value = item.partition(":")
+            if not sep or not key:
+                parser.error(f"{option_string} expects key:value pairs, got {item!r}")
+            out[key] = parse_value(value)
+        setattr(namespace, self.dest, out)

@@ -1,95 +1,132 @@
-"""One computed-torque tick: the paper's control algorithm (§3, eqs. 22–29) for one control period.
+"""The MuJoCo env's inner loop: the paper's computed-torque control (§3, eqs. 22–29), one agent step of ticks.
 
-Each tick reads the forwarded MuJoCo state, sets ``data.ctrl`` to the joint torque τ it
-holds for the next ``dt`` seconds, and advances the desired joint trajectory:
+Each control tick the compiled kernel (``envs.kernel.control_tick``) reads MuJoCo's state (qpos,
+qvel), computes J*, H*, c* of the controller's model at it, sets ``data.ctrl`` to the torque held
+for the next ``control_dt`` and advances the desired joint trajectory; MuJoCo then integrates the
+plant (``mj_step``) and stays the truth: the torque counted is MuJoCo's ``actuator_force``.
 
 * desired hand velocity v_d = ṗ_ref + K_e (p_ref − p);
-* desired joint rate w = J*⁺ v_d + (I − J*⁺J*) ν (eqs. 22/27), ν the agent's
-  null-space joint velocity;
-* q̇_d is piecewise linear between ticks: q̈_d = (w − q̇_d)/Δt reaches w at the end of
-  the tick, and q_d is its exact integral (Step 2);
-* u = q̈_d + K_v (q̇_d − q̇) + K_p (q_d − q) (eqs. 26/29) and τ = H* u + c*
-  (eqs. 24/28), which makes q̈ = u (eq. 25) with the base free.
-
-The arithmetic runs on Python floats: on 3-vectors a numpy call costs more than the
-arithmetic it does, and the tick runs 200 times per simulated second.
+* desired joint rate w = J*⁺ v_d + (I − J*⁺J*) ν (eqs. 22/27), ν the agent's null-space joint
+  velocity, ramping linearly over the step from the previous action's;
+* q̇_d is piecewise linear between ticks: q̈_d = (w − q̇_d)/Δt reaches w at the end of the tick, and
+  q_d is its exact integral (Step 2);
+* u = q̈_d + K_v (q̇_d − q̇) + K_p (q_d − q) (eqs. 26/29) and τ = H* u + c* (eqs. 24/28), which makes
+  q̈ = u (eq. 25) with the base free.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+import ctypes
+import glob
+import os
+from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
-from envs.dynamics import FreeFloatingDynamics, pseudo_inverse
+from envs import kernel
+
+
+def mj_step_address() -> int | None:
+    """The address of MuJoCo's C ``mj_step`` in the library the ``mujoco`` package loaded, or None
+    where it cannot be found (then the controller loops in Python)."""
+    folder = os.path.dirname(mujoco.__file__)
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        for path in sorted(glob.glob(os.path.join(folder, pattern))):
+            try:
+                return ctypes.cast(ctypes.CDLL(path).mj_step, ctypes.c_void_p).value
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+_MJ_STEP = mj_step_address()
+
+
+@dataclass
+class StepOutcome:
+    """What one agent step of ticks did.
+
+    Attributes:
+        torque: ∫Σ|τᵢ|dt [N·m·s] of MuJoCo's applied torque; torque_l2: ∫‖τ‖₂dt [N·m·s].
+        max_error: the largest hand error at the ticks' ends [m]; error: the last one [m].
+        diverged: a non-finite state, a MuJoCo warning (it resets an unstable simulation) or a hand
+            error past ``divergence_error`` stopped the step at that tick.
+    """
+
+    torque: float
+    torque_l2: float
+    max_error: float
+    error: float
+    diverged: bool
 
 
 class ComputedTorqueController:
-    """The inner loop of ``SpaceManipulator-v0``; :meth:`tick` is one control period.
+    """The inner loop of ``SpaceManipulator-v0`` on one ``MjData``.
 
     Args:
-        data: the simulation it reads and actuates (``data.ctrl`` [3], N·m).
-        dynamics: J*, H*, c* of the same model.
-        k_e: Cartesian feedback gain K_e [1/s].
-        k_p, k_v: joint PD gains K_p [1/s²], K_v [1/s].
-        dt: control period Δt [s]; τ is held constant over it.
-
-    Attributes:
-        q_d: [3] desired joint angles [rad].
-        qdot_d: [3] desired joint rates [rad/s].
+        model, data: the plant MuJoCo integrates.
+        chain: the controller's model of the robot, ``envs.kernel.chain_model`` constants
+            [MODEL_SIZE] (the plant's own unless the controller is told otherwise).
+        loop: the loop's settings, ``envs.kernel.loop_vector``.
+        n_substeps: MuJoCo steps per control tick.
+        compiled: run the step's ticks and MuJoCo's steps in one compiled call
+            (``envs.kernel.run_control_step``, MuJoCo's own C ``mj_step``); False, or where MuJoCo's
+            library or its objects' addresses cannot be found: a Python loop of the same calls.
     """
 
-    def __init__(self, data: mujoco.MjData, dynamics: FreeFloatingDynamics, k_e: float, k_p: float, k_v: float,
-                 dt: float) -> None:
-        self.data = data
-        self.dynamics = dynamics
-        self.k_e, self.k_p, self.k_v, self.dt = float(k_e), float(k_p), float(k_v), float(dt)
-        # Views into data: they follow every mj_step / mj_forward.
-        self._q, self._qdot, self._ctrl = data.qpos[3:], data.qvel[3:], data.ctrl
-        self._hand = data.site_xpos[dynamics.hand_site]
-        self._reduced = dynamics.reduced
-        self.q_d = [0.0, 0.0, 0.0]
-        self.qdot_d = [0.0, 0.0, 0.0]
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, chain: np.ndarray, loop: np.ndarray,
+                 n_substeps: int, compiled: bool = True) -> None:
+        self.model, self.data = model, data
+        self.chain, self.loop = chain, loop
+        self.n_substeps = int(n_substeps)
+        self.n_ticks = int(loop[kernel.LOOP_FIELDS.index("n_ticks")])
+        self.state = np.zeros(1, dtype=kernel.CONTROL_DTYPE)
+        self._scratch = np.zeros(kernel.T_VALUES)
+        # views into data: they follow every mj_step
+        self._arrays = (data.qpos, data.qvel, data.ctrl, data.actuator_force, data.warning.number)
+        addresses = (_MJ_STEP, getattr(model, "_address", None), getattr(data, "_address", None))
+        self._addresses = addresses if compiled and None not in addresses else None
 
-    def reset(self) -> None:
-        """Start a trajectory at rest at the current joint angles."""
-        self.q_d = self._q.tolist()
-        self.qdot_d = [0.0, 0.0, 0.0]
+    @property
+    def q_d(self) -> np.ndarray:
+        """[3] desired joint angles [rad]."""
+        return self.state["q_d"][0].copy()
 
-    def tick(self, nu: Sequence[float], reference: Sequence[float]) -> None:
-        """Set ``data.ctrl`` for the next period and advance (q_d, q̇_d) over it.
+    @property
+    def qdot_d(self) -> np.ndarray:
+        """[3] desired joint rates [rad/s]."""
+        return self.state["qdot_d"][0].copy()
 
-        Args:
-            nu: [3] null-space joint velocity ν [rad/s] for this tick.
-            reference: (x, y, ẋ, ẏ) of the hand reference now [m, m/s].
-        """
-        k_e, k_p, k_v, dt = self.k_e, self.k_p, self.k_v, self.dt
-        rx, ry, vx, vy = reference
-        hx, hy, _ = self._hand.tolist()
-        vdx, vdy = vx + k_e * (rx - hx), vy + k_e * (ry - hy)  # v_d = ṗ_ref + K_e (p_ref − p)
-        _, _, J_star, H_star, c_star = self._reduced(self.data)
-        (p00, p01), (p10, p11), (p20, p21) = pseudo_inverse(J_star)[0]
-        n0, n1, n2 = nu
-        (j00, j01, j02), (j10, j11, j12) = J_star
-        # eq. 22 with ν as the null-space term: J*⁺v_d + (I − J*⁺J*)ν = J*⁺(v_d − J*ν) + ν
-        ex = vdx - (j00 * n0 + j01 * n1 + j02 * n2)
-        ey = vdy - (j10 * n0 + j11 * n1 + j12 * n2)
-        w0, w1, w2 = p00 * ex + p01 * ey + n0, p10 * ex + p11 * ey + n1, p20 * ex + p21 * ey + n2
-        d0, d1, d2 = self.qdot_d
-        a0, a1, a2 = (w0 - d0) / dt, (w1 - d1) / dt, (w2 - d2) / dt  # q̈_d: q̇_d reaches w at the tick's end
-        e0, e1, e2 = self.q_d
-        q0, q1, q2 = self._q.tolist()
-        v0, v1, v2 = self._qdot.tolist()
-        u0 = a0 + k_v * (d0 - v0) + k_p * (e0 - q0)  # eq. 26
-        u1 = a1 + k_v * (d1 - v1) + k_p * (e1 - q1)
-        u2 = a2 + k_v * (d2 - v2) + k_p * (e2 - q2)
-        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = H_star
-        c0, c1, c2 = c_star
-        ctrl = self._ctrl
-        ctrl[0] = h00 * u0 + h01 * u1 + h02 * u2 + c0  # eq. 24: τ = H* u + c*
-        ctrl[1] = h10 * u0 + h11 * u1 + h12 * u2 + c1
-        ctrl[2] = h20 * u0 + h21 * u1 + h22 * u2 + c2
-        dt2 = dt**2
-        self.q_d = [e0 + d0 * dt + 0.5 * a0 * dt2, e1 + d1 * dt + 0.5 * a1 * dt2,
-                    e2 + d2 * dt + 0.5 * a2 * dt2]  # exact integral of the linear q̇_d
-        self.qdot_d = [w0, w1, w2]
+    def reset(self, start: np.ndarray, delta: np.ndarray) -> None:
+        """Start a trajectory at rest at the current joint angles, for the line start → start + delta [m]."""
+        self.state[0] = 0
+        self.state["q_d"][0] = self.data.qpos[3:]
+        self.state["start"][0] = start
+        self.state["delta"][0] = delta
+
+    def run_step(self, step: int, nu: np.ndarray) -> StepOutcome:
+        """One agent step: ν ramps from the previous step's to ``nu`` [3, rad/s] over the ticks."""
+        qpos, qvel, ctrl, force, warnings = self._arrays
+        chain, loop, state, scratch = self.chain, self.loop, self.state, self._scratch
+        if self._addresses is not None:
+            ok = kernel.run_control_step(chain, loop, state, qpos, qvel, ctrl, force, warnings, scratch,
+                                         *self._addresses, self.n_substeps, step, nu)
+        else:
+            ok = self._python_step(step, nu)
+        c = state[0]
+        return StepOutcome(float(c["torque"]), float(c["torque_l2"]), float(c["max_error"]), float(c["error"]),
+                           not ok)
+
+    def _python_step(self, step: int, nu: np.ndarray) -> bool:
+        """:meth:`run_step`'s ticks as a Python loop of ``kernel.control_tick`` and ``mujoco.mj_step``."""
+        qpos, qvel, ctrl, force, warnings = self._arrays
+        tick, chain, loop, state, scratch = kernel.control_tick, self.chain, self.loop, self.state, self._scratch
+        mj_step, model, data, n_sub, n_ticks = mujoco.mj_step, self.model, self.data, self.n_substeps, self.n_ticks
+        kernel.begin_control_step(state, step, nu, warnings)
+        for i in range(n_ticks + 1):
+            if not tick(chain, loop, state, i, qpos, qvel, ctrl, force, warnings, scratch):
+                return False
+            if i < n_ticks:
+                mj_step(model, data, n_sub)
+        return True

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from envs import rules
+
 #: Paper §4 reference task: q(0) and the hand's displacement over the motion.
 REFERENCE_Q0_DEG = (15.0, -45.0, -20.0)
 REFERENCE_DISPLACEMENT = (-1.2, 0.7)
@@ -50,8 +52,8 @@ class Task:
 class MinimumJerkProfile:
     """Quintic (minimum-jerk) straight-line reference from ``start`` to ``target`` in ``T`` s.
 
-    p_ref(t) = start + (target − start)·s(t/T), s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, held at the
-    target for t ≥ T. Velocity and acceleration are exact derivatives.
+    p_ref(t) = start + (target − start)·s(t), with s of ``envs.rules.min_jerk``, held at the
+    target for t ≥ T.
     """
 
     def __init__(self, start: np.ndarray, target: np.ndarray, duration: float) -> None:
@@ -63,9 +65,7 @@ class MinimumJerkProfile:
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         """(x, y) [m] and (ẋ, ẏ) [m/s] of the reference at time t [s], as floats (the control tick's form)."""
-        tau = min(max(t / self.duration, 0.0), 1.0)
-        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
-        ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / self.duration
+        s, ds = rules.min_jerk(float(t), self.duration)
         (x0, y0), (dx, dy) = self._start_xy, self._delta_xy
         return x0 + dx * s, y0 + dy * s, dx * ds, dy * ds
 
@@ -126,6 +126,27 @@ def sample_random_task(rng: np.random.Generator, mount: np.ndarray, link_lengths
         if line_is_reachable(mount, start, target, reach, margin):
             return Task(q0=q0, start=start, target=target)
     raise RuntimeError("no reachable random task found; the reach margin is too large for this arm")
+
+
+def draw_task(task: str, rng: np.random.Generator | None, mount: np.ndarray, link_lengths: np.ndarray,
+              margin: float) -> Task:
+    """The env's task draw, for every backend: the paper's task (``task="reference"``), or a random
+    one from ``rng`` (:func:`sample_random_task`) with reach margin ``margin`` [m]."""
+    if task == "reference":
+        return reference_task(mount, link_lengths)
+    if rng is None:
+        raise ValueError("a random task needs a generator")
+    return sample_random_task(rng, mount, link_lengths, margin)
+
+
+def seeded_task(seed: int | None, mount: np.ndarray, link_lengths: np.ndarray, margin: float) -> Task:
+    """The task of ``reset(seed=seed)`` on ``task="random"`` (None: the reference task)."""
+    from gymnasium.utils import seeding
+
+    if seed is None:
+        return draw_task("reference", None, mount, link_lengths, margin)
+    rng, _ = seeding.np_random(int(seed))
+    return draw_task("random", rng, mount, link_lengths, margin)
 
 
 # ----------------------------------------------------------------------------- seed ranges

@@ -200,13 +200,10 @@ def _versions() -> dict[str, str | None]:
 
 
 def _env_settings(task: str) -> dict[str, Any]:
+    """The scored env's settings (``EnvSettings``, the ones that change a rollout) and the MJCF's time step."""
     env = make_env(task)
     base = env.unwrapped
-    settings = {"id": env.spec.id if env.spec else None, "kwargs": {"task": task},
-                "duration": base.duration, "agent_dt": base.agent_dt, "control_dt": base.control_dt,
-                "nu_max": base.nu_max, "k_e": base.k_e, "k_p": base.k_p, "k_v": base.k_v,
-                "reach_margin": base.reach_margin, "divergence_error": base.divergence_error,
-                "success_final_error": base.success_final_error, "success_max_error": base.success_max_error,
+    settings = {"id": env.spec.id if env.spec else None, "kwargs": {"task": task}, **base.settings.rollout_dict(),
                 "timestep": float(base.model.opt.timestep)}
     env.close()
     return settings

@@ -68,7 +68,7 @@ def write_gif(policy: Policy, path: str, task: str = "reference", seed: int | No
     env = make_env(task, render_mode="rgb_array", width=size, height=size, **env_kwargs)
     try:
         result = run_episode(policy, env, seed=seed, record=True, render_every=every)
-        frame_ms = 1000.0 * every * env.unwrapped.agent_dt
+        frame_ms = 1000.0 * every * env.unwrapped.settings.agent_dt
     finally:
         env.close()  # free the GL context now, not at interpreter shutdown
     n = len(result.trace.t)

@@ -214,7 +214,7 @@ def run_episode(policy: Policy, env: gym.Env, seed: int | None = None, options: 
             recorder.sample(info)
         if terminated or truncated:
             break
-    return EpisodeResult(info=info, steps=steps, seed=seed, task=base.task_name, q0=base.task.q0.copy(),
+    return EpisodeResult(info=info, steps=steps, seed=seed, task=base.settings.task, q0=base.task.q0.copy(),
                          start=base.task.start.copy(), target=base.task.target.copy(),
                          clipped_actions=policy.clip_count - clipped_before, q_final=base.data.qpos[3:].copy(),
                          trace=None if recorder is None else recorder.trace())

@@ -11,7 +11,6 @@
 | `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
 | `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
-| `planner[:K]`   | :class:`Planner`: the shipped model's plan + K twin-solver iterations (default 10) |
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ from policies.optimal import OptimalControl
 from policies.pinv import PseudoInverse
 from policies.reaction_null_space import ReactionNullSpace
 
-POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "planner")
+POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo")
 
 
 def make_policy(spec: str, **kwargs: Any) -> Policy:
@@ -40,15 +39,6 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
     name = name.strip().lower()
     if name == "ppo":
         return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
-    if name == "planner":
-        from policies.planner import Planner  # torch and the twin only when asked for
-
-        if path:
-            try:
-                kwargs = {"iterations": int(path), **kwargs}
-            except ValueError:
-                raise ValueError(f"planner takes its iteration count K as planner:K, got {spec!r}") from None
-        return Planner(**kwargs)
     if name == "optimal" and path:
         if not os.path.isfile(os.path.expanduser(path)):
             raise FileNotFoundError(f"optimal-control cache not found: {path}")
@@ -58,7 +48,7 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
     classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-hold": DMEHold, "dme-gradient": DMEGradient,
                "rns": ReactionNullSpace, "optimal": OptimalControl}
     if name not in classes:
-        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE], planner as planner[:K])")
+        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE])")
     return classes[name](**kwargs)
 
 

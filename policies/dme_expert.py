@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs import dme
+from envs import kernel
 from policies.base import Policy
 
 
@@ -19,34 +19,6 @@ def _check_positive(**values: float) -> None:
     for label, value in values.items():
         if not np.isfinite(value) or value <= 0:
             raise ValueError(f"{label} must be positive and finite, got {value!r}")
-
-
-def damped_pinv(A: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares inverse Aᵀ(AAᵀ + μ²I)⁻¹, [n×m] for A [m×n].
-
-    Singular values below μ are attenuated instead of inverted, so the gain stays
-    bounded by 1/(2μ) where A loses rank. Two-row A (the DME case, H̃ [2×3]) uses the
-    closed-form 2×2 inverse; other shapes the SVD, V σ/(σ² + μ²) Uᵀ.
-    """
-    mu2 = float(damping) ** 2
-    if A.ndim == 2 and A.shape[0] == 2 and mu2 > 0.0:
-        r0, r1 = A.tolist()
-        a0 = sum(x * x for x in r0)
-        c0 = sum(y * y for y in r1)
-        b = sum(x * y for x, y in zip(r0, r1))
-        if len(r0) == 3:
-            # det(AAᵀ) = ‖r₀ × r₁‖² (Lagrange's identity): no cancellation when A is (nearly)
-            # rank one, which H̃ is.
-            (x0, x1, x2), (y0, y1, y2) = r0, r1
-            cx, cy, cz = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
-            gram = cx * cx + cy * cy + cz * cz
-        else:
-            gram = a0 * c0 - b * b
-        det = gram + mu2 * (a0 + c0) + mu2 * mu2  # det(AAᵀ + μ²I)
-        a, c = a0 + mu2, c0 + mu2
-        return A.T.dot(np.array([[c / det, -b / det], [-b / det, a / det]]))
-    U, sigma, Vt = np.linalg.svd(A, full_matrices=False)
-    return (Vt.T * (sigma / (sigma**2 + mu2))) @ U.T
 
 
 class DMEExpert(Policy):
@@ -107,19 +79,17 @@ class DMEExpert(Policy):
         return -self.gain * delta
 
     def null_velocity(self) -> np.ndarray:
-        """ν [3, rad/s] from the bound env's current state."""
+        """ν [3, rad/s] from the bound env's current state (``envs.kernel.dme_null_velocity``)."""
         env = self._bound_env()
-        J_pinv, _ = env.terms().pinv_and_null()
-        sens = env.axis_sensitivity(gap_damping=self.gap_damping)
-        delta = dme.signed_axis_deviation(sens.axis.alpha, env.motion_direction())
-        phidot_id = self.desired_axis_rate(delta) * sens.axis.phi_perp
-        # eq. 22: φ̇_id minus the axis turn the task motion J*⁺v_d causes (the compensation term)
-        rhs = phidot_id - sens.H.dot(J_pinv.dot(env.desired_hand_velocity()))
-        return damped_pinv(self.h_tilde(), self.h_damping).dot(rhs)  # eq. 22
+        vdx, vdy = env.desired_hand_velocity().tolist()
+        ux, uy = env.motion_direction()
+        nu = np.empty(3)
+        kernel.dme_null_velocity(env.kernel_terms(), env.kernel_dme(self.gap_damping), float(env.data.qpos[2]),
+                                 vdx, vdy, ux, uy, self.gain, self.h_damping, nu)
+        return nu
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
-        env = self._bound_env()
-        return self.null_velocity() / env.nu_max
+        return self.null_velocity() / self._bound_env().settings.nu_max
 
 
 class DMEHold(DMEExpert):
@@ -175,14 +145,13 @@ class DMEGradient(Policy):
         self.gain = float(gain)
 
     def null_velocity(self) -> np.ndarray:
-        """ν [3, rad/s] from the bound env's current state."""
+        """ν [3, rad/s] from the bound env's current state (``envs.kernel.dme_gradient_velocity``)."""
         env = self._bound_env()
-        sens = env.axis_sensitivity()
-        d = np.array(env.motion_direction())  # the task's unit direction, cached by the env
-        cost = float(d.dot(sens.G).dot(d))
-        grad_partial = sens.dG_dq.dot(d).dot(d)  # [4] dᵀ ∂G/∂q̃_k d, k = (q0, q1, q2, q3)
-        grad = (grad_partial[1:] + grad_partial[0] * env.terms().F) / max(cost, 1e-300)
-        return -self.gain * grad
+        ux, uy = env.motion_direction()
+        nu = np.empty(3)
+        kernel.dme_gradient_velocity(env.kernel_terms(), env.kernel_dme(), float(env.data.qpos[2]), ux, uy,
+                                     self.gain, nu)
+        return nu
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
-        return self.null_velocity() / self._bound_env().nu_max
+        return self.null_velocity() / self._bound_env().settings.nu_max

@@ -20,11 +20,16 @@ import pickle
 import zipfile
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import gymnasium as gym
 import numpy as np
 
 from policies.action_modes import ActionDecoder, ActionSpec
 from policies.base import Policy
+
+if TYPE_CHECKING:
+    from policies.twin_rollout import ObservationNormalizer
 
 MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
@@ -110,7 +115,7 @@ class LearnedPolicy(Policy):
         self.decoder.reset(env)
 
     def twin_normalizer(self) -> "ObservationNormalizer":
-        """The same observation normalization on tensors (for twin rollouts of this model)."""
+        """The same observation normalization on arrays (for twin rollouts of this model)."""
         from policies.twin_rollout import ObservationNormalizer
 
         if self.obs_rms is None:

@@ -8,7 +8,8 @@ zero for s = −F J*⁺ v_d / (F n). Damped and bounded:
 
     s = −gain · (F J*⁺ v_d)(F n) / ((F n)² + μ²),   |s| ≤ s_max,
 
-with n the unit null vector of J*. Where F n → 0 the null motion cannot cancel the
+with n the unit null vector of J* (``envs.kernel.reaction_null_speed``, the one definition the
+twin's starts use too). Where F n → 0 the null motion cannot cancel the
 reaction, and the damping lets the base turn instead of demanding unbounded speed.
 """
 
@@ -16,22 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from envs import kernel
 from policies.base import Policy
-
-
-def reaction_null_speed(F, J_pinv, v_d, n, gain: float, damping: float, max_speed: float):
-    """The law of the module docstring, s [..., rad/s], for NumPy arrays or batched torch tensors.
-
-    Args:
-        F: [..., 3] attitude row (q̇0 = F q̇, eq. 16).
-        J_pinv: [..., 3×2] J*⁺, inertial frame.
-        v_d: [..., 2] desired hand velocity [m/s], inertial frame.
-        n: [..., 3] unit null vector of J*.
-    """
-    F_n = (F * n).sum(-1)
-    base_rate = (F * (J_pinv @ v_d[..., None])[..., 0]).sum(-1)  # eq. 16 for q̇ = J*⁺v_d
-    s = -gain * base_rate * F_n / (F_n**2 + damping**2)
-    return s.clip(-max_speed, max_speed)
 
 
 class ReactionNullSpace(Policy):
@@ -57,11 +44,10 @@ class ReactionNullSpace(Policy):
     def null_speed(self) -> float:
         """s [rad/s] along the unit null vector at the bound env's state."""
         env = self._bound_env()
-        terms = env.terms()
-        J_pinv, _ = terms.pinv_and_null()
-        return float(reaction_null_speed(terms.F, J_pinv, env.desired_hand_velocity(), env.null_vector(),
-                                         self.gain, self.damping, self.max_speed))
+        vdx, vdy = env.desired_hand_velocity().tolist()
+        return kernel.reaction_null_speed(env.kernel_terms(), float(env.data.qpos[2]), vdx, vdy, self.gain,
+                                          self.damping, self.max_speed)
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
         env = self._bound_env()
-        return self.null_speed() * env.null_vector() / env.nu_max
+        return self.null_speed() * env.null_vector() / env.settings.nu_max

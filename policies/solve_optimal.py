@@ -20,7 +20,7 @@ Examples::
     python -m policies.solve_optimal --dataset data/train_set --seeds 10000-10999 --ray-address auto
     python -m policies.solve_optimal --report                          # the cache's summary
     python -m policies.solve_optimal --report --dataset data/train_set
-    python -m policies.solve_optimal --dataset /tmp/short --seeds 10000-10003 --env-kwargs duration:2.0 --no-compile
+    python -m policies.solve_optimal --dataset /tmp/short --seeds 10000-10003 --env-kwargs duration:2.0
 
 ``--env-kwargs`` changes the env's settings (a training set records them in ``meta.json``; a
 cache entry's key covers them, so the scoreboard only finds entries of the default settings).
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import inspect
 import json
 import os
 import sys
@@ -40,9 +39,10 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds
-from envs.cli import DefaultsFormatter, OneLineParser
-from policies.optimal import DEFAULT_CACHE, RESTART_KINDS, CachedProfile, SolverConfig, load_cache, store_results
+from policies.optimal.cache import DEFAULT_CACHE, CachedProfile, load_cache, store_results
+from policies.optimal.solver import RESTART_KINDS, SolverConfig
 
 PROG = "python -m policies.solve_optimal"
 Job = list  # one chunk: task seeds (None = the reference task)
@@ -52,34 +52,21 @@ Job = list  # one chunk: task seeds (None = the reference task)
 _SOLVERS: dict[Any, Any] = {}
 
 
-def solve_chunk(seeds: Job, config: SolverConfig, env_kwargs: dict[str, Any], pad_to: int,
-                compile: bool) -> list[CachedProfile]:
-    """Solve one chunk on the twin and measure every profile in MuJoCo.
-
-    The batch is padded to ``pad_to`` tasks (repeating the last) so that every chunk has the
-    same shape and a compiled solver compiles once per process.
-    """
+def solve_chunk(seeds: Job, config: SolverConfig, env_kwargs: dict[str, Any]) -> list[CachedProfile]:
+    """Solve one chunk on the twin and measure every profile in MuJoCo."""
     import gymnasium as gym
-    import torch
 
     import envs  # noqa: F401  (registers the env in worker processes)
-    from envs.twin import TwinSettings
+    from envs.twin import Twin
     from policies.optimal import ProfileSolver, measure
 
-    torch.set_num_threads(1)
     env_random = gym.make("envs:SpaceManipulator-v0", task="random", **env_kwargs).unwrapped
     env_reference = gym.make("envs:SpaceManipulator-v0", task="reference", **env_kwargs).unwrapped
-    key = (config, json.dumps(env_kwargs, sort_keys=True), compile)
+    key = (config, json.dumps(env_kwargs, sort_keys=True))
     if key not in _SOLVERS:
-        import torch._dynamo
-
-        torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
-        _SOLVERS[key] = ProfileSolver(TwinSettings.from_env(env_random), config, model=env_random.model,
-                                      compile=compile)
+        _SOLVERS[key] = ProfileSolver(Twin.from_env(env_random), config)
     solver = _SOLVERS[key]
-    padded = list(seeds) + [seeds[-1]] * max(0, pad_to - len(seeds))
-    tasks = solver.fine.tasks_from_seeds(padded)
-    solutions = solver.solve(tasks, task_seeds=padded)[: len(seeds)]
+    solutions = solver.solve(solver.fine.tasks_from_seeds(list(seeds)), task_seeds=list(seeds))
     results = []
     for seed, solution in zip(seeds, solutions):
         env = env_reference if seed is None else env_random
@@ -94,10 +81,10 @@ def chunks(seeds: Sequence[int | None], size: int) -> list[Job]:
     return [list(seeds[i:i + size]) for i in range(0, len(seeds), size)]
 
 
-def run_jobs(jobs: list[Job], config: SolverConfig, env_kwargs: dict[str, Any], pad_to: int, compile: bool,
-             workers: int, ray_address: str | None) -> Iterator[list[CachedProfile]]:
+def run_jobs(jobs: list[Job], config: SolverConfig, env_kwargs: dict[str, Any], workers: int,
+             ray_address: str | None) -> Iterator[list[CachedProfile]]:
     """Each job's results as it finishes: sequentially, in a process pool, or on Ray."""
-    args = (config, env_kwargs, pad_to, compile)
+    args = (config, env_kwargs)
     if ray_address:
         try:
             import ray
@@ -198,28 +185,18 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
 # ----------------------------------------------------------------------------- main
 def check_env_kwargs(env_kwargs: dict[str, Any]) -> str | None:
     """Why ``env_kwargs`` cannot make the env (None if they can)."""
-    import gymnasium as gym
-
-    import envs  # noqa: F401
-    from envs.space_manipulator import SpaceManipulatorEnv
-    from train.config import check_numbers
+    from envs.settings import EnvSettings
 
     if "task" in env_kwargs:
         return "--env-kwargs must not set the task (random seeds, and the reference task for the cache)"
-    unknown = sorted(set(env_kwargs) - set(inspect.signature(SpaceManipulatorEnv).parameters))
-    if unknown:
-        return f"--env-kwargs: SpaceManipulator-v0 has no setting {', '.join(unknown)}"
     try:
-        check_numbers(SpaceManipulatorEnv, env_kwargs, "--env-kwargs")
-        gym.make("envs:SpaceManipulator-v0", task="random", **env_kwargs).close()
-    except ValueError as err:  # the env validates its settings
-        return str(err)
+        EnvSettings.from_kwargs(env_kwargs)
+    except ValueError as err:  # EnvSettings names and checks every setting
+        return f"--env-kwargs: {err}"
     return None
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from train.config import KeyValueAction
-
     p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0], formatter_class=DefaultsFormatter)
     p.add_argument("--seeds", default=None,
                    help="random-task seeds, e.g. 1000-1099 or 3,5 (default: 1000-1099 for the cache; required "
@@ -232,7 +209,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=128, help="tasks per batched solve")
     p.add_argument("--workers", type=int, default=1, help="in-process worker processes")
     p.add_argument("--ray-address", default=None, help="run the chunks on a Ray cluster ('auto' or ADDRESS)")
-    p.add_argument("--no-compile", action="store_true", help="run the twin eagerly (slow; for tiny runs)")
     p.add_argument("--env-kwargs", nargs="+", action=KeyValueAction, default={}, metavar="K:V",
                    help="SpaceManipulator-v0 settings, e.g. duration:2.0 (default: the env's defaults)")
     for field in dataclasses.fields(SolverConfig):
@@ -291,7 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         if any(s not in EVALUATION_SEEDS for s in seeds):
             return fail("the scoreboard cache holds evaluation seeds (1000–9999); use --dataset for training seeds")
-        from policies.optimal import task_key_for
+        from policies.optimal.cache import task_key_for
 
         cached = set() if args.force else set(load_cache(args.cache))
         todo = [s for s in ([None] * (not args.no_reference) + seeds) if task_key_for(s, **env_kwargs) not in cached]
@@ -303,8 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.perf_counter()
     solved = 0
     try:
-        for results in run_jobs(jobs, config, env_kwargs, min(args.chunk, len(todo)), not args.no_compile,
-                                args.workers, args.ray_address):
+        for results in run_jobs(jobs, config, env_kwargs, args.workers, args.ray_address):
             if args.dataset:
                 from policies import profile_set
 

@@ -33,9 +33,11 @@ def set_state(env: SpaceManipulatorEnv, q: np.ndarray, qdot: np.ndarray | None =
     mujoco.mj_forward(env.model, data)
     env.invalidate_caches()
     if qdot is not None:
-        terms = env.terms()
+        from reference_dynamics import MujocoReduction
+
+        X = MujocoReduction(env.model).compute(data).X  # MuJoCo's own H_b⁻¹ H_bm
         data.qvel[3:] = qdot
-        data.qvel[:3] = -terms.X @ qdot  # zero linear and angular momentum
+        data.qvel[:3] = -X @ qdot  # zero linear and angular momentum
         mujoco.mj_forward(env.model, data)
         env.invalidate_caches()
 

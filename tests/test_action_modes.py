@@ -250,8 +250,8 @@ def test_the_decoder_shows_the_bound_envs_task_and_the_twin_the_same():
         seen.append(expected)
     assert not np.array_equal(*seen)  # a new task, new features
     # the twin's tasks of the same seeds give the same features (twin rollouts and TwinVecEnv use them)
-    tasks = Twin(compile=False).tasks_from_seeds([5, 6])
-    np.testing.assert_allclose(task_features(tasks.q_start, tasks.delta).numpy(), np.array(seen), atol=1e-6)
+    tasks = Twin().tasks_from_seeds([5, 6])
+    np.testing.assert_allclose(task_features(tasks["q_start"], tasks["delta"]), np.array(seen), atol=1e-6)
 
 
 def test_policy_json_round_trip_of_the_observation_settings():

@@ -8,26 +8,22 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 from policies import profile_set
 from policies.optimal import NullProfilePolicy, agent_step_basis
 from tests.test_twin_vector import OBS_TOLERANCES
 from train.dataset import Trajectories, main
 
-torch.set_num_threads(1)
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINING_SET = os.path.join(ROOT, "train", "data", "optimal_profiles")
-TASKS = 3  # the set's first tasks (seeds 10000-10002), 10 s episodes in the eager twin
+TASKS = 3  # the set's first tasks (seeds 10000-10002), 10 s episodes in the twin
 
 
 @pytest.fixture(scope="module")
 def replayed(tmp_path_factory) -> tuple[profile_set.ProfileSet, Trajectories]:
-    """``python -m train.dataset --tasks 3 --no-compile``: the set's first tasks and their replay."""
+    """``python -m train.dataset --tasks 3``: the set's first tasks and their replay."""
     out = tmp_path_factory.mktemp("dataset") / "trajectories.npz"
-    assert main(["--dataset", TRAINING_SET, "--out", str(out), "--tasks", str(TASKS), "--batch", "2",
-                 "--no-compile"]) == 0  # two batches, the second one short
+    assert main(["--dataset", TRAINING_SET, "--out", str(out), "--tasks", str(TASKS)]) == 0
     return profile_set.load(TRAINING_SET).select(slice(0, TASKS)), Trajectories.load(str(out))
 
 
@@ -44,7 +40,7 @@ def test_replay_gives_the_stored_mujoco_torque_and_the_profiles_null_speed(repla
     np.testing.assert_array_equal(traj.pinv_torque, profiles.pinv_torque)
     # the action at step k is the null_speed agent action s(t_{k+1}) / ν_max (ν_max = 1 rad/s)
     speeds = profiles.coefficients @ agent_step_basis(profiles.coefficients.shape[1], gym.make(
-        "SpaceManipulator-v0", task="random")).T
+        "SpaceManipulator-v0", task="random").unwrapped.settings).T
     np.testing.assert_array_equal(traj.actions, speeds.astype(np.float32))
 
 
@@ -53,7 +49,7 @@ def test_replayed_observations_are_the_mujoco_envs(replayed):
     step by step, within the twin's tracking-lag tolerances of tests/test_twin_vector.py."""
     profiles, traj = replayed
     env = gym.make("SpaceManipulator-v0", task="random")
-    basis = agent_step_basis(profiles.coefficients.shape[1], env)
+    basis = agent_step_basis(profiles.coefficients.shape[1], env.unwrapped.settings)
     worst = np.zeros(31)
     for i, seed in enumerate(profiles.seed):
         policy = NullProfilePolicy(basis @ profiles.coefficients[i])
@@ -74,8 +70,7 @@ def test_replayed_observations_are_the_mujoco_envs(replayed):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--out", "{tmp}/t.npz", "--tasks", "-1"], "--tasks must be ≥ 0 and --batch ≥ 1"),
-    (["--out", "{tmp}/t.npz", "--batch", "0"], "--tasks must be ≥ 0 and --batch ≥ 1"),
+    (["--out", "{tmp}/t.npz", "--tasks", "-1"], "--tasks must be ≥ 0"),
     (["--out", "{tmp}/t.npz", "--tasks", "x"], "argument --tasks: invalid int value"),
     (["--tasks", "1"], "the following arguments are required: --out"),
     (["--out", "{tmp}/missing/t.npz"], "--out must be a .npz file in an existing folder"),

@@ -8,11 +8,12 @@ import pytest
 
 from conftest import random_bent_q, set_state
 from envs import dme
-from reference_dynamics import closed_form_axis_rate
+from reference_dynamics import MujocoReduction, closed_form_axis_rate
 
 
 def _G(env) -> np.ndarray:
-    terms = env.terms()
+    """G (eq. 7) from MuJoCo's own reduction of its full model (independent of the kernel)."""
+    terms = MujocoReduction(env.model).compute(env.data)
     return dme.dme_matrix(terms.J_star, terms.H_star)
 
 
@@ -65,9 +66,8 @@ def test_dG_analytic_matches_finite_difference(env):
     for _ in range(5):
         q = random_bent_q(rng)
         set_state(env, q)
-        terms = env.terms()
-        dH, dJ = env.dynamics.reduced_derivatives(terms, env.data)
-        dG = dme.dme_derivatives(terms.J_star, terms.H_star, dJ, dH)
+        dG = env.axis_sensitivity().dG_dq[1:]  # the kernel's analytic ∂G/∂q_k (inertial frame)
+        np.testing.assert_allclose(env.axis_sensitivity().G, _G(env), rtol=1e-10)
         for k in range(3):
             e = np.zeros(3)
             e[k] = h
@@ -84,6 +84,7 @@ def test_dG_analytic_matches_finite_difference(env):
         set_state(env, q)
         dG0 = dme.attitude_derivative(_G(env))
         assert np.linalg.norm((Gp - Gm) / (2 * h) - dG0) / np.linalg.norm(dG0) < 1e-5
+        np.testing.assert_allclose(env.axis_sensitivity().dG_dq[0], dG0, rtol=1e-9, atol=1e-12)
 
 
 def test_eigenvector_sensitivity_matches_closed_form_and_simulated_axis_rate(env):

@@ -10,7 +10,7 @@ from conftest import random_bent_q, set_state
 from envs import dme
 from policies import POLICY_NAMES, DMEExpert, DMEHold, PseudoInverse, make_policy
 from policies.base import rollout
-from policies.dme_expert import damped_pinv
+from reference_dynamics import damped_pinv
 from studies.dme_sweep import run_task
 
 

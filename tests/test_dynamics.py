@@ -1,4 +1,4 @@
-"""Free-floating dynamics pinned to the simulation: J*, H*, c*, F and momentum."""
+"""Free-floating dynamics pinned to the simulation: the kernel's J*, H*, c*, F against MuJoCo, and momentum."""
 
 from __future__ import annotations
 
@@ -8,15 +8,33 @@ import pytest
 
 from conftest import random_bent_q, set_state
 from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
-from reference_dynamics import jacobian_derivatives
+from reference_dynamics import MujocoReduction, jacobian_derivatives
 
 
-def test_planar_mass_matrix_equals_mujoco(env):
+def test_kernel_terms_equal_mujocos_reduction_of_its_full_model(env):
+    """J*, H*, c*, F in closed form (the kernel, constants from the MJCF) against MuJoCo's mj_fullM,
+    mj_jacSite and qfrc_bias reduced under zero momentum, at random states and base poses."""
+    rng = np.random.default_rng(0)
+    reference = MujocoReduction(env.model)
+    for _ in range(20):
+        set_state(env, random_bent_q(rng), rng.uniform(-1.0, 1.0, 3),
+                  base_pose=np.r_[rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)])
+        ours, theirs = env.terms(), reference.compute(env.data)
+        np.testing.assert_allclose(ours.J_star, theirs.J_star, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ours.H_star, theirs.H_star, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(ours.c_star, theirs.c_star, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(ours.F, theirs.F, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(env.terms().pinv()[0], np.linalg.pinv(theirs.J_star), rtol=1e-10, atol=1e-12)
+
+
+def test_reference_mass_matrix_equals_mujoco(env):
+    """The tests' own planar formulas (reference_dynamics) against MuJoCo's mass matrix and Jacobian."""
     rng = np.random.default_rng(1)
+    reference = MujocoReduction(env.model)
     for _ in range(5):
         set_state(env, random_bent_q(rng), base_pose=rng.uniform(-1, 1, 3))
-        M, _, J_hand, _ = jacobian_derivatives(env.dynamics, env.data)
-        terms = env.terms()
+        M, _, J_hand, _ = jacobian_derivatives(reference, env.data)
+        terms = reference.compute(env.data)
         np.testing.assert_allclose(M, terms.M, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(J_hand, terms.J_hand, atol=1e-12)
 
@@ -31,7 +49,7 @@ def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
         positions, states = [], []
         for _ in range(3):
             mujoco.mj_forward(env.model, env.data)
-            positions.append(np.r_[env.data.site_xpos[env.dynamics.hand_site, :2], env.data.qpos[2]])
+            positions.append(np.r_[env.data.site_xpos[env.hand_site, :2], env.data.qpos[2]])
             states.append((env.data.qpos.copy(), env.data.qvel.copy()))
             mujoco.mj_step(env.model, env.data)
         fd = (positions[2] - positions[0]) / (2 * h)
@@ -42,6 +60,20 @@ def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):
         qdot_mid = env.data.qvel[3:]
         np.testing.assert_allclose(terms.J_star @ qdot_mid, fd[:2], rtol=1e-5, atol=1e-8)
         np.testing.assert_allclose(terms.F @ qdot_mid, fd[2], rtol=1e-5, atol=1e-9)
+
+
+def test_kernel_hand_is_mujocos_site(env):
+    """The controller reads the hand by the kernel's kinematics from qpos: MuJoCo's site, to rounding."""
+    from envs import kernel
+
+    rng = np.random.default_rng(6)
+    for _ in range(10):
+        set_state(env, random_bent_q(rng), base_pose=np.r_[rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)])
+        q = env.data.qpos
+        hand = kernel.hand_from_base(env.controller_model, *q.tolist())
+        np.testing.assert_allclose(hand, env.data.site_xpos[env.hand_site, :2], atol=1e-12)
+        com = kernel.com_from_base(env.controller_model, *q.tolist())
+        np.testing.assert_allclose(com, env.data.subtree_com[env.base_body, :2], atol=1e-12)
 
 
 def test_generalized_inertia_matches_kinetic_energy(env):
@@ -69,6 +101,32 @@ def test_computed_torque_gives_commanded_joint_acceleration(env):
         mujoco.mj_forward(env.model, env.data)
         np.testing.assert_allclose(env.data.qacc[3:], u, rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(env.data.qfrc_actuator[:3], 0.0)
+
+
+def test_kernel_jacobians_equal_central_differences():
+    """∂(J*, H*, F, hand, c*)/∂q and ∂c*/∂q̇ of ``envs.kernel.terms`` against central differences."""
+    from envs import kernel
+    from envs.dynamics import chain_constants
+
+    m = chain_constants(mujoco.MjModel.from_xml_path(DEFAULT_XML))
+    rng = np.random.default_rng(7)
+    h = 1e-6
+    for _ in range(10):
+        q, w = random_bent_q(rng), rng.uniform(-1, 1, 3)
+        T = np.zeros(kernel.T_SIZE)
+        kernel.terms(m, *q, *w, T, True)
+        for j in range(3):
+            e = np.eye(3)[j] * h
+            plus, minus = np.zeros(kernel.T_SIZE), np.zeros(kernel.T_SIZE)
+            kernel.terms(m, *(q + e), *w, plus, False)
+            kernel.terms(m, *(q - e), *w, minus, False)
+            fd = (plus[:kernel.T_VALUES] - minus[:kernel.T_VALUES]) / (2 * h)
+            column = T[kernel.T_VALUES * (j + 1):kernel.T_VALUES * (j + 2)]
+            np.testing.assert_allclose(column, fd, rtol=1e-6, atol=1e-7)
+            kernel.terms(m, *q, *(w + e), plus, False)
+            kernel.terms(m, *q, *(w - e), minus, False)
+            fd = (plus[kernel.T_C:kernel.T_C + 3] - minus[kernel.T_C:kernel.T_C + 3]) / (2 * h)
+            np.testing.assert_allclose(T[kernel.T_DCDW + 3 * j:kernel.T_DCDW + 3 * j + 3], fd, rtol=1e-6, atol=1e-7)
 
 
 def _worst_drift(env, seed: int) -> float:

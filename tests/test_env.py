@@ -76,7 +76,7 @@ def test_reward_is_sum_of_terms():
     _, infos = _episode(env, rng.uniform(-1, 1, (200, 3)), seed=3)
     for reward, info in infos:
         assert reward == pytest.approx(info["reward_torque"] + info["reward_tracking"] + info["reward_failure"])
-        assert info["reward_torque"] == pytest.approx(-env.torque_weight * info["torque_integral"])
+        assert info["reward_torque"] == pytest.approx(-env.settings.torque_weight * info["torque_integral"])
         for key in ("tau", "hand_error", "dme_deviation", "torque_integral"):
             assert key in info
         assert 0.0 <= info["dme_deviation"] <= np.pi / 2 or info["diverged"]
@@ -120,7 +120,7 @@ def test_large_action_is_clipped():
     env.reset()
     _, _, _, _, info = env.step(np.array([5.0, -5.0, 0.0]))
     assert info["action_clipped"]
-    np.testing.assert_allclose(info["nu"], [env.nu_max, -env.nu_max, 0.0])
+    np.testing.assert_allclose(info["nu"], [env.settings.nu_max, -env.settings.nu_max, 0.0])
     _, _, _, _, info = env.step(np.array([0.5, -0.5, 0.0]))
     assert not info["action_clipped"]
 

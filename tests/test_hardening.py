@@ -27,8 +27,9 @@ from scipy.optimize import brentq, minimize
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
 from conftest import random_bent_q, set_state
-from reference_dynamics import jacobian_derivatives
-from envs.dynamics import SINGULAR_SIGMA
+from envs import kernel
+from envs.rules import SINGULAR_SIGMA
+from reference_dynamics import MujocoReduction, damped_pinv, jacobian_derivatives
 from envs.space_manipulator import DEFAULT_XML, OBS_BOUND, OBS_SIZE, SpaceManipulatorEnv
 from policies import DMEExpert, DMEGradient, PseudoInverse, make_policy
 
@@ -54,17 +55,17 @@ def _check_step(env: SpaceManipulatorEnv, obs, reward, terminated, truncated, in
     if info["diverged"]:
         assert terminated and not truncated
         assert np.all(obs == 0.0)
-        assert info["reward_failure"] == -env.failure_penalty
+        assert info["reward_failure"] == -env.settings.failure_penalty
         assert not info["success"]
         with pytest.raises(RuntimeError, match="episode has ended"):
             env.step(np.zeros(3))
         return
     assert not terminated
     assert np.all(np.isfinite(obs)) and np.all(np.abs(obs) <= OBS_BOUND)
-    assert np.isfinite(info["hand_error"]) and info["hand_error"] <= env.divergence_error
+    assert np.isfinite(info["hand_error"]) and info["hand_error"] <= env.settings.divergence_error
     assert np.isfinite(info["torque_integral"]) and info["torque_integral"] >= 0.0
     assert np.all(np.isfinite(info["tau"])) and np.all(np.isfinite(info["nu"]))
-    assert np.all(np.abs(info["nu"]) <= env.nu_max)
+    assert np.all(np.abs(info["nu"]) <= env.settings.nu_max)
     assert np.all(np.isfinite(env.data.qpos)) and np.all(np.isfinite(env.data.qvel))
     # A MuJoCo reset (bad qpos/qvel/qacc) gives a finite state that is not the simulation's.
     assert _instability_warnings(env.data) == 0
@@ -72,7 +73,7 @@ def _check_step(env: SpaceManipulatorEnv, obs, reward, terminated, truncated, in
     if scale > 1.0:  # the arm really moves: zero momentum must hold (paper §2.1), up to RK4's
         # truncation error at the 5 ms step: below 2e-6 up to ν_max = 3 rad/s (1e-7 at the default
         # 1 rad/s), 1.5e-3 at 20 rad/s and 1.4e-2 at 100 (a 1 ms step: 2.4e-6 and 2.3e-5)
-        bound = 1e-4 if env.nu_max <= 3.0 else 5e-2
+        bound = 1e-4 if env.settings.nu_max <= 3.0 else 5e-2
         assert np.linalg.norm(P) / scale < bound and abs(L) / scale < bound
     if truncated:
         assert np.isfinite(info["episode_torque"]) and np.isfinite(info["final_hand_error"])
@@ -319,15 +320,14 @@ def test_episode_through_the_stretched_arm(name):
 
 @pytest.mark.filterwarnings("error")
 def test_fast_paths_equal_the_reference_formulas(env):
-    """The hot-path rewrites (closed forms, LAPACK, fused derivatives) equal the textbook
-    formulas they replace, at random bent states with the arm moving."""
-    from policies.dme_expert import damped_pinv
-
+    """The kernel's closed forms and hand-derived derivatives equal the textbook formulas on MuJoCo's
+    full model (mass matrix, hand Jacobian and their derivatives), at random bent states with the arm moving."""
     rng = np.random.default_rng(11)
+    reference = MujocoReduction(env.model)
     for _ in range(10):
         set_state(env, random_bent_q(rng), qdot=rng.uniform(-0.5, 0.5, 3), base_pose=rng.uniform(-1, 1, 3))
         terms = env.terms()
-        M, dM_all, J_hand, dJ_all = jacobian_derivatives(env.dynamics, env.data)
+        M, dM_all, J_hand, dJ_all = jacobian_derivatives(reference, env.data)
         H_b, H_bm, H_m = M[:3, :3], M[:3, 3:], M[3:, 3:]
         X = np.linalg.solve(H_b, H_bm)
         bias = env.data.qfrc_bias
@@ -340,7 +340,16 @@ def test_fast_paths_equal_the_reference_formulas(env):
         dH_ref = (dM[:, 3:, 3:] - dM[:, :3, 3:].transpose(0, 2, 1) @ X - X.T @ dM[:, :3, 3:]
                   + X.T @ dM[:, :3, :3] @ X)
         dJ_ref = dJh[:, :, 3:] - dJh[:, :, :3] @ X - J_hand[:, :3] @ dX
-        dH, dJ = env.dynamics.reduced_derivatives(terms, env.data)
+        T = env.kernel_terms()  # base frame: J*_b turns with the base, H* does not
+        q0 = env.data.qpos[2]
+        R = np.array([[np.cos(q0), -np.sin(q0)], [np.sin(q0), np.cos(q0)]])
+        dH = np.zeros((3, 3, 3))
+        dJ = np.zeros((3, 2, 3))
+        for j in range(3):
+            block = T[kernel.T_VALUES * (j + 1):kernel.T_VALUES * (j + 2)]
+            h = block[kernel.T_H:kernel.T_H + 6]
+            dH[j] = [[h[0], h[1], h[2]], [h[1], h[3], h[4]], [h[2], h[4], h[5]]]
+            dJ[j] = R @ block[kernel.T_J:kernel.T_J + 6].reshape(2, 3)
         np.testing.assert_allclose(dH, dH_ref, rtol=1e-10, atol=1e-8)
         np.testing.assert_allclose(dJ, dJ_ref, rtol=1e-10, atol=1e-11)
         # ∂G with the SVD pseudo-inverse and numpy.linalg, as originally written
@@ -364,12 +373,20 @@ def test_fast_paths_equal_the_reference_formulas(env):
         a = np.einsum("jm,kmn,n->kj", Phi.T, sens.dG_dq, Phi[:, 0]) * inv_gap[None, :]
         H_ref = Phi @ (a[1:].T + np.outer(a[0], terms.F))
         np.testing.assert_allclose(sens.H, H_ref, rtol=1e-8, atol=1e-10 * np.abs(H_ref).max())
-        # the closed-form damped inverse against the SVD form
-        A = rng.normal(size=(2, 3)) * rng.choice([1e-6, 1.0, 1e3])
-        U, sigma, Vt = np.linalg.svd(A, full_matrices=False)
+        # the DME law's rank-one closed form against the damped SVD inverse of H̃ = H (I − J*⁺J*) (eqs. 22–23)
         for mu in (1e-3, 0.05, 1.0):
-            np.testing.assert_allclose(damped_pinv(A, mu), (Vt.T * (sigma / (sigma**2 + mu**2))) @ U.T,
-                                       rtol=1e-9, atol=1e-12)
+            policy = DMEExpert(gain=0.05, h_damping=mu)
+            policy.reset(env)
+            delta = dme_deviation(env, sens)
+            rhs = -0.05 * delta * sens.axis.phi_perp - sens.H @ Jp @ env.desired_hand_velocity()
+            np.testing.assert_allclose(policy.null_velocity(), damped_pinv(sens.H @ N, mu) @ rhs, rtol=1e-8,
+                                       atol=1e-12)
+
+
+def dme_deviation(env: SpaceManipulatorEnv, sens) -> float:
+    from envs import dme
+
+    return dme.signed_axis_deviation(sens.axis.alpha, env.motion_direction())
 
 
 # ---------------------------------------------------------------------------- 3. determinism
@@ -492,10 +509,10 @@ def test_two_hundred_episodes_stay_flat():
     (dict(nu_max=-0.5), "nu_max must be a positive"),
     (dict(nu_max=np.inf), "nu_max must be a positive finite"),
     (dict(duration=0.0), "duration must be a positive"),
-    (dict(duration=0.05), "shorter than one agent step"),
+    (dict(duration=0.05), "duration .* multiple of agent_dt"),
     (dict(duration=0.25), "duration .* multiple of agent_dt"),
     (dict(agent_dt=0.0123), "agent_dt .* multiple of control_dt"),
-    (dict(control_dt=0.0015), "control_dt .* multiple of the MJCF time step"),
+    (dict(control_dt=0.0025), "control_dt .* multiple of the MJCF time step"),
     (dict(divergence_error=0.0), "divergence_error must be a positive"),
     (dict(reach_margin=-0.1), "reach_margin must be a non-negative"),
     (dict(torque_weight=-1.0), "torque_weight must be a non-negative"),
@@ -603,7 +620,7 @@ def test_env_runs_in_subprocess_vec_env():
 def test_env_pickles_by_its_constructor_arguments():
     env = SpaceManipulatorEnv(task="random", duration=1.5, nu_max=0.7)
     clone = pickle.loads(pickle.dumps(env))
-    assert (clone.duration, clone.nu_max, clone.task_name) == (1.5, 0.7, "random")
+    assert (clone.settings.duration, clone.settings.nu_max, clone.settings.task) == (1.5, 0.7, "random")
     np.testing.assert_array_equal(env.reset(seed=4)[0], clone.reset(seed=4)[0])
 
 

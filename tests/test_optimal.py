@@ -1,9 +1,8 @@
 """policies.optimal and ``python -m policies.solve_optimal``: the batched L-BFGS, the solver on
 the twin, the shipped cache replayed in MuJoCo, and the command line (in-process and on Ray).
 
-Solves here use short episodes (``duration`` 1–2 s), small restart counts and the eager twin,
-so each takes seconds; the production settings are measured by ``python -m evaluate.benchmark
---solver``.
+Solves here use short episodes (``duration`` 1–2 s) and small restart counts, so each takes a
+fraction of a second; the production settings are measured by ``python -m evaluate.benchmark --solver``.
 """
 
 from __future__ import annotations
@@ -14,20 +13,18 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
+from envs.settings import EnvSettings
 from envs.tasks import SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS
-from envs.twin import TwinSettings
+from envs.twin import Twin
 from policies import profile_set
 from policies.base import rollout
 from policies.optimal import (DEFAULT_CACHE, BatchedLBFGS, ProfileSolver, SolverConfig, load_cache, measure, replay,
                               task_key, task_key_for)
 from policies.pinv import PseudoInverse
 
-torch.set_num_threads(1)
-
 #: A tiny solver for command-line runs: 2 restarts, 3 coarse evaluations, no exact-twin refinement.
-TINY = ["--no-compile", "--env-kwargs", "duration:1.0", "--n-coef", "4", "--restarts", "2", "--keep", "1",
+TINY = ["--env-kwargs", "duration:1.0", "--n-coef", "4", "--restarts", "2", "--keep", "1",
         "--coarse-evals", "3", "--fine-evals", "0"]
 T0 = TRAINING_SEED_START
 
@@ -37,44 +34,45 @@ N, BOUND = 5, 1.5
 _RNG = np.random.default_rng(0)
 #: Rows: quadratics Σ s_i (x_i − x*_i)² of scale 1, 100 and 0.1–100 (condition 1000), one whose
 #: minimum lies outside the box, and Rosenbrock's function (minimum at 1, the hard row).
-CENTRES = torch.as_tensor(np.vstack([_RNG.uniform(-0.5, 0.5, (3, N)), [[2.0, -3.0, 0.2, 0.1, 0.0]]]))
-SCALES = torch.as_tensor(np.vstack([np.ones(N), 100 * np.ones(N), np.logspace(-1, 2, N), np.ones(N)]))
+CENTRES = np.vstack([_RNG.uniform(-0.5, 0.5, (3, N)), [[2.0, -3.0, 0.2, 0.1, 0.0]]])
+SCALES = np.vstack([np.ones(N), 100 * np.ones(N), np.logspace(-1, 2, N), np.ones(N)])
 ROSENBROCK = 4
-OPTIMA = torch.cat([CENTRES.clamp(-BOUND, BOUND), torch.ones(1, N, dtype=torch.float64)])
+OPTIMA = np.vstack([np.clip(CENTRES, -BOUND, BOUND), np.ones((1, N))])
 
 
-def _objective(x: torch.Tensor, rows: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
-    """f [B] and ∇f [B×N] of the problems ``rows`` at x [B×N]."""
-    x = x.detach().clone().requires_grad_(True)
-    f = []
+def _objective(x: np.ndarray, rows: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """f [B] and ∇f [B×N] (analytic) of the problems ``rows`` at x [B×N]."""
+    f, g = np.zeros(len(rows)), np.zeros_like(x)
     for i, r in enumerate(rows):
         if r == ROSENBROCK:
-            f.append((100 * (x[i, 1:] - x[i, :-1] ** 2) ** 2 + (1 - x[i, :-1]) ** 2).sum())
+            a, b = x[i, :-1], x[i, 1:]
+            f[i] = (100 * (b - a**2) ** 2 + (1 - a) ** 2).sum()
+            g[i, :-1] += -400 * a * (b - a**2) - 2 * (1 - a)
+            g[i, 1:] += 200 * (b - a**2)
         else:
-            f.append((SCALES[r] * (x[i] - CENTRES[r]) ** 2).sum())
-    f = torch.stack(f)
-    (g,) = torch.autograd.grad(f.sum(), x)
-    return f.detach(), g
+            f[i] = (SCALES[r] * (x[i] - CENTRES[r]) ** 2).sum()
+            g[i] = 2 * SCALES[r] * (x[i] - CENTRES[r])
+    return f, g
 
 
 def _run_lbfgs(rows: list[int], evals: int, fail_first: dict[int, int] | None = None
-               ) -> tuple[BatchedLBFGS, list[torch.Tensor], list[torch.Tensor]]:
+               ) -> tuple[BatchedLBFGS, list[np.ndarray], list[np.ndarray]]:
     """Minimize from 0; row i's first ``fail_first[i]`` trials return NaN. Returns the optimizer,
     its accepted points and objectives after every evaluation."""
-    x0 = torch.zeros(len(rows), N, dtype=torch.float64)
+    x0 = np.zeros((len(rows), N))
     opt = BatchedLBFGS(x0, *_objective(x0, rows), bound=BOUND)
-    xs, fs, trials = [], [], torch.zeros(len(rows), dtype=torch.int64)
+    xs, fs, trials = [], [], np.zeros(len(rows), dtype=np.int64)
     for _ in range(evals):
         x = opt.ask()
-        assert (x.abs() <= BOUND).all()  # the box holds at every trial, not only at the end
+        assert (np.abs(x) <= BOUND).all()  # the box holds at every trial, not only at the end
         f, g = _objective(x, rows)
         for i, k in (fail_first or {}).items():
             if trials[i] < k:
                 f[i], g[i] = float("nan"), float("nan")
         trials += 1
         opt.tell(f, g)
-        xs.append(opt.x.clone())
-        fs.append(opt.f.clone())
+        xs.append(opt.x.copy())
+        fs.append(opt.f.copy())
     return opt, xs, fs
 
 
@@ -83,14 +81,14 @@ def test_batched_lbfgs_converges_row_by_row_within_the_box():
     lies outside), each at its own pace: the quadratics in ≤ 30 evaluations, Rosenbrock in ≤ 100.
     Accepted objectives never increase."""
     opt, xs, fs = _run_lbfgs(list(range(5)), 120)
-    err = torch.stack([(x - OPTIMA).abs().amax(1) for x in xs])  # [evals × rows]
+    err = np.stack([np.abs(x - OPTIMA).max(1) for x in xs])  # [evals × rows]
     assert (err[-1] < 1e-8).all(), err[-1]
-    converged_at = [int((err[:, r] < 1e-8).nonzero()[0]) for r in range(5)]
+    converged_at = [int(np.flatnonzero(err[:, r] < 1e-8)[0]) for r in range(5)]
     assert max(converged_at[:4]) <= 30 and converged_at[ROSENBROCK] <= 100, converged_at
     assert converged_at[ROSENBROCK] > 2 * max(converged_at[:4])  # it is the hard row
-    f = torch.stack(fs)
+    f = np.stack(fs)
     assert (f[1:] <= f[:-1]).all()
-    assert (opt.x[3].abs() == BOUND).sum() == 2  # two coordinates held at the bound
+    assert (np.abs(opt.x[3]) == BOUND).sum() == 2  # two coordinates held at the bound
 
 
 def test_batched_lbfgs_rows_do_not_wait_for_each_other():
@@ -99,10 +97,10 @@ def test_batched_lbfgs_rows_do_not_wait_for_each_other():
     _, alone, _ = _run_lbfgs([0, 1, 2], 40)
     _, mixed, _ = _run_lbfgs([ROSENBROCK, 0, 3, 1, 2], 40, fail_first={2: 3})
     for a, m in zip(alone, mixed):
-        assert torch.equal(a, m[[1, 3, 4]])
-    assert torch.isfinite(mixed[-1]).all()
-    assert (mixed[-1][2] - OPTIMA[3]).abs().max() < 1e-8  # the NaN row, after 3 rejected trials
-    assert not torch.equal(mixed[2][2], mixed[-1][2]) and torch.equal(mixed[2][2], torch.zeros(N, dtype=torch.float64))
+        np.testing.assert_array_equal(a, m[[1, 3, 4]])
+    assert np.isfinite(mixed[-1]).all()
+    assert np.abs(mixed[-1][2] - OPTIMA[3]).max() < 1e-8  # the NaN row, after 3 rejected trials
+    assert not np.array_equal(mixed[2][2], mixed[-1][2]) and not mixed[2][2].any()
 
 
 # ----------------------------------------------------------------------------- the solver
@@ -111,7 +109,7 @@ def short_solve():
     """Three validation tasks of 2 s solved with 5 restarts, measured in MuJoCo."""
     env = gym.make("envs:SpaceManipulator-v0", task="random", duration=2.0).unwrapped
     config = SolverConfig(n_coef=6, restarts=5, coarse_evals=20, keep=2, fine_evals=1)
-    solver = ProfileSolver(TwinSettings.from_env(env), config, model=env.model)
+    solver = ProfileSolver(Twin.from_env(env), config)
     seeds = [VALIDATION_SEEDS[21], VALIDATION_SEEDS[22], VALIDATION_SEEDS[23]]
     solutions = solver.solve(solver.fine.tasks_from_seeds(seeds), task_seeds=seeds)
     measured = []
@@ -141,31 +139,31 @@ def test_solver_beats_the_zero_profile_in_mujoco(short_solve):
 
 def test_solver_results_do_not_depend_on_the_batch():
     """A task solved alone, or among others in another order, gets the same profile: its
-    random starts are seeded by its own seed (``task_seeds``), and the rows never mix. (Not bit
-    for bit: vectorized sin/cos round differently at different batch sizes; 1e-12 seen.)"""
-    solver = ProfileSolver(TwinSettings(duration=1.0), SolverConfig(n_coef=5, restarts=4, coarse_evals=12,
-                                                                    fine_evals=0))
+    random starts are seeded by its own seed (``task_seeds``), and the rows never mix: bit for bit."""
+    solver = ProfileSolver(Twin(EnvSettings(duration=1.0)), SolverConfig(n_coef=5, restarts=4, coarse_evals=12,
+                                                                         fine_evals=0))
     seeds = [VALIDATION_SEEDS[31], VALIDATION_SEEDS[32], VALIDATION_SEEDS[33]]
     together = solver.solve(solver.fine.tasks_from_seeds(seeds), task_seeds=seeds)
     alone = solver.solve(solver.fine.tasks_from_seeds([seeds[2], seeds[0]]), task_seeds=[seeds[2], seeds[0]])
     for solution, expected in zip(alone, [together[2], together[0]]):
-        np.testing.assert_allclose(solution.coefficients, expected.coefficients, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(solution.coefficients, expected.coefficients)
         assert (solution.restart, solution.kind) == (expected.restart, expected.kind)
-        assert solution.twin_torque == pytest.approx(expected.twin_torque, rel=1e-12)
+        assert solution.twin_torque == expected.twin_torque
     assert len({s.restart for s in together}) > 1 or len({tuple(s.coefficients) for s in together}) == 3
     # another seed draws other random starts, the same zero and rns ones
     tasks = solver.fine.tasks_from_seeds(seeds[:1])
     starts_a, kinds = solver.starts(tasks, task_seeds=seeds[:1])
     starts_b, _ = solver.starts(tasks, task_seeds=[seeds[1]])
     assert kinds == ["zero", "rns", "random", "random"]
-    assert torch.equal(starts_a[:, :2], starts_b[:, :2]) and not torch.equal(starts_a[:, 2:], starts_b[:, 2:])
-    assert not starts_a[0, 0].any() and starts_a[0, 1].abs().max() > 0.01
+    assert np.array_equal(starts_a[:, :2], starts_b[:, :2]) and not np.array_equal(starts_a[:, 2:], starts_b[:, 2:])
+    assert not starts_a[0, 0].any() and np.abs(starts_a[0, 1]).max() > 0.01
 
 
 def test_measure_stores_the_first_candidate_whose_replay_succeeds(monkeypatch):
     """If the best candidate fails in MuJoCo, the next one is stored with its own kind and twin
     torque; if every one fails, the best one, marked unsuccessful."""
     import policies.optimal as optimal
+    import policies.optimal.cache as cache
 
     env = gym.make("envs:SpaceManipulator-v0", task="random", duration=1.0).unwrapped
     env.reset(seed=T0)
@@ -177,12 +175,12 @@ def test_measure_stores_the_first_candidate_whose_replay_succeeds(monkeypatch):
         calls.append(float(coefficients[0]))
         return {"success": outcomes[len(calls) - 1], "episode_torque": 100.0 + len(calls), "base_attitude_change": 0.0}
 
-    monkeypatch.setattr(optimal, "replay", lambda e, c: fake_replay(e, c, [False, True]))
+    monkeypatch.setattr(cache, "replay", lambda e, c: fake_replay(e, c, [False, True]))
     result = measure(env, solution, T0)
     assert calls == [0.0, 0.1] and result.success and result.episode_torque == 102.0
     assert (result.restart_kind, result.twin_torque, result.coefficients) == ("random", 11.0, [0.1] * 4)
     calls.clear()
-    monkeypatch.setattr(optimal, "replay", lambda e, c: fake_replay(e, c, [False, False]))
+    monkeypatch.setattr(cache, "replay", lambda e, c: fake_replay(e, c, [False, False]))
     result = measure(env, solution, T0)
     assert calls == [0.0, 0.1] and not result.success and result.episode_torque == 101.0
     assert (result.restart_kind, result.twin_torque, result.coefficients) == ("zero", 10.0, [0.0] * 4)
@@ -299,7 +297,7 @@ def test_cache_run_and_report(tmp_path, capsys):
     (["--restarts", "1"], "need restarts ≥ 2"),
     (["--n-coef", "3"], "n_coef must be at least 4"),
     (["--env-kwargs", "duration:-1"], "duration must be a positive finite number"),
-    (["--env-kwargs", "durration:2"], "SpaceManipulator-v0 has no setting durration"),
+    (["--env-kwargs", "durration:2"], "SpaceManipulator-v0 has no setting 'durration'"),
     (["--env-kwargs", "task:random"], "must not set the task"),
     (["--report", "--cache", "{tmp}/none.json"], "no solved tasks"),
     (["--report", "--dataset", "{tmp}"], "no solved tasks"),

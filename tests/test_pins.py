@@ -97,13 +97,25 @@ def _integrate_actuator_force(monkeypatch, env: SpaceManipulatorEnv, actions) ->
 @pytest.mark.parametrize("timestep", [None, 0.001], ids=["bundled-5ms", "1ms-substeps"])
 @pytest.mark.parametrize("kind", ["zero", "random"])
 def test_episode_torque_is_the_integral_of_actuator_force(monkeypatch, tmp_path, timestep, kind):
-    env = SpaceManipulatorEnv(**({} if timestep is None else {"xml_file": _fine_xml(tmp_path, timestep)}))
+    """The episode through the controller's Python loop of ``mujoco.mj_step`` (wrapped to integrate each
+    MuJoCo step), and the same episode through its compiled call (MuJoCo's C mj_step): the same torque."""
+    from envs.controller import ComputedTorqueController
+
+    kwargs = {} if timestep is None else {"xml_file": _fine_xml(tmp_path, timestep)}
+    env = SpaceManipulatorEnv(**kwargs)
+    env.controller = ComputedTorqueController(env.model, env.data, env.controller_model, env.loop, env.n_substeps,
+                                              compiled=False)
     env.reset()
     assert env.n_substeps == (1 if timestep is None else 5)
     rng = np.random.default_rng(3)
     actions = np.zeros((env.n_steps, 3)) if kind == "zero" else rng.uniform(-1, 1, (env.n_steps, 3))
     infos, l1, l2 = _integrate_actuator_force(monkeypatch, env, actions)
     final = infos[-1]
+    compiled = SpaceManipulatorEnv(**kwargs)
+    compiled.reset()
+    for action in actions:
+        compiled_info = compiled.step(action)[4]
+    assert compiled_info["episode_torque"] == final["episode_torque"]
     assert final["episode_torque"] == pytest.approx(l1, rel=1e-12)
     assert final["episode_torque_l2"] == pytest.approx(l2, rel=1e-12)
     assert sum(i["torque_integral"] for i in infos) == pytest.approx(l1, rel=1e-12)
@@ -133,13 +145,17 @@ def test_five_ms_step_keeps_the_torques_of_one_ms(tmp_path):
 # ---------------------------------------------------------------------------- reward terms
 def _reference_position(env: SpaceManipulatorEnv, t: float) -> np.ndarray:
     """The minimum-jerk reference written out again: start + Δ·(10τ³ − 15τ⁴ + 6τ⁵)."""
-    tau = min(t / env.duration, 1.0)
+    tau = min(t / env.settings.duration, 1.0)
     return env.task.start + env.task.displacement * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
 
 
 def test_each_reward_term_has_its_documented_value(monkeypatch):
     weights = dict(torque_weight=0.5, tracking_weight=2.0, failure_penalty=7.0)
     env = SpaceManipulatorEnv(**weights, success_final_error=1e-9)  # the hand never gets this close: a failure
+    from envs.controller import ComputedTorqueController
+
+    env.controller = ComputedTorqueController(env.model, env.data, env.controller_model, env.loop, env.n_substeps,
+                                              compiled=False)  # its Python loop calls the wrapped mujoco.mj_step
     env.reset()
     real_step = mujoco.mj_step
     per_step = {"l1": 0.0}
@@ -154,7 +170,7 @@ def test_each_reward_term_has_its_documented_value(monkeypatch):
     while not env.done:
         per_step["l1"] = 0.0
         _, reward, _, _, info = env.step(np.zeros(3))
-        error = np.linalg.norm(_reference_position(env, env.t) - env.data.site_xpos[env.dynamics.hand_site, :2])
+        error = np.linalg.norm(_reference_position(env, env.t) - env.data.site_xpos[env.hand_site, :2])
         assert info["reward_torque"] == pytest.approx(-0.5 * per_step["l1"], rel=1e-12)
         assert info["reward_tracking"] == pytest.approx(-2.0 * (error / 0.05) ** 2, rel=1e-9, abs=1e-15)
         assert info["reward_failure"] == (-7.0 if env.done else 0.0)
@@ -187,6 +203,6 @@ def test_a_diverged_step_pays_the_failure_penalty_and_the_full_tracking_term():
         sign = -sign
         _, reward, terminated, _, info = env.step(np.array([sign, -sign, sign]))
     assert terminated and info["diverged"]
-    assert info["reward_failure"] == -env.failure_penalty
-    assert info["reward_tracking"] == pytest.approx(-env.tracking_weight * (env.divergence_error / 0.05) ** 2)
+    assert info["reward_failure"] == -env.settings.failure_penalty
+    assert info["reward_tracking"] == pytest.approx(-env.settings.tracking_weight * (env.settings.divergence_error / 0.05) ** 2)
 

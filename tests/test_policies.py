@@ -76,14 +76,16 @@ def test_cached_optimal_policy_succeeds_and_beats_pinv():
 
 
 def test_optimal_control_solves_a_missing_task_once_and_caches_it(tmp_path):
-    """An uncached task is solved on the twin (here eagerly, on a 1 s episode), measured in
-    MuJoCo, stored, and then read back: the caller's env keeps its episode."""
+    """An uncached task is solved on the twin (a 1 s episode), measured in MuJoCo, stored in the user
+    cache (never in the cache it reads first, e.g. the shipped one), and then read back: the caller's
+    env keeps its episode."""
     from envs.tasks import TRAINING_SEED_START
     from policies.optimal import SolverConfig
 
-    cache = tmp_path / "cache.json"
+    shipped, cache = tmp_path / "shipped.json", tmp_path / "user" / "cache.json"
+    shipped.write_text("{}\n")
     config = SolverConfig(n_coef=4, restarts=3, coarse_evals=5, fine_evals=1)
-    policy = OptimalControl(cache_path=str(cache), config=config, compile=False)
+    policy = OptimalControl(cache_path=str(shipped), user_cache=str(cache), config=config)
     env = gym.make("SpaceManipulator-v0", task="random", duration=1.0)
     obs, _ = env.reset(seed=TRAINING_SEED_START + 3)
     env.step(np.zeros(3))
@@ -94,25 +96,16 @@ def test_optimal_control_solves_a_missing_task_once_and_caches_it(tmp_path):
     info = rollout(env, policy, {"q0": env.unwrapped.task.q0.copy(), "target": env.unwrapped.task.target.copy()})
     assert info["episode_torque"] == entry["episode_torque"]  # the policy replays what was measured
     stamp = cache.stat().st_mtime_ns
-    OptimalControl(cache_path=str(cache), solve_missing=False).reset(env)  # now cached
-    assert cache.stat().st_mtime_ns == stamp
+    OptimalControl(cache_path=str(shipped), user_cache=str(cache), solve_missing=False).reset(env)  # now cached
+    assert cache.stat().st_mtime_ns == stamp and shipped.read_text() == "{}\n"
 
 
 def test_optimal_without_cache_entry_refuses_when_told_not_to_solve(tmp_path):
     env = gym.make("SpaceManipulator-v0")
     env.reset()
     with pytest.raises(KeyError, match="not in the optimal-control cache"):
-        OptimalControl(cache_path=str(tmp_path / "empty.json"), solve_missing=False).reset(env)
-
-
-def test_dme_policy_is_finite_where_the_null_motion_cannot_turn_the_axis():
-    """h·n → 0 or H̃ = 0: the damped inverse keeps ν bounded by 1/(2μ)·|rhs|."""
-    from policies.dme_expert import damped_pinv
-
-    for A in (np.zeros((2, 3)), np.outer([1.0, 0.0], [1e-12, 0.0, 0.0]), np.outer([0.6, 0.8], [1.0, -2.0, 0.5])):
-        with np.errstate(all="raise"):
-            P = damped_pinv(A, 0.1)
-        assert np.all(np.isfinite(P)) and np.linalg.norm(P, 2) <= 1 / (2 * 0.1) + 1e-12
+        OptimalControl(cache_path=str(tmp_path / "empty.json"), user_cache=str(tmp_path / "user.json"),
+                       solve_missing=False).reset(env)
 
 
 def test_policies_record_clipping_and_pickle():

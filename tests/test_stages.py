@@ -40,14 +40,13 @@ def test_a_tiny_staged_run_writes_each_stage_and_its_scores(tmp_path, monkeypatc
     argv = ["--timesteps", "32", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0", "--no-progress-bar",
             "-v", "0", "--seed", "3", "-f", str(tmp_path / "logs"), "--name", "staged",
             "--hyperparams", f"dataset:{train_set}", f"validation_dataset:{validation_set}", "clone_epochs:2",
-            "clone_batch:64", "dagger_rounds:1", "dagger_tasks:2", "dagger_epochs:1", "twin_gradient_steps:2",
-            "twin_gradient_batch:2", "compile_twin:false", "critic_warmup:1", "n_steps:16", "batch_size:32",
+            "clone_batch:64", "dagger_rounds:1", "dagger_tasks:2", "dagger_epochs:1", "critic_warmup:1", "n_steps:16", "batch_size:32",
             "n_epochs:1", "eval_seeds:900-901"]
     assert train_main(argv) == 0
     run = tmp_path / "logs" / "ppo" / "staged"
     meta = json.load(open(run / "metadata.json"))
     assert meta["dataset_tasks"] == 3 and meta["num_timesteps"] >= 32
-    for stage in ("clone", "dagger", "twin_gradient"):
+    for stage in ("clone", "dagger"):
         assert (run / "stages" / stage / "model.zip").is_file(), stage
         scores = [meta[f"{stage}_validation_{k}"] for k in ("to_optimum", "to_pinv", "success")]
         assert all(np.isfinite(scores)) and scores[0] > 0.5 and 0.0 <= scores[2] <= 1.0, (stage, scores)
@@ -64,12 +63,12 @@ def test_stages_refuse_sets_from_the_wrong_seed_range(tmp_path):
     validation_set = _subset("train/data/validation_profiles", 2, tmp_path / "validation")
     argv = ["--timesteps", "32", "--n-envs", "2", "--eval-freq", "0", "--no-progress-bar", "-v", "0",
             "-f", str(tmp_path / "logs"), "--name", "wrong", "--hyperparams", f"dataset:{validation_set}",
-            f"validation_dataset:{validation_set}", "compile_twin:false"]
+            f"validation_dataset:{validation_set}"]
     assert train_main(argv) == 2
     assert not (tmp_path / "logs" / "ppo" / "wrong").exists()  # no stub run folder
 
 
-@pytest.mark.parametrize("key", ["dagger_rounds", "twin_gradient_steps"])
+@pytest.mark.parametrize("key", ["dagger_rounds", "clone_epochs"])
 def test_negative_stage_sizes_are_refused(key):
     from train.config import RunConfig
 

@@ -108,7 +108,7 @@ def test_bad_flags_exit_2_with_usage(capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["--hyperparams", "foo:1"], "--hyperparams: unknown key(s) 'foo'"),
-    (["--env-kwargs", "nu_max:abc"], "env_kwargs nu_max must be a number, got 'abc'"),
+    (["--env-kwargs", "nu_max:abc"], "env_kwargs: nu_max must be a positive finite number, got 'abc'"),
     (["--env-kwargs", "nu_max:-1"], "nu_max must be a positive finite number"),
     (["--hyperparams", "n_steps:abc"], "PPO hyperparameter n_steps must be a number"),
     (["--hyperparams", "residual_expert:oracle"], "unknown policy 'oracle'"),
@@ -378,14 +378,13 @@ def test_knot_mode_model_replays_identically_through_the_loader(tiny_run):
 
 def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_path):
     from envs.tasks import TRAINING_SEED_START
-    from envs.twin import TwinSettings
+    from envs.twin import Twin
     from policies.optimal import ProfileSolver, SolverConfig, measure, store_results
 
     seed = TRAINING_SEED_START + 1
     cache = tmp_path / "cache.json"
     env = gym.make("SpaceManipulator-v0", task="random", duration=2.0).unwrapped
-    solver = ProfileSolver(TwinSettings.from_env(env), SolverConfig(n_coef=4, restarts=4, coarse_evals=15,
-                                                                   fine_evals=2), model=env.model)
+    solver = ProfileSolver(Twin.from_env(env), SolverConfig(n_coef=4, restarts=4, coarse_evals=15, fine_evals=2))
     solution = solver.solve(solver.fine.tasks_from_seeds([seed]), task_seeds=[seed])[0]
     env.reset(seed=seed)
     result = measure(env, solution, seed)
@@ -478,7 +477,7 @@ def test_critic_warmup_holds_the_actor_for_its_rollouts_then_lets_it_move():
         def _on_step(self) -> bool:
             return True
 
-    venv = TwinVecEnv(2, ActionSpec(action_mode="null_speed"), task="random", compile=False, duration=0.5)
+    venv = TwinVecEnv(2, ActionSpec(action_mode="null_speed"), task="random", duration=0.5)
     model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=2, learning_rate=1e-3, seed=0, verbose=0)
     warmup, snapshots = CriticWarmup(2), Snapshots()
     model.learn(total_timesteps=4 * 16, callback=[warmup, snapshots])  # 4 rollouts, 4 updates

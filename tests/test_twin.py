@@ -1,25 +1,22 @@
-"""envs.twin: the batched torch twin of the closed loop against MuJoCo, and its gradients.
+"""envs.twin: the kernel's closed loop without MuJoCo, against MuJoCo, and its exact gradients.
 
 MuJoCo (``SpaceManipulator-v0``) is the truth. The twin assumes ideal tracking, so its torque
 differs from the env's by the computed-torque loop's lag: 3.0e-4 relative at worst on the 42
-episodes below (mean 9e-5), hand errors by a few µm. Everything runs eagerly on short or
-batched episodes, so no test compiles.
+episodes below (mean 9e-5), hand errors by a few µm.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-import torch
+import pytest
 
-from envs.dynamics import SINGULAR_SIGMA
+from envs.rules import SINGULAR_SIGMA
+from envs.settings import EnvSettings
 from envs.space_manipulator import SpaceManipulatorEnv
 from envs.tasks import VALIDATION_SEEDS
-from envs.twin import Twin, TwinSettings, chain_terms, damped_pinv, null_vector
+from envs.twin import Twin
 from policies.optimal import NullProfilePolicy, ProfileSolver, SolverConfig, agent_step_basis, replay
-from tests.conftest import set_state
-
-torch.set_num_threads(1)
 
 #: 20 validation tasks spread over the range, plus the reference task (None).
 SEEDS = [None] + list(VALIDATION_SEEDS[::50][:20])
@@ -38,45 +35,6 @@ def _reset(envs_: dict[str, SpaceManipulatorEnv], seed: int | None) -> SpaceMani
     return env
 
 
-# ----------------------------------------------------------------------------- chain terms
-def test_chain_terms_equal_mujocos_free_floating_dynamics():
-    """J*, H*, c*, F, the hand, the damped J*⁺ and n at random MuJoCo states (zero momentum),
-    from the closed forms of envs.twin against envs.dynamics (mj_fullM, mj_jacSite, qfrc_bias)."""
-    env = SpaceManipulatorEnv()
-    env.reset(seed=0)
-    const = Twin.from_env(env).const
-    rng = np.random.default_rng(3)
-    n_states = 16
-    q = rng.uniform(-np.pi, np.pi, (n_states, 3))
-    q[:3] = [[0.0, 0.02, -0.01], [np.pi, 1e-3, 0.0], [0.01, 0.0, 0.0]]  # stretched, in line with the base: damped J*⁺
-    qdot = rng.uniform(-1.5, 1.5, (n_states, 3))
-    base = np.column_stack([rng.uniform(-0.5, 0.5, (n_states, 2)), rng.uniform(-np.pi, np.pi, n_states)])
-    expected = {k: [] for k in ("J", "H", "c", "F", "hand", "pinv", "n")}
-    base_body = env.dynamics.body_ids[0]
-    for i in range(n_states):
-        set_state(env, q[i], qdot[i], base[i])
-        terms = env.terms()
-        for key, value in (("J", terms.J_star), ("H", terms.H_star), ("c", terms.c_star), ("F", terms.F),
-                           ("hand", env.hand_position() - env.data.subtree_com[base_body, :2]),
-                           ("pinv", terms.pinv()[0]), ("n", env.null_vector())):
-            expected[key].append(np.array(value))
-    env.close()
-    got = chain_terms(const, torch.as_tensor(q), torch.as_tensor(base[:, 2]), torch.as_tensor(qdot))
-    pinv = damped_pinv(got.J)
-    sigma_min = torch.linalg.svdvals(got.J)[:, -1]
-    assert (sigma_min[:3] < SINGULAR_SIGMA).all() and (sigma_min[3:] >= SINGULAR_SIGMA).any()
-    for key, value in (("J", got.J), ("H", got.H), ("c", got.c), ("F", got.F), ("hand", got.hand), ("pinv", pinv),
-                       ("n", null_vector(got.J))):
-        want = np.array(expected[key])
-        scale = max(1.0, np.abs(want).max())
-        np.testing.assert_allclose(value.numpy(), want, rtol=0, atol=1e-12 * scale, err_msg=key)
-    # the damping is on where it should be: J*⁺J* = I on the 2-D task space only away from it
-    JP = got.J @ pinv
-    eye = torch.eye(2, dtype=torch.float64)
-    assert (torch.linalg.matrix_norm(JP[3:] - eye) < 1e-12).all()
-    assert (torch.linalg.matrix_norm(JP[:3] - eye) > 1e-3).all()
-
-
 # ----------------------------------------------------------------------------- vs MuJoCo
 def test_episode_torque_success_and_errors_follow_mujoco():
     """Issue 10's figure: worst relative error of ``episode_torque`` over 21 tasks (the
@@ -85,27 +43,24 @@ def test_episode_torque_success_and_errors_follow_mujoco():
     the MuJoCo side replays the same profiles with ``NullProfilePolicy``."""
     envs_ = _envs()
     twin = Twin.from_env(envs_["random"])
-    basis = agent_step_basis(12, envs_["random"])
+    basis = agent_step_basis(12, twin.settings)
     rng = np.random.default_rng(0)
     coefficients = np.vstack([np.zeros((len(SEEDS), 12)), rng.uniform(-0.3, 0.3, (len(SEEDS), 12))])
     seeds = SEEDS + SEEDS
-    with torch.no_grad():
-        speeds = torch.as_tensor(coefficients @ basis.T)
-        out = twin.rollout(twin.tasks_from_seeds(seeds), twin.null_speed_policy(speeds))
+    out = twin.rollout(twin.tasks_from_seeds(seeds), coefficients @ basis.T)
     infos = [replay(_reset(envs_, s), c) for s, c in zip(seeds, coefficients)]
     torque = np.array([i["episode_torque"] for i in infos])
-    rel = np.abs(out.torque.numpy() / torque - 1)
+    rel = np.abs(out.torque / torque - 1)
     assert rel.max() <= TORQUE_RTOL, (rel.max(), seeds[int(rel.argmax())])
     assert rel.mean() <= 3e-4, rel.mean()
-    np.testing.assert_array_equal(out.success.numpy(), [i["success"] for i in infos])
-    np.testing.assert_array_equal(out.diverged.numpy(), [i["diverged"] for i in infos])
-    np.testing.assert_allclose(out.max_error.numpy(), [i["max_hand_error"] for i in infos], rtol=0, atol=HAND_ATOL)
-    np.testing.assert_allclose(out.final_error.numpy(), [i["final_hand_error"] for i in infos], rtol=0,
-                               atol=HAND_ATOL)
-    np.testing.assert_allclose(out.state.q0.numpy(), [i["base_attitude_change"] for i in infos], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(out.success, [i["success"] for i in infos])
+    np.testing.assert_array_equal(out.diverged, [i["diverged"] for i in infos])
+    np.testing.assert_allclose(out.max_error, [i["max_hand_error"] for i in infos], rtol=0, atol=HAND_ATOL)
+    np.testing.assert_allclose(out.final_error, [i["final_hand_error"] for i in infos], rtol=0, atol=HAND_ATOL)
+    np.testing.assert_allclose(out.states["q0"], [i["base_attitude_change"] for i in infos], rtol=0, atol=1e-6)
     # the random profiles move the arm differently: other torques, other base rotations
     assert np.median(np.abs(torque[len(SEEDS):] / torque[:len(SEEDS)] - 1)) > 0.1
-    assert np.abs(out.state.q0.numpy()[len(SEEDS):] - out.state.q0.numpy()[:len(SEEDS)]).max() > 0.05
+    assert np.abs(out.states["q0"][len(SEEDS):] - out.states["q0"][:len(SEEDS)]).max() > 0.05
 
 
 def test_twin_started_mid_episode_finishes_the_mujoco_episode():
@@ -114,7 +69,7 @@ def test_twin_started_mid_episode_finishes_the_mujoco_episode():
     as MuJoCo measures it, and the same end."""
     envs_ = _envs()
     twin = Twin.from_env(envs_["random"])
-    basis = agent_step_basis(12, envs_["random"])
+    basis = agent_step_basis(12, twin.settings)
     rng = np.random.default_rng(7)
     states, tasks, speeds, so_far, rest_mujoco, infos = [], [], [], [], [], []
     for seed, split in ((None, 30), (VALIDATION_SEEDS[123], 60)):
@@ -126,8 +81,9 @@ def test_twin_started_mid_episode_finishes_the_mujoco_episode():
         for _ in range(split):
             obs, *_ = env.step(policy.predict(obs)[0])
         state, task = twin.state_from_env(env)
-        assert int(state.step) == split and float(state.torque) == env.episode_torque
-        np.testing.assert_allclose(twin.hand(state, task).numpy()[0], env.hand_position(), atol=1e-6)
+        assert int(state["step"][0]) == split and float(state["torque"][0]) == env.episode_torque
+        twin_obs, _ = twin.observe(state, task, env.prev_action[None])
+        np.testing.assert_allclose(twin_obs[0, 16:18], obs[16:18], atol=1e-5)  # the hand, through the remaining line
         states.append(state)
         tasks.append(task)
         so_far.append(env.episode_torque)
@@ -137,79 +93,101 @@ def test_twin_started_mid_episode_finishes_the_mujoco_episode():
                 break
         rest_mujoco.append(info["episode_torque"] - so_far[-1])
         infos.append(info)
-    with torch.no_grad():
-        out = twin.rollout(type(tasks[0]).cat(tasks), twin.null_speed_policy(torch.as_tensor(np.array(speeds))),
-                           state=type(states[0]).cat(states))
-    rest_twin = out.torque.numpy() - so_far
+    out = twin.rollout(np.concatenate(tasks), np.array(speeds), states=np.concatenate(states))
+    rest_twin = out.torque - so_far
     np.testing.assert_allclose(rest_twin, rest_mujoco, rtol=TORQUE_RTOL)
     assert out.success.tolist() == [i["success"] for i in infos] == [True, True]
-    np.testing.assert_allclose(out.final_error.numpy(), [i["final_hand_error"] for i in infos], atol=HAND_ATOL)
+    np.testing.assert_allclose(out.final_error, [i["final_hand_error"] for i in infos], atol=HAND_ATOL)
+
+
+def test_stretched_arm_gets_the_damped_inverse_in_the_twin_too():
+    """Near the stretched singularity (σ_min(J*) < SINGULAR_SIGMA) the twin's J*⁺ is the env's damped one:
+    the same observations (null vector included) at the same stretched states."""
+    env = SpaceManipulatorEnv(reach_margin=0.0)
+    twin = Twin.from_env(env)
+    for q in ([0.0, 0.02, -0.01], [0.01, 0.0, 0.0]):
+        obs, _ = env.reset(options={"q0": q, "displacement": [-0.3, 0.2]})
+        assert np.linalg.svd(env.terms().J_star, compute_uv=False)[-1] < SINGULAR_SIGMA
+        state, task = twin.state_from_env(env)
+        twin_obs, _ = twin.observe(state, task, np.zeros((1, 3)))
+        np.testing.assert_allclose(twin_obs[0], obs, atol=2e-6)
 
 
 # ----------------------------------------------------------------------------- gradients
-def test_gradients_equal_central_differences_of_the_twin():
-    """∂f/∂c of the solver's objective (smooth torque + error penalties) by autograd through
-    1 s episodes, against central differences (h = 1e-5 rad/s) of the same twin, for all 8
-    coefficients on two tasks. Seen: 1.7e-9 of the gradient's norm at worst (1e-6 of the
-    smallest component); the differences' truncation (~h²) and rounding (~1e-16/h) errors
-    are of that size, so the bound is 1e-7."""
-    settings = TwinSettings(duration=1.0)
-    solver = ProfileSolver(settings, SolverConfig(n_coef=8))
+@pytest.mark.parametrize("control_dt", [0.005, 0.05], ids=["exact-5ms", "coarse-50ms"])
+def test_gradients_equal_central_differences_of_the_twin(control_dt):
+    """∂f/∂c of the solver's objective (smooth torque + error penalties) by the kernel's forward-mode
+    tangents through 2 s episodes, against central differences (h = 1e-5 rad/s) of the same twin, for
+    all 8 coefficients on two tasks, at the exact and the coarse tick. The differences' truncation
+    (~h²) and rounding (~1e-16/h) errors bound the agreement near 1e-8 of the gradient's norm."""
+    solver = ProfileSolver(Twin(EnvSettings(duration=2.0).with_tick(control_dt)), SolverConfig(n_coef=8))
     twin = solver.fine
     tasks = twin.tasks_from_seeds([VALIDATION_SEEDS[5], VALIDATION_SEEDS[6]])
-    x = torch.as_tensor(np.random.default_rng(2).uniform(-0.4, 0.4, (2, 8)))
-    f, g, out = solver.objective(twin, tasks, x)
-    assert out.success.all() and torch.isfinite(g).all()
+    x = np.random.default_rng(2).uniform(-0.4, 0.4, (2, 8))
+    f, g = solver.objective(twin, tasks, x)
+    assert np.isfinite(f).all() and np.isfinite(g).all()
     h = 1e-5
-    # one batch: rows (task b, coefficient i, ±h)
-    rows, probes = [], []
-    for b in range(2):
-        for i in range(8):
-            for sign in (1.0, -1.0):
-                probe = x[b].clone()
-                probe[i] += sign * h
-                rows.append(b)
-                probes.append(probe)
-    fd_f, _, _ = solver.objective(twin, tasks.index(torch.tensor(rows)), torch.stack(probes), grad=False)
+    rows = np.repeat(np.arange(2), 16)
+    probes = np.repeat(x, 16, axis=0)
+    for r in range(32):
+        probes[r, (r % 16) // 2] += h if r % 2 == 0 else -h
+    fd_f, _ = solver.objective(twin, tasks[rows], probes, grad=False)
     fd = ((fd_f[0::2] - fd_f[1::2]) / (2 * h)).reshape(2, 8)
-    scale = torch.linalg.vector_norm(g, dim=1, keepdim=True)
+    scale = np.linalg.norm(g, axis=1, keepdims=True)
     assert (scale > 10.0).all()  # a real slope [N·m·s per rad/s]
-    assert ((g - fd).abs() / scale).max() <= 1e-7, (g, fd)
+    assert (np.abs(g - fd) / scale).max() <= 1e-7, (g, fd)
+
+
+def test_gradient_through_the_error_penalties():
+    """A profile that overshoots the 80 % allowances: the penalty terms carry gradient, and it is exact."""
+    solver = ProfileSolver(Twin(EnvSettings(duration=1.0).with_tick(0.05)), SolverConfig(n_coef=5))
+    twin = solver.fine
+    tasks = twin.tasks_from_seeds([VALIDATION_SEEDS[3]])
+    weights = solver.weights.copy()
+    weights[1:] = 1e-6  # a tiny allowance: the real errors exceed it
+    x = np.array([[0.9, -0.9, 0.9, -0.9, 0.9]])
+    f, g, _ = twin.objective(tasks, solver.basis, x, weights)
+    f0, _, _ = twin.objective(tasks, solver.basis, x, np.r_[0.0, weights[1:]], gradient=False)
+    assert f[0] > f0[0] + 1.0  # the penalty is on
+    h = 1e-4  # f is ~5e4 here: rounding (1e-16·f/h) would swamp a smaller step
+    for i in range(5):
+        e = np.eye(5)[i] * h
+        fp, _, _ = twin.objective(tasks, solver.basis, x + e, weights, gradient=False)
+        fm, _, _ = twin.objective(tasks, solver.basis, x - e, weights, gradient=False)
+        assert g[0, i] == pytest.approx((fp[0] - fm[0]) / (2 * h), abs=1e-7 * np.abs(g).max())
 
 
 # ----------------------------------------------------------------------------- batching, failure
 def test_rows_are_independent_and_divergence_is_flagged_without_nan():
     """A task's rollout and gradient are the same alone or in any batch, also beside a row that
     diverges; that row (a target 10 m away) ends flagged, finite, unsuccessful, with a
-    finite gradient, and rows may start at different steps."""
-    settings = TwinSettings(duration=1.0)
-    solver = ProfileSolver(settings, SolverConfig(n_coef=6))
+    zero gradient, and rows may start at different steps."""
+    settings = EnvSettings(duration=1.0)
+    solver = ProfileSolver(Twin(settings), SolverConfig(n_coef=6))
     twin = solver.fine
     good = twin.tasks_from_seeds([VALIDATION_SEEDS[9], VALIDATION_SEEDS[10]])
-    far = twin.tasks(good.q_start[:1], good.start[:1] + torch.tensor([[10.0, 0.0]], dtype=torch.float64))
+    far = twin.tasks(good["q_start"][:1], good["start"][:1] + np.array([[10.0, 0.0]]))
     rng = np.random.default_rng(4)
-    x = torch.as_tensor(rng.uniform(-0.5, 0.5, (3, 6)))
+    x = rng.uniform(-0.5, 0.5, (3, 6))
 
-    f_alone, g_alone, out_alone = solver.objective(twin, good.index(slice(1, 2)), x[1:2])
-    batch = type(good).cat([good.index(slice(0, 1)), far, good.index(slice(1, 2))])
-    f, g, out = solver.objective(twin, batch, x[[0, 2, 1]])
-    torch.testing.assert_close(f[2:], f_alone, rtol=1e-13, atol=0)
-    torch.testing.assert_close(g[2:], g_alone, rtol=1e-12, atol=1e-12)
-    torch.testing.assert_close(out.torque[2:], out_alone.torque, rtol=1e-13, atol=0)
+    f_alone, g_alone = solver.objective(twin, good[1:2], x[1:2])
+    batch = np.concatenate([good[0:1], far, good[1:2]])
+    f, g = solver.objective(twin, batch, x[[0, 2, 1]])
+    np.testing.assert_array_equal(f[2:], f_alone)
+    np.testing.assert_array_equal(g[2:], g_alone)
+    out = solver.replay(twin, batch, x[[0, 2, 1]])
     assert out.diverged.tolist() == [False, True, False] and out.success.tolist() == [True, False, True]
-    assert torch.isinf(f[1]) and torch.isfinite(g).all()
-    for value in (out.torque, out.smooth_torque, out.max_error, out.final_error, out.state.q, out.state.qdot):
-        assert torch.isfinite(value).all()
+    assert np.isinf(f[1]) and np.isfinite(g).all() and not g[1].any()
+    for value in (out.torque, out.smooth_torque, out.max_error, out.final_error, out.states["q"], out.states["qd"]):
+        assert np.isfinite(value).all()
     assert out.max_error[1] > settings.divergence_error and out.max_error[[0, 2]].max() < settings.success_max_error
 
     # rows at different steps: row 1 continues from row 0's state after 4 steps
-    speeds = torch.as_tensor(agent_step_basis(6, settings)) @ x[0]
-    with torch.no_grad():
-        full = twin.rollout(good.index([0]), twin.null_speed_policy(speeds[None]))
-        state = twin.reset(good.index([0, 0]))
-        policy = twin.null_speed_policy(speeds[None].repeat(2, 1))
-        for _ in range(4):
-            state, _ = twin.step(state, good.index([0, 0]), policy(state, good.index([0, 0])))
-        mixed = type(state).cat([twin.reset(good.index([0])), state.index([1])])
-        both = twin.rollout(good.index([0, 0]), policy, state=mixed)
-    torch.testing.assert_close(both.torque, full.torque.repeat(2), rtol=1e-13, atol=0)
+    speeds = (agent_step_basis(6, settings) @ x[0])[None].repeat(2, 0)
+    full = twin.rollout(good[[0]], speeds[:1])
+    state = twin.reset(good[[0]])
+    for _ in range(4):
+        twin.step(state, good[[0]], speeds[:1, [int(state["step"][0])]] * twin.null_vectors(state))
+    mixed = np.concatenate([twin.reset(good[[0]]), state])
+    both = twin.rollout(good[[0, 0]], speeds, states=mixed)
+    np.testing.assert_allclose(both.torque, full.torque.repeat(2), rtol=1e-13)

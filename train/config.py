@@ -10,7 +10,6 @@ run with them.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import inspect
 import os
@@ -21,11 +20,11 @@ from typing import Any
 
 import yaml
 
+from envs.cli import KeyValueAction, parse_value  # noqa: F401  (parse_value: re-exported for tests)
 from envs.tasks import VALIDATION_SEEDS, parse_seeds, require_not_evaluation
 from policies import POLICY_NAMES
 from policies.action_modes import ActionSpec
 from train.dagger import DaggerConfig
-from train.twin_gradient import TwinGradientConfig
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 DEFAULT_ENV = "SpaceManipulator-v0"
@@ -38,7 +37,6 @@ PPO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "
 
 _ACTION = ActionSpec()  # the action settings' defaults live in policies.action_modes
 _DAGGER = DaggerConfig()  # the stages' defaults live with the stages
-_TWIN_GRADIENT = TwinGradientConfig()
 
 
 @dataclass
@@ -56,9 +54,8 @@ class RunConfig:
         env_kwargs: extra env keyword arguments.
         n_envs: parallel envs (mujoco: SubprocVecEnv when > 1; twin: rows of one batch).
         vec_env: where PPO collects its samples: "mujoco" (copies of the MuJoCo env) or "twin"
-            (``train.twin_vec_env.TwinVecEnv``, the batched torch twin: many envs on one core,
-            compiled from 64 envs up at a one-off 0.5–1 min; non-residual action modes and the
-            env's own reward only). Evaluation is MuJoCo's.
+            (``train.twin_vec_env.TwinVecEnv``, the compiled twin: many envs on one core;
+            non-residual action modes and the env's own reward only). Evaluation is MuJoCo's.
         normalize: VecNormalize keyword arguments ({} or None: no normalization).
     Action (see :class:`policies.action_modes.ActionSpec`):
         action_mode, residual, residual_expert, residual_expert_kwargs, residual_scale,
@@ -74,10 +71,7 @@ class RunConfig:
             validation tasks (seeds 0–999) that scores each stage.
         clone_epochs, clone_batch, clone_learning_rate: cloning the replayed optima.
         dagger_rounds, dagger_tasks, dagger_epochs: DAgger on the solver's re-plans.
-        twin_gradient_steps, twin_gradient_batch, twin_gradient_learning_rate,
-        twin_gradient_control_dt: gradients through the twin.
         stage_snapshots: save each stage's agent under RUN/stages/.
-        compile_twin: compile the twin's ticks in these stages (off: eager, for tiny runs and tests).
         critic_warmup: PPO updates with the actor held still (the critic learns the returns first).
     Run:
         seed: RNG seed of the model and the training envs (not an evaluation seed).
@@ -127,12 +121,7 @@ class RunConfig:
     dagger_rounds: int = 0
     dagger_tasks: int = _DAGGER.tasks
     dagger_epochs: int = 10
-    twin_gradient_steps: int = 0
-    twin_gradient_batch: int = _TWIN_GRADIENT.batch
-    twin_gradient_learning_rate: float = _TWIN_GRADIENT.learning_rate
-    twin_gradient_control_dt: float = _TWIN_GRADIENT.control_dt
     stage_snapshots: bool = True
-    compile_twin: bool = True
     critic_warmup: int = 0
 
     seed: int = 0
@@ -161,7 +150,7 @@ class RunConfig:
                              f"them)")
         if self.dataset and not self.validation_dataset:
             raise ValueError("a dataset needs a validation_dataset (validation seeds 0–999) to score its stages")
-        for name in ("dataset_tasks", "dagger_rounds", "twin_gradient_steps", "clone_epochs", "dagger_epochs"):
+        for name in ("dataset_tasks", "dagger_rounds", "clone_epochs", "dagger_epochs"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if "task" in self.env_kwargs:
@@ -340,32 +329,6 @@ def split_keys(block: dict[str, Any], source: str) -> tuple[dict[str, Any], dict
 
 
 # ---------------------------------------------------------------------- command line
-def parse_value(text: str) -> Any:
-    """'3' → 3, '0.5' → 0.5, 'true' → True, '[1, 2]' → [1, 2], anything else stays a string."""
-    lowered = text.strip().lower()
-    if lowered in ("true", "false"):
-        return lowered == "true"
-    if lowered in ("none", "null"):
-        return None
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
-class KeyValueAction(argparse.Action):
-    """Collect ``k:v`` pairs into a dict, as rl-zoo3's ``--env-kwargs`` does."""
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        out = dict(getattr(namespace, self.dest) or {})
-        for item in values:
-            key, sep, value = item.partition(":")
-            if not sep or not key:
-                parser.error(f"{option_string} expects key:value pairs, got {item!r}")
-            out[key] = parse_value(value)
-        setattr(namespace, self.dest, out)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Flags left out keep the config's value (or, with ``--resume``, the run's own)."""
     p = argparse.ArgumentParser(prog="python -m train",

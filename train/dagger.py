@@ -16,14 +16,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import torch
 
-from envs.twin import Twin, TwinState
-from envs.twin_vector import observe
+from envs.twin import Twin
 from policies.action_modes import ActionSpec, task_features
 from policies.optimal import ProfileSolver, SolverConfig, agent_step_basis
-from policies.twin_rollout import actor_mean
-from train.twin_gradient import normalizer_of
+from policies.twin_rollout import ObservationNormalizer, actor_actions
 
 if TYPE_CHECKING:  # annotations only: train.config reads this module's defaults without SB3
     from stable_baselines3 import PPO
@@ -47,40 +44,43 @@ class DaggerConfig:
     solver: SolverConfig = SolverConfig(restarts=4, coarse_evals=30, fine_evals=4, keep=1)
 
 
+def normalizer_of(model: PPO) -> ObservationNormalizer:
+    """The model's frozen VecNormalize observation statistics (identity without normalization)."""
+    return ObservationNormalizer.from_vec_normalize(model.get_vec_normalize_env(), model.observation_space.shape[0])
+
+
 def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients: np.ndarray, config: DaggerConfig,
-                  twin: Twin, solver: ProfileSolver | None = None, compile: bool = True,
-                  log: Callable[[str], None] = print
+                  twin: Twin, solver: ProfileSolver | None = None, log: Callable[[str], None] = print
                   ) -> tuple[np.ndarray, np.ndarray]:
     """(observations [M×31], labels [M]) at states the learner visits on ``seeds`` (with their
     stored optima ``coefficients`` [N×n_coef] as warm starts)."""
     if spec.action_mode != "null_speed" or spec.residual:
         raise ValueError("DAgger labels the null_speed action mode (non-residual)")
     started = time.perf_counter()
-    solver = solver or ProfileSolver(twin.settings, config.solver, model=twin.model, compile=compile)
+    solver = solver or ProfileSolver(twin, config.solver)
     normalizer = normalizer_of(model)
     tasks = twin.tasks_from_seeds([int(s) for s in seeds])
-    task = task_features(tasks.q_start, tasks.delta) if spec.task_features else None
-    states: dict[int, TwinState] = {}
+    task = task_features(tasks["q_start"], tasks["delta"]) if spec.task_features else None
+    states: dict[int, np.ndarray] = {}
     observations = []
     state = twin.reset(tasks)
-    with torch.no_grad():
-        while not bool(twin.done(state).all()):
-            k = int(state.step.min())
-            if k in config.checkpoints:
-                states[k] = state
-            obs = observe(twin, state, tasks)
-            observations.append(obs)
-            mean = actor_mean(model.policy, normalizer(spec.observe(obs, None, task))).to(torch.float64)
-            action, _ = spec.mode_step(mean, None, twin.null_vector(state))
-            state, _ = twin.step(state, tasks, action)
+    while not twin.done(state).all():
+        k = int(state["step"].min())
+        if k in config.checkpoints:
+            states[k] = state.copy()
+        obs, _ = twin.observe(state, tasks)
+        observations.append(obs)
+        mean = actor_actions(model.policy, normalizer(spec.observe(obs.astype(np.float32), None, task)))
+        action, _ = spec.mode_step(mean, None, obs[:, 23:26])
+        twin.step(state, tasks, np.asarray(action, dtype=np.float32), ~twin.done(state))
     basis = agent_step_basis(solver.config.n_coef, twin.settings)
     obs_out, label_out = [], []
     for k, st in states.items():
-        plans = solver.solve(tasks, initial=torch.as_tensor(coefficients), state=st,
+        plans = solver.solve(tasks, initial=np.asarray(coefficients), states=st,
                              task_seeds=[int(s) + 7919 * k for s in seeds])
         plan_speeds = np.stack([basis @ p.coefficients for p in plans]) / twin.settings.nu_max  # [N×T]
         for j in range(k, min(k + config.span, basis.shape[0])):
-            obs_out.append(observations[j].numpy())
+            obs_out.append(observations[j])
             label_out.append(plan_speeds[:, j])
     log(f"DAgger: {len(seeds)} tasks × {len(states)} re-plans, {sum(len(x) for x in label_out)} labels, "
         f"{time.perf_counter() - started:.0f} s")

@@ -3,7 +3,7 @@
 Each solved task of a profile set (``policies.profile_set``: seed and optimal null-speed
 B-spline) is replayed in the exact twin (``envs.twin``, the env's 5 ms tick), batched, and
 recorded as (observation, action) pairs: the env's 31 observations at the start of every
-agent step (``envs.twin_vector.observe``) and the agent action of the ``null_speed`` mode
+agent step (``envs.kernel.record_profiles``) and the agent action of the ``null_speed`` mode
 that the optimum applies there, a = s(t_{k+1}) / ν_max (env action a·n, as
 ``policies.optimal.NullProfilePolicy`` replays it in MuJoCo).
 
@@ -19,11 +19,10 @@ from dataclasses import asdict, dataclass
 from typing import Sequence
 
 import numpy as np
-import torch
 
+from envs import kernel
 from envs.cli import DefaultsFormatter, OneLineParser
-from envs.twin import Twin, TwinSettings
-from envs.twin_vector import observe
+from envs.twin import Twin
 from policies import profile_set
 from policies.optimal import agent_step_basis
 
@@ -59,35 +58,18 @@ class Trajectories:
             return cls(**{name: data[name] for name in cls.__dataclass_fields__})
 
 
-def replay(profiles: profile_set.ProfileSet, settings: TwinSettings | None = None, batch: int = 512,
-           compile: bool = False, twin: Twin | None = None) -> Trajectories:
-    """Replay every profile of ``profiles`` in the exact twin, ``batch`` tasks at a time."""
-    twin = twin or Twin(settings=settings or TwinSettings(), compile=compile)
-    basis = torch.as_tensor(agent_step_basis(profiles.coefficients.shape[1], twin.settings), dtype=torch.float64)
-    nu_max = twin.settings.nu_max
-    obs_parts, act_parts, torque, success = [], [], [], []
-    for start in range(0, len(profiles), batch):
-        part = profiles.select(slice(start, start + batch))
-        rows = len(part)
-        seeds = [int(s) for s in part.seed] + [int(part.seed[-1])] * (batch - rows if compile else 0)
-        coefficients = np.concatenate([part.coefficients, np.repeat(part.coefficients[-1:], len(seeds) - rows, 0)])
-        speeds = torch.as_tensor(coefficients, dtype=torch.float64) @ basis.T  # [B×T] rad/s
-        tasks = twin.tasks_from_seeds(seeds)
-        observations = []
-
-        def policy(state, tk):
-            observations.append(observe(twin, state, tk))
-            return twin.null_speed_policy(speeds)(state, tk)
-
-        with torch.no_grad():
-            out = twin.rollout(tasks, policy)
-        obs_parts.append(torch.stack(observations, 1)[:rows].to(torch.float32).numpy())
-        act_parts.append((speeds[:rows] / nu_max).to(torch.float32).numpy())
-        torque.append(out.torque[:rows].numpy())
-        success.append(out.success[:rows].numpy())
-    return Trajectories(seed=profiles.seed.copy(), observations=np.concatenate(obs_parts),
-                        actions=np.concatenate(act_parts), twin_torque=np.concatenate(torque),
-                        pinv_torque=profiles.pinv_torque.copy(), success=np.concatenate(success))
+def replay(profiles: profile_set.ProfileSet, twin: Twin | None = None) -> Trajectories:
+    """Replay every profile of ``profiles`` in the exact twin (default: the env's default settings)."""
+    twin = twin or Twin()
+    speeds = profiles.coefficients @ agent_step_basis(profiles.coefficients.shape[1], twin.settings).T  # rad/s
+    tasks = twin.tasks_from_seeds([int(s) for s in profiles.seed])
+    states = twin.reset(tasks)
+    observations = np.zeros((len(tasks), twin.n_steps, kernel.rules.OBS_SIZE))
+    kernel.record_profiles(twin.chain, twin.loop, tasks, states, np.ascontiguousarray(speeds), observations)
+    out = twin.outcome(states)
+    return Trajectories(seed=profiles.seed.copy(), observations=observations.astype(np.float32),
+                        actions=(speeds / twin.settings.nu_max).astype(np.float32), twin_torque=out.torque,
+                        pinv_torque=profiles.pinv_torque.copy(), success=out.success)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -95,14 +77,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--dataset", default="train/data/optimal_profiles", help="a profile set folder")
     parser.add_argument("--out", required=True, help="output .npz of (observation, action) trajectories")
     parser.add_argument("--tasks", type=int, default=0, help="replay only the first N tasks (0: all)")
-    parser.add_argument("--batch", type=int, default=512, help="tasks per batched replay")
-    parser.add_argument("--no-compile", action="store_true", help="run the twin eagerly")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
-    if args.tasks < 0 or args.batch < 1:
-        return _fail("--tasks must be ≥ 0 and --batch ≥ 1")
+    if args.tasks < 0:
+        return _fail("--tasks must be ≥ 0")
     out_folder = os.path.dirname(os.path.abspath(args.out))
     if not args.out.endswith(".npz") or not os.path.isdir(out_folder):  # before the replay, not after it
         return _fail(f"--out must be a .npz file in an existing folder, got {args.out!r}")
@@ -112,9 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(err))
     if args.tasks:
         profiles = profiles.select(slice(0, args.tasks))
-    torch.set_num_threads(1)
     started = time.perf_counter()
-    traj = replay(profiles, batch=args.batch, compile=not args.no_compile)
+    traj = replay(profiles)
     traj.save(args.out)
     print(f"{len(traj.seed)} tasks × {traj.actions.shape[1]} steps to {args.out} in {time.perf_counter() - started:.0f} s; "
           f"twin replays successful {int(traj.success.sum())}/{len(traj.seed)}")

@@ -15,12 +15,12 @@ import signal
 from typing import Any
 
 import gymnasium as gym
-from gymnasium.envs.registration import load_env_creator
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import envs  # noqa: F401  (registers the env in this and in worker processes)
-from train.config import RunConfig, check_numbers
+from envs.settings import EnvSettings
+from train.config import RunConfig
 from train.wrappers import ActionModeWrapper, RelativeTorqueReward
 
 MONITOR_KWARGS = {"info_keywords": ("episode_torque", "success")}
@@ -69,10 +69,13 @@ def check_env(cfg: RunConfig) -> None:
         ValueError: naming the env kwargs, for any error the env or a wrapper raises.
     """
     try:
-        entry_point = gym.spec(cfg.env).entry_point
+        gym.spec(cfg.env)
     except gym.error.Error as err:
         raise ValueError(f"unknown env {cfg.env!r}: {err}") from None
-    check_numbers(entry_point if callable(entry_point) else load_env_creator(entry_point), cfg.env_kwargs, "env_kwargs")
+    try:
+        EnvSettings.from_kwargs(cfg.env_kwargs)
+    except ValueError as err:
+        raise ValueError(f"env_kwargs: {err}") from None
     try:
         env = wrap_action(make_base_env(cfg), cfg)
         env.reset(seed=cfg.seed)
@@ -87,7 +90,7 @@ def check_env(cfg: RunConfig) -> None:
 
 
 def make_twin_env(cfg: RunConfig, num_envs: int | None = None) -> VecEnv:
-    """The run's training envs on the twin: ``num_envs`` (default ``n_envs``) rows, compiled from 64 up.
+    """The run's training envs on the twin: ``num_envs`` (default ``n_envs``) rows.
 
     It records episodes as ``Monitor`` does (a ``VecMonitor`` on top would break ``EvalCallback``'s
     normalization sync, whose MuJoCo eval env has one VecEnv layer fewer).

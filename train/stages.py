@@ -1,4 +1,4 @@
-"""The stages before PPO that learn from solved tasks: cloning, DAgger, twin gradients.
+"""The stages before PPO that learn from solved tasks: cloning and DAgger.
 
 Read top to bottom, as :func:`pretrain` runs them (each is skipped when its setting is 0):
 
@@ -8,8 +8,6 @@ Read top to bottom, as :func:`pretrain` runs them (each is skipped when its sett
    stay frozen afterwards, so every later stage (and the loader) sees the same inputs.
 2. **DAgger** (``train.dagger``): the clone drives the twin, the solver re-plans from the
    states it reaches, and the actor is refitted on all labels so far.
-3. **Twin gradients** (``train.twin_gradient``): the episode torque is back-propagated
-   through the twin into the actor.
 
 After each stage the actor is scored on validation tasks (``RunConfig.validation_dataset``,
 seeds 0–999 solved like the training set): the median over tasks of the actor's exact-twin
@@ -25,19 +23,18 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
 
-from envs.twin import Twin, TwinSettings
+from envs.settings import EnvSettings
+from envs.twin import Twin
 from policies import profile_set
 from policies.action_modes import task_features
 from policies.twin_rollout import actor_mean, policy_rollout
 from train.config import RunConfig
-from train.dagger import DaggerConfig, dagger_labels
+from train.dagger import DaggerConfig, dagger_labels, normalizer_of
 from train.dataset import replay
-from train.twin_gradient import TwinGradientConfig, normalizer_of, twin_gradient
 
 Log = Callable[[str], None]
 
@@ -60,14 +57,14 @@ def agent_view(cfg: RunConfig, observations: np.ndarray, seeds: np.ndarray, twin
     task = None
     if spec.task_features:
         tasks = twin.tasks_from_seeds([int(s) for s in seeds])
-        task = np.repeat(task_features(tasks.q_start.numpy(), tasks.delta.numpy())[:, None], observations.shape[1], 1)
+        task = np.repeat(task_features(tasks["q_start"], tasks["delta"])[:, None], observations.shape[1], 1)
     return spec.observe(observations, None, task)
 
 
 def fit_actor(model: PPO, data: Demonstrations, epochs: int, learning_rate: float, batch: int, seed: int) -> float:
     """MSE of the actor's mean on ``data`` (normalized with the model's frozen statistics); the last epoch's loss."""
     normalizer = normalizer_of(model)
-    obs = normalizer(torch.as_tensor(data.observations))
+    obs = torch.as_tensor(normalizer(data.observations))
     target = torch.as_tensor(data.actions, dtype=torch.float32)
     optimizer = torch.optim.Adam(model.policy.parameters(), lr=learning_rate)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(epochs, 1), eta_min=learning_rate / 20)
@@ -97,14 +94,13 @@ class Validation:
             raise ValueError(f"{cfg.validation_dataset} must hold validation seeds (0–999) only")
         self.twin, self.spec = twin, cfg.action_spec()
         self.tasks = twin.tasks_from_seeds([int(s) for s in data.seed])
-        self.optimum = torch.as_tensor(data.twin_torque)
-        self.pinv = torch.as_tensor(data.pinv_torque)
+        self.optimum = data.twin_torque
+        self.pinv = data.pinv_torque
 
     def scores(self, model: PPO) -> dict[str, float]:
-        with torch.no_grad():
-            out = policy_rollout(model.policy, self.spec, normalizer_of(model), self.twin, self.tasks)
-        return {"to_optimum": float(torch.median(out.torque / self.optimum)),
-                "to_pinv": float(torch.median(out.torque / self.pinv)), "success": float(out.success.float().mean())}
+        out = policy_rollout(model.policy, self.spec, normalizer_of(model), self.twin, self.tasks)
+        return {"to_optimum": float(np.median(out.torque / self.optimum)),
+                "to_pinv": float(np.median(out.torque / self.pinv)), "success": float(out.success.mean())}
 
     def __call__(self, model: PPO) -> float:
         return self.scores(model)["to_optimum"]
@@ -114,8 +110,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
              log: Log = print) -> dict[str, float]:
     """Run the configured stages on ``model``; returns metrics for ``metadata.json``."""
     torch.manual_seed(cfg.seed)
-    settings = TwinSettings.from_env(gym.make(cfg.env, task="random", **cfg.env_kwargs))
-    twin = Twin(settings=settings, compile=cfg.compile_twin)
+    twin = Twin(EnvSettings.from_kwargs({**cfg.env_kwargs, "task": "random"}))
     data = profile_set.load(cfg.dataset)
     if any(int(s) < 10_000 for s in data.seed):
         raise ValueError(f"{cfg.dataset} must hold training seeds (≥ 10000) only")
@@ -134,7 +129,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
 
     # 1. clone the optima
     started = time.perf_counter()
-    traj = replay(data, settings, batch=256, twin=twin)
+    traj = replay(data, twin)
     demos = Demonstrations(agent_view(cfg, traj.observations, data.seed, twin).reshape(-1, cfg.action_spec().observation_size),
                            traj.actions.reshape(-1, 1))
     vec_normalize = model.get_vec_normalize_env()
@@ -153,7 +148,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
         started = time.perf_counter()
         idx = rng.choice(len(data), size=min(cfg.dagger_tasks, len(data)), replace=False)
         obs, labels = dagger_labels(model, cfg.action_spec(), data.seed[idx], data.coefficients[idx], dagger, twin,
-                                    compile=cfg.compile_twin, log=log)
+                                    log=log)
         task_seeds = np.tile(data.seed[idx], len(obs) // len(idx))
         view = agent_view(cfg, obs[:, None], task_seeds, twin)[:, 0]
         demos = demos + Demonstrations(view, labels[:, None])
@@ -163,12 +158,4 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
     if cfg.dagger_rounds:
         checkpoint("dagger")
 
-    # 3. twin gradients
-    if cfg.twin_gradient_steps:
-        config = TwinGradientConfig(steps=cfg.twin_gradient_steps, batch=cfg.twin_gradient_batch,
-                                    learning_rate=cfg.twin_gradient_learning_rate,
-                                    control_dt=cfg.twin_gradient_control_dt, seed=cfg.seed)
-        metrics.update(twin_gradient(model, cfg.action_spec(), data.seed, data.twin_torque, config,
-                                     lambda: validation(model), settings, compile=cfg.compile_twin, log=log))
-        checkpoint("twin_gradient")
     return metrics

@@ -1,6 +1,6 @@
 """Stable-Baselines3 ``VecEnv`` on the twin vector env (:class:`envs.twin_vector.TwinVectorEnv`).
 
-PPO trains on the batched torch twin with the MuJoCo env's action semantics: the agent acts
+PPO trains on the compiled twin with the MuJoCo env's action semantics: the agent acts
 through a :class:`policies.action_modes.ActionSpec` (the same maps ``train.wrappers.ActionModeWrapper``
 applies to one MuJoCo env, here on [num_envs] arrays), and every finished episode is reset at
 once, with its last observation in ``info["terminal_observation"]`` and
@@ -12,8 +12,8 @@ Residual modes need the expert inside the twin and are refused. Evaluation (``Ev
 ``python -m evaluate``) stays on the MuJoCo env.
 
 With ``relative_reward`` = c > 0 the torque term of each step becomes −c · torque / τ_pinv,
-τ_pinv being the task's zero-action torque in the twin (one batched, no-gradient rollout of
-every sub-env after each reset, on a twin with a 50 ms tick), so that an episode's torque
+τ_pinv being the task's zero-action torque in the twin (one batched rollout of the new tasks
+after each reset, on a twin with a 50 ms tick), so that an episode's torque
 return is −c × its ratio to pinv, as ``train.wrappers.RelativeTorqueReward`` gives on MuJoCo.
 """
 
@@ -53,7 +53,6 @@ class TwinVecEnv(VecEnv):
         num_envs: sub-envs (rows of the twin's batch).
         spec: what the agent's action means (default: the env's own "joint" action).
         task: "reference" or "random".
-        compile: ``torch.compile`` the twin (None: from 64 sub-envs up; see ``envs.twin_vector``).
         info_keywords: None, or record each finished episode in ``info["episode"]`` as SB3's
             ``Monitor`` does: return "r", length "l" (agent steps), wall time "t" since creation
             [s], and these episode-summary keys (e.g. "episode_torque", "success").
@@ -65,15 +64,13 @@ class TwinVecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int, spec: ActionSpec | None = None, task: str = "random",
-                 compile: bool | None = None, info_keywords: Sequence[str] | None = None,
-                 relative_reward: float = 0.0, **env_kwargs: Any) -> None:
+                 info_keywords: Sequence[str] | None = None, relative_reward: float = 0.0, **env_kwargs: Any) -> None:
         spec = spec or ActionSpec()
         if spec.residual:
             raise ValueError("the twin vector env does not run residual actions (their expert reads the MuJoCo "
                              "simulator); train residual modes with vec_env 'mujoco'")
         self.action_spec = spec
-        self.twin_env = TwinVectorEnv(num_envs, task=task, compile=compile, autoreset_mode=AutoresetMode.DISABLED,
-                                      **env_kwargs)
+        self.twin_env = TwinVectorEnv(num_envs, task=task, autoreset_mode=AutoresetMode.DISABLED, **env_kwargs)
         obs_space = spec.observation_space(self.twin_env.single_observation_space)
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.agent_dim,), dtype=np.float32)
         super().__init__(num_envs, obs_space, action_space)
@@ -181,27 +178,22 @@ class TwinVecEnv(VecEnv):
         return np.asarray(agent_obs, dtype=np.float32), total.astype(np.float32), done, infos
 
     def _update_baseline(self, rows: np.ndarray) -> None:
-        """τ_pinv of the (new) tasks of ``rows`` (all sub-envs' rolled out at once, fixed batch shape)."""
+        """τ_pinv of the (new) tasks of ``rows``: their zero-action episodes on a 50 ms twin."""
         if not self.relative_reward:
             return
-        import torch
-
-        from envs.twin import Twin
-
         if self._baseline_twin is None:
-            self._baseline_twin = Twin(self.twin_env.twin.model, self.twin_env.settings.with_tick(0.05),
-                                       compile=self.twin_env.compile)
+            self._baseline_twin = self.twin_env.twin.with_tick(0.05)
         twin = self._baseline_twin
-        with torch.no_grad():
-            out = twin.rollout(self.twin_env.tasks, lambda st, tk: torch.zeros(tk.size, 3, dtype=torch.float64))
-        self.pinv_torque = np.where(rows, np.maximum(out.torque.numpy(), 1e-9), self.pinv_torque)
+        tasks = self.twin_env.tasks[rows]
+        out = twin.rollout(tasks, np.zeros((len(tasks), twin.n_steps)))
+        self.pinv_torque[rows] = np.maximum(out.torque, 1e-9)
 
     def _agent_obs(self, obs: np.ndarray) -> np.ndarray:
         """The agent's observations for the env's [num_envs×31] (the task's features from the twin's tasks)."""
         task = None
         if self.action_spec.task_features:
             tasks = self.twin_env.tasks
-            task = task_features(tasks.q_start.numpy(), tasks.delta.numpy())
+            task = task_features(tasks["q_start"], tasks["delta"])
         return self.action_spec.observe(obs, self.speed, task)
 
     def close(self) -> None:

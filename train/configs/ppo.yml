@@ -26,9 +26,6 @@ SpaceManipulator-v0:
   dagger_rounds: 2
   dagger_tasks: 256
   dagger_epochs: 10
-  # gradients through the twin (train/twin_gradient.py) are off: from the DAgger agent they raised
-  # the validation torque (1.35 → 1.44 → 1.63 × optimum after 25 and 50 steps at lr 1e-4)
-  twin_gradient_steps: 0
   # PPO on the twin: torque relative to pinv, small exploration, the critic fitted first
   relative_reward: 10.0
   critic_warmup: 4

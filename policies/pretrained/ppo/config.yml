@@ -47,12 +47,7 @@ SpaceManipulator-v0:
   dagger_rounds: 2
   dagger_tasks: 256
   dagger_epochs: 10
-  twin_gradient_steps: 0
-  twin_gradient_batch: 256
-  twin_gradient_learning_rate: 3.0e-05
-  twin_gradient_control_dt: 0.05
   stage_snapshots: true
-  compile_twin: true
   critic_warmup: 4
   seed: 0
   n_timesteps: 204800

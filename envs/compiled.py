@@ -1,0 +1,62 @@
+"""Where the numba-compiled code caches itself, so that a second process starts in seconds.
+
+The first process that runs a kernel compiles it (about half a minute for everything, once) and
+numba writes the machine code to ``~/.cache/space-manipulator/numba/<digest>`` (or under
+``$XDG_CACHE_HOME``); later processes load it. The digest covers every source file with compiled
+code, so an edit to any of them compiles afresh instead of loading stale code (numba alone checks
+only the file that defines a function, not the files of the functions it calls). A
+``NUMBA_CACHE_DIR`` set by the user is left as it is.
+
+Import this module before any ``@njit(cache=True)`` decorator runs (the modules with compiled
+code do it first thing).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+
+#: The modules of ``envs`` with compiled code; their sources make the cache's digest.
+SOURCES = ("rules.py", "dme.py", "kernel.py")
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def cache_dir() -> str:
+    """The folder numba caches this project's kernels in."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    digest = hashlib.sha256()
+    for name in SOURCES:
+        with open(os.path.join(_HERE, name), "rb") as f:
+            digest.update(f.read())
+    import numba
+
+    digest.update(numba.__version__.encode())
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(root, "space-manipulator", "numba", digest.hexdigest()[:16])
+
+
+def configure() -> str:
+    """Point numba's cache at :func:`cache_dir` (idempotent); returns the folder."""
+    import numba
+
+    path = cache_dir()
+    if numba.config.CACHE_DIR != path:
+        numba.config.CACHE_DIR = path
+    return path
+
+
+_ANNOUNCED = False
+
+
+def announce_first_compile(what: str = "the closed-loop kernel") -> None:
+    """One line on stderr when this process will compile (the cache folder holds no code yet)."""
+    global _ANNOUNCED
+    if _ANNOUNCED:
+        return
+    _ANNOUNCED = True
+    path = cache_dir()
+    if not os.path.isdir(path) or not any(name.endswith(".nbi") for _, _, files in os.walk(path) for name in files):
+        print(f"compiling {what} with numba (first run only, about 30 s; cached in {path})", file=sys.stderr,
+              flush=True)

@@ -1,0 +1,159 @@
+"""``EnvSettings``: every setting of ``SpaceManipulator-v0``, each defined once with its default, unit and check.
+
+The MuJoCo env, the twin, the vector env, the solver's task key and the scoreboard's metadata
+all read these fields; adding a setting is one field here (its default, unit, description and
+check), and every consumer picks it up::
+
+    settings = EnvSettings(task="random", nu_max=0.5)     # checked on construction
+    settings.replace(control_dt=0.05)                       # a changed copy, checked again
+    EnvSettings.from_kwargs({"duration": 5.0})              # unknown names are refused by name
+
+Units are SI (s, m, rad/s); ``xml_file`` is the MJCF of the plant (the robot's only source of
+physical parameters). Values that depend on the MJCF (the control tick must be a multiple of its
+time step) are checked where the model is read (:func:`envs.space_manipulator.compile_plant`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+DEFAULT_XML = os.path.join(os.path.dirname(__file__), "assets", "space_manipulator.xml")
+TASKS = ("reference", "random")
+
+# Checks, one per kind of value (each returns an error message or None).
+Check = Callable[[str, Any], "str | None"]
+
+
+def _positive(name: str, value: Any) -> str | None:
+    if not _real(value) or not math.isfinite(value) or value <= 0:
+        return f"{name} must be a positive finite number, got {value!r}"
+    return None
+
+
+def _non_negative(name: str, value: Any) -> str | None:
+    if not _real(value) or not math.isfinite(value) or value < 0:
+        return f"{name} must be a non-negative finite number, got {value!r}"
+    return None
+
+
+def _task(name: str, value: Any) -> str | None:
+    return None if value in TASKS else f"unknown {name} {value!r}; expected one of {TASKS}"
+
+
+def _path(name: str, value: Any) -> str | None:
+    return None if isinstance(value, (str, os.PathLike)) else f"{name} must be a path, got {value!r}"
+
+
+def _real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def setting(default: Any, unit: str, doc: str, check: Check, rollout: bool = True) -> Any:
+    """A field of :class:`EnvSettings`: its default, unit, one-line description and check.
+
+    ``rollout`` says whether the value changes what a fixed profile of actions does to the
+    robot (the solver's task key covers those); the reward weights, for instance, do not.
+    """
+    return field(default=default, metadata={"unit": unit, "doc": doc, "check": check, "rollout": rollout})
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """Every setting of ``SpaceManipulator-v0`` (see the module docstring); frozen and checked."""
+
+    task: str = setting("reference", "", '"reference" (the paper\'s task) or "random" (seeded draws)', _task,
+                        rollout=False)
+    duration: float = setting(10.0, "s", "T, the motion time", _positive)
+    agent_dt: float = setting(0.1, "s", "agent step", _positive)
+    control_dt: float = setting(0.005, "s", "computed-torque tick (a multiple of the MJCF time step)", _positive)
+    nu_max: float = setting(1.0, "rad/s", "null-space velocity per unit action", _positive)
+    k_e: float = setting(5.0, "1/s", "Cartesian feedback gain K_e", _positive)
+    k_p: float = setting(100.0, "1/s²", "joint position gain K_p", _positive)
+    k_v: float = setting(20.0, "1/s", "joint velocity gain K_v", _positive)
+    reach_margin: float = setting(0.5, "m", "random tasks keep the line this far inside the reachable annulus",
+                                  _non_negative)
+    divergence_error: float = setting(0.5, "m", "hand error that ends the episode (diverged)", _positive)
+    success_final_error: float = setting(0.01, "m", "success: final hand error below this", _positive)
+    success_max_error: float = setting(0.05, "m", "success: tracking error never above this", _positive)
+    torque_weight: float = setting(1.0, "1/(N·m·s)", "reward weight of ∫Σ|τᵢ|dt", _non_negative, rollout=False)
+    tracking_weight: float = setting(0.1, "", "reward weight of (hand error / 5 cm)²", _non_negative, rollout=False)
+    failure_penalty: float = setting(20.0, "", "reward once, when an episode ends unsuccessfully", _non_negative,
+                                     rollout=False)
+    xml_file: str = setting(DEFAULT_XML, "", "the MJCF of the robot (every physical parameter)", _path)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            message = f.metadata["check"](f.name, getattr(self, f.name))
+            if message:
+                raise ValueError(message)
+        _multiple("agent_dt", self.agent_dt, "control_dt", self.control_dt)
+        _multiple("duration", self.duration, "agent_dt", self.agent_dt)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_steps(self) -> int:
+        """Agent steps per episode."""
+        return int(round(self.duration / self.agent_dt))
+
+    @property
+    def n_ticks(self) -> int:
+        """Control ticks per agent step."""
+        return int(round(self.agent_dt / self.control_dt))
+
+    # ------------------------------------------------------------------ copies
+    def replace(self, **changes: Any) -> "EnvSettings":
+        """A checked copy with ``changes`` (names as the fields)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_tick(self, control_dt: float) -> "EnvSettings":
+        """These settings with a control tick of about ``control_dt`` [s] that divides the agent step
+        (at least one tick per step); e.g. 0.05 gives the solver's and planner's coarse twin."""
+        return self.replace(control_dt=self.agent_dt / max(1, int(round(self.agent_dt / control_dt))))
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any], base: "EnvSettings | None" = None) -> "EnvSettings":
+        """``base`` (default: the defaults) with the named settings changed.
+
+        Raises:
+            ValueError: for a name that is not a setting, or a bad value.
+        """
+        unknown = sorted(set(kwargs) - set(cls.names()))
+        if unknown:
+            raise ValueError(f"SpaceManipulator-v0 has no setting {', '.join(map(repr, unknown))}; its settings are "
+                             f"{', '.join(cls.names())}")
+        return dataclasses.replace(base or cls(), **kwargs)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.names()}
+
+    def rollout_dict(self) -> dict[str, Any]:
+        """The settings that change a rollout (``rollout=True``), for keys and metadata; the MJCF as its
+        path relative to the package when it is the bundled one."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.metadata["rollout"]}
+        out["xml_file"] = "bundled" if os.path.abspath(self.xml_file) == DEFAULT_XML else os.path.abspath(
+            os.path.expanduser(str(self.xml_file)))
+        return out
+
+    @classmethod
+    def markdown_table(cls) -> str:
+        """The settings as a markdown table (name, default, unit, description): the env's docstring."""
+        rows = ["| Setting | Default | Unit | Description |", "|---|---|---|---|"]
+        for f in dataclasses.fields(cls):
+            default = "bundled MJCF" if f.name == "xml_file" else repr(f.default)
+            rows.append(f"| `{f.name}` | {default} | {f.metadata['unit']} | {f.metadata['doc']} |")
+        return "\n".join(rows)
+
+
+def _multiple(name: str, value: float, base_name: str, base: float) -> None:
+    """Raise ``ValueError`` unless ``value`` is a positive integer multiple of ``base``."""
+    n = value / base
+    if round(n) < 1 or abs(n - round(n)) > 1e-6 * max(1.0, n):
+        raise ValueError(f"{name} ({value}) must be a positive integer multiple of {base_name} ({base})")

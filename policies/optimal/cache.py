@@ -1,0 +1,148 @@
+"""Optima measured in MuJoCo: the replay of a profile, the task key, and the JSON caches.
+
+What a cache stores is the MuJoCo replay of the solver's best profile (:func:`measure`): the env's
+``episode_torque``, the metric every policy is scored by. Two caches are read: the shipped one
+(:data:`DEFAULT_CACHE`, reference task and evaluation seeds 1000–1099, written only by
+``python -m policies.solve_optimal``) and the user's (:func:`user_cache_path`, under
+``~/.cache/space-manipulator``), where ``optimal`` stores the tasks it solves on demand.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from policies.base import rollout, unwrap
+from policies.optimal.basis import agent_step_basis
+from policies.optimal.solver import Solution
+
+DEFAULT_CACHE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "pretrained", "optimal_cache.json")
+
+
+def user_cache_path() -> str:
+    """Where ``optimal`` stores the optima it solves on demand (``$XDG_CACHE_HOME`` or ``~/.cache``)."""
+    root = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(root, "space-manipulator", "optimal_cache.json")
+
+
+def task_key(env: gym.Env) -> str:
+    """Hash of the task, every env setting that changes the rollout, and the plant's parameters."""
+    base = unwrap(env)
+    settings = base.settings.rollout_dict()
+    settings.pop("xml_file")  # the plant enters through its parameters and time step, not its path
+    payload = {
+        "q0": np.round(base.task.q0, 12).tolist(), "target": np.round(base.task.target, 12).tolist(),
+        "settings": settings, "timestep": float(base.model.opt.timestep),
+        "params": [base.params.masses.tolist(), base.params.inertias_zz.tolist(), base.params.link_lengths.tolist(),
+                   base.params.mount_offset],
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+_KEY_ENVS: dict[str, gym.Env] = {}
+
+
+def task_key_for(seed: int | None, **env_kwargs: Any) -> str:
+    """:func:`task_key` of random-task ``seed`` (None: the reference task) under ``env_kwargs``."""
+    import envs  # noqa: F401
+
+    task = "reference" if seed is None else "random"
+    name = json.dumps([task, env_kwargs], sort_keys=True)
+    if name not in _KEY_ENVS:
+        _KEY_ENVS[name] = gym.make("envs:SpaceManipulator-v0", task=task, **env_kwargs).unwrapped
+    env = _KEY_ENVS[name]
+    env.reset(seed=seed)
+    return task_key(env)
+
+
+# ---------------------------------------------------------------------------- replay
+def replay(env: gym.Env, coefficients: np.ndarray) -> dict[str, Any]:
+    """The env's final info for the profile ``coefficients`` on the env's current task (MuJoCo)."""
+    from policies.optimal.policy import NullProfilePolicy
+
+    base = unwrap(env)
+    speeds = agent_step_basis(len(coefficients), base.settings) @ np.asarray(coefficients, dtype=float)
+    return rollout(env, NullProfilePolicy(speeds), {"q0": base.task.q0.copy(), "target": base.task.target.copy()})
+
+
+@dataclass
+class CachedProfile:
+    """One task's optimum as stored in the cache; torques are MuJoCo-measured [N·m·s].
+
+    Attributes:
+        task_key: :func:`task_key` of the task and env settings.
+        seed: the random-task seed (None: the reference task).
+        n_coef, coefficients: the profile.
+        episode_torque: the MuJoCo replay's ``episode_torque``.
+        pinv_torque: the zero action's, on the same task.
+        success: the replay's ``success``.
+        restart_kind: which start won (``zero``, ``rns``, ``initial`` or ``random``).
+        twin_torque: the exact twin's torque of the same profile.
+        base_attitude_change: the replay's base rotation [rad].
+    """
+
+    task_key: str
+    seed: int | None
+    n_coef: int
+    coefficients: list[float]
+    episode_torque: float
+    pinv_torque: float
+    success: bool
+    restart_kind: str
+    twin_torque: float
+    base_attitude_change: float
+
+    @property
+    def ratio(self) -> float:
+        return self.episode_torque / self.pinv_torque
+
+
+def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile:
+    """Replay ``solution`` on the env's current task in MuJoCo: the first candidate whose replay
+    succeeds (the best one's, unsuccessful, if none does)."""
+    from policies.pinv import PseudoInverse
+
+    base = unwrap(env)
+    key = task_key(env)
+    options = {"q0": base.task.q0.copy(), "target": base.task.target.copy()}
+    pinv = rollout(env, PseudoInverse(), options)["episode_torque"]
+    candidates = solution.candidates or [(solution.coefficients, solution.twin_torque, solution.twin_success,
+                                          solution.restart, solution.kind)]
+    tried = []
+    for candidate in candidates:
+        tried.append((candidate, replay(env, candidate[0])))
+        if tried[-1][1]["success"]:
+            break
+    (coefficients, twin_torque, _, _, kind), info = tried[-1] if tried[-1][1]["success"] else tried[0]
+    return CachedProfile(task_key=key, seed=seed, n_coef=len(coefficients),
+                         coefficients=[float(v) for v in coefficients], episode_torque=float(info["episode_torque"]),
+                         pinv_torque=float(pinv), success=bool(info["success"]), restart_kind=kind,
+                         twin_torque=float(twin_torque), base_attitude_change=float(info["base_attitude_change"]))
+
+
+# ----------------------------------------------------------------------------- files
+def load_cache(path: str) -> dict[str, dict[str, Any]]:
+    """The cache as {task_key: entry}; empty if the file does not exist."""
+    if not os.path.exists(path):
+        return {}
+    with open(path) as f:
+        return json.load(f)
+
+
+def store_results(path: str, results: list[CachedProfile]) -> None:
+    """Add or replace tasks in the cache file (written atomically, keys sorted)."""
+    cache = load_cache(path)
+    for result in results:
+        cache[result.task_key] = asdict(result)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(cache, f, indent=1, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, path)

@@ -1,0 +1,93 @@
+"""The off-line optimum as a policy: a cached null-speed profile replayed in MuJoCo."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import gymnasium as gym
+import numpy as np
+
+from envs.twin import Twin
+from policies.base import Policy, unwrap
+from policies.optimal.basis import agent_step_basis
+from policies.optimal.cache import (DEFAULT_CACHE, CachedProfile, load_cache, measure, store_results, task_key,
+                                    user_cache_path)
+from policies.optimal.solver import ProfileSolver, SolverConfig
+
+
+class NullProfilePolicy(Policy):
+    """Replays a null-speed profile s(t_k) [rad/s], one value per agent step: action s_k n(q_k)/ν_max."""
+
+    name = "optimal"
+
+    def __init__(self, speeds: np.ndarray) -> None:
+        super().__init__()
+        self.speeds = np.asarray(speeds, dtype=float)
+
+    def _action(self, observation: np.ndarray) -> np.ndarray:
+        env = self._bound_env()
+        k = min(env.step_count, len(self.speeds) - 1)
+        return self.speeds[k] * env.null_vector() / env.settings.nu_max
+
+
+class OptimalControl(NullProfilePolicy):
+    """The optimized profile for whatever task the bound env holds, from a cache.
+
+    On ``reset(env)`` it looks the task up (keyed by ``task_key``) in ``cache_path`` and then in the
+    user cache; if missing and ``solve_missing`` is set, it solves it on the twin (seconds) and
+    stores it in the user cache, never in the shipped one.
+
+    Args:
+        cache_path: the cache to read first (default: the shipped one).
+        solve_missing: solve tasks found in neither cache (else ``reset`` raises ``KeyError``).
+        config: the solver's settings for missing tasks.
+        user_cache: where solved tasks go (default: :func:`~policies.optimal.cache.user_cache_path`).
+    """
+
+    name = "optimal"
+
+    def __init__(self, cache_path: str = DEFAULT_CACHE, solve_missing: bool = True,
+                 config: SolverConfig | None = None, user_cache: str | None = None) -> None:
+        super().__init__(np.zeros(1))
+        self.cache_path = cache_path
+        self.user_cache = user_cache or user_cache_path()
+        self.solve_missing = solve_missing
+        self.config = config or SolverConfig()
+        self.last_result: CachedProfile | None = None
+
+    def lookup(self, key: str) -> CachedProfile | None:
+        """The cached entry of ``key`` (the given cache first, then the user's), or None."""
+        for path in dict.fromkeys((self.cache_path, self.user_cache)):
+            entry = load_cache(path).get(key)
+            if entry is not None:
+                return CachedProfile(**entry)
+        return None
+
+    def reset(self, env: gym.Env) -> None:
+        super().reset(env)
+        key = task_key(env)
+        self.last_result = self.lookup(key)
+        if self.last_result is None:
+            if not self.solve_missing:
+                raise KeyError(f"task {key} is not in the optimal-control caches {self.cache_path} and "
+                               f"{self.user_cache}")
+            self.last_result = self._solve(env)
+        self.speeds = agent_step_basis(self.last_result.n_coef, self.env.settings) @ np.asarray(
+            self.last_result.coefficients)
+
+    def _solve(self, env: gym.Env) -> CachedProfile:
+        """Solve the env's task on its twin and measure it on a private copy of the env, so that the
+        caller's env keeps its state and episode; the result goes to the user cache."""
+        base = unwrap(env)
+        print(f"optimal: solving a task missing from the cache ({self.config.restarts} restarts; stored in "
+              f"{self.user_cache})", file=sys.stderr, flush=True)
+        scratch = type(base)(**{**base.constructor_kwargs, "render_mode": None})
+        scratch.reset(options={"q0": base.task.q0, "target": base.task.target})
+        solver = ProfileSolver(Twin.from_env(scratch), self.config)
+        solution = solver.solve(solver.fine.tasks(base.task.q0[None], base.task.target[None]))[0]
+        result = measure(scratch, solution, seed=None)
+        scratch.close()
+        os.makedirs(os.path.dirname(os.path.abspath(self.user_cache)), exist_ok=True)
+        store_results(self.user_cache, [result])
+        return result

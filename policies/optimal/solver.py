@@ -1,0 +1,228 @@
+"""The batched multi-start solver of null-speed profiles on the twin: the stand-in for the paper's SCGRA (§4.2).
+
+For one task, the null-speed profile s(t) [rad/s] along the unit null vector n(q) of J* is a
+clamped cubic B-spline (``policies.optimal.basis``); at agent step k the action is s_k n(q_k)/ν_max,
+which the env ramps to over the step. The redundancy is one-dimensional (3 joints, 2-D hand task),
+so one direction suffices.
+
+**Solved on the twin, batched.** :class:`ProfileSolver` minimizes the episode torque of many tasks ×
+restarts at once on the twin (``envs.twin``), with the kernel's exact forward-mode gradients through
+the whole closed loop and a per-row L-BFGS with its own Armijo backtracking
+(:class:`~policies.optimal.lbfgs.BatchedLBFGS`), so that one hard task never holds up the batch. The
+objective is the twin's smooth torque ∫Σ(√(τ² + ε²) − ε)dt plus penalties on hand errors beyond 80 %
+of the env's success limits (``envs.kernel.profile_objective``). The optimum branches (different
+final arm configurations and base rotations), so every task gets ``restarts`` starts: the zero
+profile (pinv), the reaction-null-space profile (``rns``, least-squares fitted), a caller's guess,
+and random profiles. It runs in two phases:
+
+1. every restart on the twin with a coarser control tick (``coarse_control_dt``; the torque of the
+   same profile changes by about 0.1 %, at a tenth of the cost);
+2. the ``keep`` best restarts of each task refined on the exact twin (the env's 5 ms tick).
+
+What a cache or a training set stores is the MuJoCo replay's torque (``policies.optimal.cache``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from envs.twin import Outcome, Twin
+from policies.optimal.basis import agent_step_basis
+from policies.optimal.lbfgs import BatchedLBFGS
+
+RESTART_KINDS = ("zero", "rns", "initial", "random")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Settings of :class:`ProfileSolver` (see the module docstring).
+
+    Args:
+        n_coef: B-spline coefficients of the null-speed profile (≥ 4).
+        restarts: starts per task (≥ 2): zero, rns, the caller's guess if any, then random.
+        random_scales: half-widths [rad/s] of the uniform random starts, cycled.
+        coarse_control_dt: control tick [s] of phase 1's twin.
+        coarse_evals: batched evaluations in phase 1.
+        keep: restarts per task refined in phase 2.
+        fine_evals: batched evaluations in phase 2, on the exact twin.
+        error_weight: penalty [N·m·s per cm²] on hand errors past 80 % of the success limits.
+        memory: L-BFGS pairs per row.
+        bound: |coefficient| bound [rad/s] (so |s(t)| ≤ bound).
+        seed: seed of the random starts.
+    """
+
+    n_coef: int = 12
+    restarts: int = 8
+    random_scales: tuple[float, ...] = (0.15, 0.3, 0.5)
+    coarse_control_dt: float = 0.05
+    coarse_evals: int = 50
+    keep: int = 2
+    fine_evals: int = 8
+    error_weight: float = 1e3
+    memory: int = 8
+    bound: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.n_coef < 4:
+            raise ValueError(f"n_coef must be at least 4 for a cubic B-spline, got {self.n_coef}")
+        if self.restarts < 2 or not 1 <= self.keep <= self.restarts:
+            raise ValueError(f"need restarts ≥ 2 and 1 ≤ keep ≤ restarts, got {self.restarts}, {self.keep}")
+        if self.coarse_evals < 1 or self.fine_evals < 0:
+            raise ValueError("coarse_evals must be ≥ 1 and fine_evals ≥ 0")
+
+
+#: The fraction of the env's success limits past which the objective's error penalty starts.
+ERROR_ALLOWANCE = 0.8
+
+
+def objective_weights(twin: Twin, error_weight: float) -> np.ndarray:
+    """The kernel objective's weights [3]: the error penalty's weight and the final and largest hand
+    errors [m] it allows (:data:`ERROR_ALLOWANCE` of the env's success limits)."""
+    s = twin.settings
+    return np.array([error_weight, ERROR_ALLOWANCE * s.success_final_error, ERROR_ALLOWANCE * s.success_max_error])
+
+
+@dataclass
+class Solution:
+    """The solver's best profile for one task.
+
+    Attributes:
+        coefficients: [n_coef] B-spline coefficients [rad/s].
+        twin_torque: its episode torque in the exact twin [N·m·s].
+        twin_success: whether the twin episode met the env's success conditions.
+        restart: index of the winning start; ``kind`` its type (see :data:`RESTART_KINDS`).
+        candidates: every kept restart's (coefficients, twin torque, success, restart, kind), best first.
+    """
+
+    coefficients: np.ndarray
+    twin_torque: float
+    twin_success: bool
+    restart: int
+    kind: str
+    candidates: list[tuple[np.ndarray, float, bool, int, str]] = field(default_factory=list, repr=False)
+
+
+class ProfileSolver:
+    """Batched multi-start optimizer of null-speed profiles on the twin.
+
+    Args:
+        twin: the exact twin (the env's settings and the controller's model); phase 1 uses it at
+            ``config.coarse_control_dt``.
+        config: :class:`SolverConfig`.
+    """
+
+    def __init__(self, twin: Twin | None = None, config: SolverConfig | None = None) -> None:
+        self.fine = twin or Twin()
+        self.config = config or SolverConfig()
+        self.settings = self.fine.settings
+        coarse_dt = max(self.config.coarse_control_dt, self.settings.control_dt)
+        coarse = self.fine.with_tick(coarse_dt)
+        self.coarse = coarse if coarse.settings != self.settings else self.fine
+        self.basis = agent_step_basis(self.config.n_coef, self.settings)
+        self.weights = objective_weights(self.fine, self.config.error_weight)
+        self.evaluations = 0
+
+    # -------------------------------------------------------------------- objective
+    def objective(self, twin: Twin, tasks: np.ndarray, coefficients: np.ndarray, states: np.ndarray | None = None,
+                  grad: bool = True, basis: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(f [B], ∂f/∂c [B×P] or None) for coefficient rows [B×P] (basis: the solver's unless given)."""
+        self.evaluations += 1
+        f, g, _ = twin.objective(tasks, self.basis if basis is None else basis, coefficients, self.weights, states,
+                                 gradient=grad)
+        return f, g
+
+    def minimize(self, twin: Twin, tasks: np.ndarray, x0: np.ndarray, evals: int, states: np.ndarray | None,
+                 basis: np.ndarray | None = None) -> BatchedLBFGS:
+        """``evals`` batched evaluations of L-BFGS from ``x0`` [B×P]; the optimizer (its ``x``, ``f``)."""
+        f0, g0 = self.objective(twin, tasks, x0, states, basis=basis)
+        opt = BatchedLBFGS(x0, f0, np.nan_to_num(g0), memory=self.config.memory, bound=self.config.bound)
+        for _ in range(evals - 1):
+            f, g = self.objective(twin, tasks, opt.ask(), states, basis=basis)
+            opt.tell(f, g)
+        return opt
+
+    def replay(self, twin: Twin, tasks: np.ndarray, coefficients: np.ndarray, states: np.ndarray | None = None,
+               basis: np.ndarray | None = None) -> Outcome:
+        """The twin episodes of profiles ``coefficients`` [B×P] (forward only)."""
+        speeds = np.asarray(coefficients, dtype=float).reshape(len(tasks), -1) @ (
+            self.basis if basis is None else basis).T
+        return twin.rollout(tasks, speeds, None if states is None else states.copy())
+
+    # ----------------------------------------------------------------------- starts
+    def rns_coefficients(self, tasks: np.ndarray, states: np.ndarray | None = None,
+                         basis: np.ndarray | None = None) -> np.ndarray:
+        """Least-squares B-spline fit [B×P] of the null speed ``rns`` commands (on the coarse twin)."""
+        from policies.reaction_null_space import ReactionNullSpace
+
+        law = ReactionNullSpace()
+        speeds = self.coarse.reaction_null_space_speeds(tasks, law.gain, law.damping, law.max_speed, states)
+        basis = self.basis if basis is None else basis
+        first = 0 if states is None else int(states["step"].min())
+        return np.linalg.lstsq(basis[first:], speeds[:, first:].T, rcond=None)[0].T.copy()
+
+    def starts(self, tasks: np.ndarray, initial: np.ndarray | None = None, states: np.ndarray | None = None,
+               task_seeds: list[int | None] | None = None, basis: np.ndarray | None = None
+               ) -> tuple[np.ndarray, list[str]]:
+        """Start coefficients [B×restarts×P] and each start's kind.
+
+        Each task's random starts come from its own generator, seeded by (``config.seed``, its task
+        seed), so a task's result does not depend on the batch it is solved in.
+        """
+        c = self.config
+        basis = self.basis if basis is None else basis
+        B, n = len(tasks), basis.shape[1]
+        kinds = ["zero", "rns"] + (["initial"] if initial is not None else [])
+        kinds += ["random"] * (c.restarts - len(kinds))
+        kinds = kinds[:c.restarts]
+        x = np.zeros((B, c.restarts, n))
+        x[:, 1] = np.clip(self.rns_coefficients(tasks, states, basis), -c.bound, c.bound)
+        if initial is not None and c.restarts > 2:
+            x[:, 2] = np.clip(np.asarray(initial, dtype=float).reshape(B, n), -c.bound, c.bound)
+        randoms = [i for i, kind in enumerate(kinds) if kind == "random"]
+        scales = np.array([c.random_scales[j % len(c.random_scales)] for j in range(len(randoms))])
+        for b, seed in enumerate(task_seeds if task_seeds is not None else range(B)):
+            rng = np.random.default_rng([c.seed, 0 if seed is None else int(seed) + 1])  # 0: the reference task
+            x[b, randoms] = rng.uniform(-1.0, 1.0, (len(randoms), n)) * scales[:, None]
+        return x, kinds
+
+    # ------------------------------------------------------------------------ solve
+    def solve(self, tasks: np.ndarray, initial: np.ndarray | None = None, states: np.ndarray | None = None,
+              task_seeds: list[int | None] | None = None) -> list[Solution]:
+        """The best profile of each task (from its start, or from ``states`` mid-episode).
+
+        Args:
+            tasks: B tasks (``envs.kernel.TASK_DTYPE``).
+            initial: [B×n_coef] optional guesses, one start each.
+            states: optional mid-episode twin states [B] (e.g. ``Twin.state_from_env``); the profile's
+                steps before each row's step are then unused.
+            task_seeds: the tasks' seeds, which seed their random starts (default: 0 … B − 1).
+        """
+        c = self.config
+        B, R, K = len(tasks), c.restarts, c.keep
+        x0, kinds = self.starts(tasks, initial, states, task_seeds)
+        rows = np.repeat(np.arange(B), R)
+        rep_states = None if states is None else states[rows]
+        coarse = self.minimize(self.coarse, tasks[rows], x0.reshape(B * R, -1), c.coarse_evals, rep_states)
+        f_coarse = coarse.f.reshape(B, R)
+        best = np.argsort(f_coarse, axis=1, kind="stable")[:, :K]  # [B×K] restart indices
+        pick = (np.arange(B)[:, None] * R + best).reshape(-1)
+        x1 = coarse.x[pick]
+        rows_k = np.repeat(np.arange(B), K)
+        fine_states = None if states is None else states[rows_k]
+        if c.fine_evals > 0:
+            x1 = self.minimize(self.fine, tasks[rows_k], x1, c.fine_evals, fine_states).x
+        out = self.replay(self.fine, tasks[rows_k], x1, fine_states)
+        torque = out.torque.reshape(B, K)
+        success = out.success.reshape(B, K)
+        solutions = []
+        for i in range(B):
+            order = sorted(range(K), key=lambda k: (not bool(success[i, k]), float(torque[i, k])))
+            cands = [(x1[i * K + k].copy(), float(torque[i, k]), bool(success[i, k]), int(best[i, k]),
+                      kinds[int(best[i, k])]) for k in order]
+            coef, tq, ok, restart, _ = cands[0]
+            solutions.append(Solution(coefficients=coef, twin_torque=tq, twin_success=ok, restart=restart,
+                                      kind=kinds[restart], candidates=cands))
+        return solutions
