@@ -499,8 +499,10 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         T0: [T_SIZE] the terms at the row's (q, q̇), with their Jacobian when ``lanes`` > 0; on
             return, the terms at the new state. T1: [T_SIZE] scratch.
         out: [S_SIZE] what the step did (``S_*``).
-        tan, dnu_new, lanes: forward-mode tangents: ``tan`` [D_SIZE × lanes] (``D_*`` rows) of the
-            state, advanced in place, and ``dnu_new`` [3 × lanes] of ``nu_new`` (``lanes`` = 0: none).
+        tan, dnu_new, lanes: forward-mode tangents: ``tan`` [D_SIZE × P] (``D_*`` rows) of the state,
+            advanced in place, and ``dnu_new`` [3 × P] of ``nu_new``; the first ``lanes`` of them are
+            propagated (the others stay as they are: zero, for directions that have not yet acted). With
+            P > 0 the terms carry their Jacobian.
     """
     dt, agent_dt, n_ticks, n_steps, duration = loop[0], loop[1], int(loop[2]), int(loop[3]), loop[4]
     k_e, div, eps = loop[5], loop[9], loop[12]
@@ -512,7 +514,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     sx, sy, dx, dy, cx, cy = task.start[0], task.start[1], task.delta[0], task.delta[1], task.com[0], task.com[1]
     q1, q2, q3, d1, d2, d3, q0 = st.q[0], st.q[1], st.q[2], st.qd[0], st.qd[1], st.qd[2], st.q0
     p1, p2, p3, e1, e2, e3 = st.nu[0], st.nu[1], st.nu[2], nu_new[0], nu_new[1], nu_new[2]
-    jac = lanes > 0
+    jac = tan.shape[1] > 0
     half = 0.5 * dt * dt
     torque = smooth = step_max = 0.0
     max_error = st.max_error
@@ -550,7 +552,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         gx, gy = cx + cos1 * gbx - sin1 * gby, cy + sin1 * gbx + cos1 * gby
         fx, fy = sx + dx * s_end - gx, sy + dy * s_end - gy
         err = math.sqrt(fx * fx + fy * fy)
-        if jac:  # forward-mode tangents of this tick, one lane per direction
+        if lanes > 0:  # forward-mode tangents of this tick, one lane per direction
             for l in range(lanes):
                 dq1, dq2, dq3 = tan[D_Q, l], tan[D_Q + 1, l], tan[D_Q + 2, l]
                 dd1, dd2, dd3 = tan[D_QD, l], tan[D_QD + 1, l], tan[D_QD + 2, l]
@@ -667,33 +669,52 @@ def rollout_profile(m, loop, task, st, speeds, T0, T1, out) -> None:
 
 
 @njit(cache=True)
-def profile_objective(m, loop, task, st, basis, coefficients, weights, grad, T0, T1, out) -> float:
+def profile_objective(m, loop, task, st, offset, basis, coefficients, weights, grad, T0, T1, out) -> float:
     """The solver's and ``mpc``'s objective of a null-speed profile, and its exact gradient.
 
-    The profile's null speed at agent step k is s_k = basis[k] · coefficients (any linear family,
-    e.g. a B-spline over the steps left); the row's episode runs from ``st`` (in place) to its end.
-    The objective is the smooth torque ∫Σ(√(τ² + ε²) − ε)dt of the steps run, plus
+    The profile's null speed at agent step k is s_k = offset[k] + basis[k] · coefficients (any affine
+    family: a B-spline over the episode, or corrections to a plan over the steps left); the row's
+    episode runs from ``st`` (in place) to its end. The objective is the smooth torque
+    ∫Σ(√(τ² + ε²) − ε)dt of the steps run, plus
     weights[0]·((100·relu(e_final − weights[1]))² + (100·relu(e_max − weights[2]))²) on hand
     errors [m] past the allowances; +∞ if the row diverges.
 
     Args:
-        basis: [n_steps × P]; coefficients: [P] [rad/s]; weights: [3].
-        grad: [P] ∂f/∂coefficients (forward mode, P lanes), written when P > 0 and ``grad.size``.
+        offset: [n_steps] [rad/s]; basis: [n_steps × P]; coefficients: [P] [rad/s]; weights: [3].
+        grad: [P] ∂f/∂coefficients (forward mode, one lane per coefficient), written when it has P
+            entries (an empty one: no gradient). A coefficient's lane starts at its basis column's
+            first nonzero step (columns in that order, as a B-spline's): before it, its tangent is zero.
         T0, T1: [T_SIZE] scratch; out: [S_SIZE] scratch.
     """
-    lanes = coefficients.shape[0] if grad.shape[0] > 0 else 0
+    P = coefficients.shape[0]
+    lanes = P if grad.shape[0] > 0 else 0
     tan = np.zeros((D_SIZE, lanes))
     dnu = np.zeros((3, lanes))
     nu = np.empty(3)
+    first = np.empty(lanes, dtype=np.int64)  # each lane's first step with a nonzero basis entry
+    ordered = True
+    for l in range(lanes):
+        first[l] = basis.shape[0]
+        for k in range(basis.shape[0]):
+            if basis[k, l] != 0.0:
+                first[l] = k
+                break
+        if l > 0 and first[l] < first[l - 1]:
+            ordered = False
     smooth0 = st.smooth
     state_terms(m, st, T0, lanes > 0)  # twin_step leaves T0 at each new state
     while not is_done(loop, st):
         k = st.step
-        speed = 0.0
-        for l in range(coefficients.shape[0]):
+        speed = offset[k]
+        for l in range(P):
             speed += basis[k, l] * coefficients[l]
         n1, n2, n3, norm, free = null_speed_action(loop, T0, speed, nu)
-        for l in range(lanes):  # dν = [not clipped]·(ds n + s dn)
+        active = lanes
+        if ordered:
+            active = 0
+            while active < lanes and first[active] <= k:
+                active += 1
+        for l in range(active):  # dν = [not clipped]·(ds n + s dn)
             dq1, dq2, dq3 = tan[D_Q, l], tan[D_Q + 1, l], tan[D_Q + 2, l]
             dJ = (_along(T0, T_J, dq1, dq2, dq3), _along(T0, T_J + 1, dq1, dq2, dq3),
                   _along(T0, T_J + 2, dq1, dq2, dq3), _along(T0, T_J + 3, dq1, dq2, dq3),
@@ -703,7 +724,7 @@ def profile_objective(m, loop, task, st, basis, coefficients, weights, grad, T0,
             dnu[0, l] = (dspeed * n1 + speed * g1) if free[0] else 0.0
             dnu[1, l] = (dspeed * n2 + speed * g2) if free[1] else 0.0
             dnu[2, l] = (dspeed * n3 + speed * g3) if free[2] else 0.0
-        twin_step(m, loop, task, st, nu, T0, T1, out, tan, dnu, lanes)
+        twin_step(m, loop, task, st, nu, T0, T1, out, tan, dnu, active)
     if not st.alive:
         for l in range(lanes):
             grad[l] = 0.0
@@ -717,12 +738,13 @@ def profile_objective(m, loop, task, st, basis, coefficients, weights, grad, T0,
 
 
 @njit(cache=True)
-def profile_objectives(m, loop, tasks, states, basis, coefficients, weights, f, grad) -> None:
-    """:func:`profile_objective` of B rows: tasks, states [B] (advanced in place), coefficients [B × P],
-    f [B], grad [B × P] (or [B × 0]: no gradient). ``basis`` [n_steps × P] is shared."""
+def profile_objectives(m, loop, tasks, states, offsets, basis, coefficients, weights, f, grad) -> None:
+    """:func:`profile_objective` of B rows: tasks, states [B] (advanced in place), offsets [B × n_steps],
+    coefficients [B × P], f [B], grad [B × P] (or [B × 0]: no gradient). ``basis`` [n_steps × P] is shared."""
     T0, T1, out = np.empty(T_SIZE), np.empty(T_SIZE), np.empty(S_SIZE)
     for b in range(tasks.shape[0]):
-        f[b] = profile_objective(m, loop, tasks[b], states[b], basis, coefficients[b], weights, grad[b], T0, T1, out)
+        f[b] = profile_objective(m, loop, tasks[b], states[b], offsets[b], basis, coefficients[b], weights, grad[b],
+                                 T0, T1, out)
 
 
 @njit(cache=True)
@@ -1023,3 +1045,49 @@ def record_profiles(m, loop, tasks, states, speeds, observations) -> None:
                     prev, T, E, observations[b, st.step])
             null_speed_action(loop, T0, speeds[b, st.step], nu)
             twin_step(m, loop, task, st, nu, T0, T1, out, empty, none, 0)
+
+
+# ----------------------------------------------------------------------------- the env's loop
+@njit(cache=True)
+def checked_action(action, nu_max: float, nu, clipped) -> int:
+    """The env's action rule for one action [3]: ν = ν_max · clip(action, −1, 1) into ``nu`` and the
+    clipped action into ``clipped``; returns 1 if it was clipped, 0 if not, −1 if it is not finite."""
+    was_clipped = 0
+    for i in range(3):
+        a = float(action[i])
+        if not math.isfinite(a):
+            return -1
+        c = min(max(a, -1.0), 1.0)
+        if c != a:
+            was_clipped = 1
+        clipped[i] = c
+        nu[i] = nu_max * c
+    return was_clipped
+
+
+@njit(cache=True)
+def env_desired_hand_velocity(m, loop, task, qpos, step: int) -> tuple[float, float]:
+    """v_d = ṗ_ref + K_e (p_ref − p) [m/s] of the MuJoCo env at agent step ``step``, the hand p from ``qpos``."""
+    s, ds = rules.min_jerk(step * loop[1], loop[4])
+    hx, hy = hand_from_base(m, qpos[0], qpos[1], qpos[2], qpos[3], qpos[4], qpos[5])
+    k_e = loop[5]
+    return (task.delta[0] * ds + k_e * (task.start[0] + task.delta[0] * s - hx),
+            task.delta[1] * ds + k_e * (task.start[1] + task.delta[1] * s - hy))
+
+
+@njit(cache=True)
+def env_observe(m, loop, tasks, qpos, qvel, step: int, prev, T, E, obs) -> float:
+    """:func:`observe` of the MuJoCo env's state (``qpos`` [6], ``qvel`` [6], ``tasks`` a TASK_DTYPE array of
+    one); the hand by the kernel's kinematics from qpos (MuJoCo's site, to rounding). Returns |δ|."""
+    hx, hy = hand_from_base(m, qpos[0], qpos[1], qpos[2], qpos[3], qpos[4], qpos[5])
+    return observe(m, loop, tasks[0], qpos[2], qpos[3], qpos[4], qpos[5], qvel[3], qvel[4], qvel[5], hx, hy, step,
+                   prev, T, E, obs)
+
+
+@njit(cache=True)
+def dme_expert_velocity(m, loop, tasks, qpos, step: int, T, E, gain: float, h_damping: float, out) -> None:
+    """:func:`dme_null_velocity` at the MuJoCo env's state, v_d and the motion direction from its task."""
+    task = tasks[0]
+    vdx, vdy = env_desired_hand_velocity(m, loop, task, qpos, step)
+    length = math.sqrt(task.delta[0] * task.delta[0] + task.delta[1] * task.delta[1])
+    dme_null_velocity(T, E, qpos[2], vdx, vdy, task.delta[0] / length, task.delta[1] / length, gain, h_damping, out)

@@ -21,6 +21,7 @@ import math  # noqa: E402
 
 from numba import njit  # noqa: E402
 
+
 # ----------------------------------------------------------------------------- reference
 @njit(cache=True)
 def min_jerk(t: float, duration: float) -> tuple[float, float]:

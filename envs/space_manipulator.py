@@ -13,7 +13,13 @@ from gymnasium.envs.mujoco import MujocoEnv
 
 from envs import dme, kernel, rules
 from envs.controller import ComputedTorqueController
-from envs.dynamics import N_ARM, FreeFloatingTerms, chain_constants, momentum, robot_parameters
+from envs.dynamics import (
+    N_ARM,
+    FreeFloatingTerms,
+    chain_constants,
+    momentum,
+    robot_parameters,
+)
 from envs.settings import EnvSettings
 from envs.tasks import MinimumJerkProfile, Task, draw_task, line_is_reachable
 
@@ -175,7 +181,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self._T = np.zeros(kernel.T_SIZE)  # the kernel's terms at the current state, with their Jacobian
         self._E = np.zeros(kernel.E_SIZE)  # and the DME sensitivity (at dme.GAP_DAMPING)
         self._terms_valid = False
-        self._obs = np.zeros(OBS_SIZE)
+        self._obs = np.zeros(OBS_SIZE, dtype=np.float32)
+        self._nu, self._clipped = np.zeros(N_ARM), np.zeros(N_ARM)
         self.controller = ComputedTorqueController(self.model, self.data, self.controller_model, self.loop,
                                                    self.n_substeps)
         self._reset_episode_state()
@@ -225,8 +232,10 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
                 f"{s.reach_margin:.2f}–{self.params.arm_reach - s.reach_margin:.2f} m around joint 1"
             )
         self.task = Task(q0=np.array(q0, dtype=float), start=start, target=target)
+        self._task = np.zeros(1, dtype=kernel.TASK_DTYPE)
         self._task["q_start"], self._task["start"], self._task["delta"] = q0, start, target - start
         self._task["com"] = self.data.subtree_com[self.base_body, :2]
+        self._task.flags.writeable = False
         self._direction_xy = tuple(self.task.direction.tolist())
         self.profile = MinimumJerkProfile(start, target, s.duration)
         self._reset_episode_state()
@@ -256,8 +265,14 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         """Hand position [2, m], inertial frame (MuJoCo's site)."""
         return self.data.site_xpos[self.hand_site, :2].copy()
 
+    @property
+    def kernel_task(self) -> np.ndarray:
+        """The current task as an ``envs.kernel.TASK_DTYPE`` array of one (start angles, start, target − start,
+        CoM), read-only: what compiled policies pass to the kernel."""
+        return self._task
+
     def task_record(self) -> np.ndarray:
-        """The current task as an ``envs.kernel.TASK_DTYPE`` array of one (start, target − start, CoM)."""
+        """A writable copy of :attr:`kernel_task`."""
         return self._task.copy()
 
     def kernel_terms(self) -> np.ndarray:
@@ -311,9 +326,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         return self._step_count
 
     def desired_hand_velocity(self) -> np.ndarray:
-        """v_d = ṗ_ref + K_e (p_ref − p) [2, m/s] at the current time."""
-        p_ref, v_ref = self.profile(self.t)
-        return v_ref + self.settings.k_e * (p_ref - self.data.site_xpos[self.hand_site, :2])
+        """v_d = ṗ_ref + K_e (p_ref − p) [2, m/s] at the current time (``envs.kernel.env_desired_hand_velocity``)."""
+        return np.array(kernel.env_desired_hand_velocity(self.controller_model, self.loop, self._task[0],
+                                                         self.data.qpos, self._step_count))
 
     def hand_error(self) -> float:
         """‖p_ref(t) − p‖ [m]."""
@@ -398,13 +413,15 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             raise RuntimeError("call reset() before step()")
         if self.done:
             raise RuntimeError("episode has ended; call reset()")
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (N_ARM,):
-            raise ValueError(f"action must have shape (3,), got {np.shape(action)}")
-        if not np.isfinite(action).all():
-            raise ValueError(f"action contains NaN or inf: {action.tolist()}")
-        clipped = np.clip(action, -1.0, 1.0)
-        return self.settings.nu_max * clipped, clipped, bool((clipped != action).any())
+        if not (type(action) is np.ndarray and action.shape == (N_ARM,)):
+            action = np.asarray(action, dtype=np.float64).reshape(-1)
+            if action.shape != (N_ARM,):
+                raise ValueError(f"action must have shape (3,), got {np.shape(action)}")
+        nu, clipped = np.empty(N_ARM), np.empty(N_ARM)
+        status = kernel.checked_action(action, self.settings.nu_max, nu, clipped)  # ν = ν_max · clip(action)
+        if status < 0:
+            raise ValueError(f"action contains NaN or inf: {np.asarray(action).tolist()}")
+        return nu, clipped, status == 1
 
     def _episode_summary(self, success: bool, final_error: float) -> dict[str, Any]:
         return {
@@ -427,13 +444,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     # ----------------------------------------------------------------- observation
     def _get_obs(self) -> np.ndarray:
-        qpos, qvel = self.data.qpos, self.data.qvel
-        hx, hy = self.data.site_xpos[self.hand_site, :2]
-        self._last_deviation = kernel.observe(self.controller_model, self.loop, self._task[0], qpos[2], qpos[3],
-                                              qpos[4], qpos[5], qvel[3], qvel[4], qvel[5], hx, hy, self._step_count,
-                                              self.prev_action, self._T, self._E, self._obs)
+        self._last_deviation = kernel.env_observe(self.controller_model, self.loop, self._task, self.data.qpos,
+                                                  self.data.qvel, self._step_count, self.prev_action, self._T,
+                                                  self._E, self._obs)
         self._terms_valid = True  # observe filled the terms and the DME sensitivity of this state
-        return self._obs.astype(np.float32)
+        return self._obs.copy()
 
     # --------------------------------------------------------------------- render
     def render(self):

@@ -208,14 +208,15 @@ class Twin:
         return self.outcome(states)
 
     def objective(self, tasks: np.ndarray, basis: np.ndarray, coefficients: np.ndarray, weights: np.ndarray,
-                  states: np.ndarray | None = None, gradient: bool = True
+                  states: np.ndarray | None = None, gradient: bool = True, offsets: np.ndarray | None = None
                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-        """The solver's objective (``envs.kernel.profile_objective``) of profiles s = basis @ coefficients.
+        """The solver's objective (``envs.kernel.profile_objective``) of profiles s = offsets + basis @ coefficients.
 
         Args:
             tasks: [B]; basis: [n_steps × P]; coefficients: [B × P] [rad/s]; weights: [3].
             states: start states [B] (default: the tasks' starts); copied, not changed.
             gradient: also the exact gradient [B × P] (forward mode).
+            offsets: [B × n_steps] or [n_steps] null speeds [rad/s] the family is added to (default 0).
 
         Returns:
             f [B] (+∞ where the row diverges), the gradient or None, and the final states [B].
@@ -224,8 +225,11 @@ class Twin:
         coefficients = np.ascontiguousarray(coefficients, dtype=float).reshape(len(tasks), -1)
         f = np.zeros(len(tasks))
         g = np.zeros(coefficients.shape if gradient else (len(tasks), 0))
-        kernel.profile_objectives(self.chain, self.loop, tasks, states, np.ascontiguousarray(basis, dtype=float),
-                                  coefficients, np.asarray(weights, dtype=float), f, g)
+        offsets = np.zeros(self.n_steps) if offsets is None else offsets
+        offsets = np.ascontiguousarray(np.broadcast_to(offsets, (len(tasks), self.n_steps)), dtype=float)
+        kernel.profile_objectives(self.chain, self.loop, tasks, states, offsets,
+                                  np.ascontiguousarray(basis, dtype=float), coefficients, np.asarray(weights, dtype=float),
+                                  f, g)
         return f, (g if gradient else None), states
 
     def reaction_null_space_speeds(self, tasks: np.ndarray, gain: float, damping: float, max_speed: float,

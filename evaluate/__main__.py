@@ -34,9 +34,9 @@ import warnings
 from importlib import metadata
 from typing import Any, Sequence
 
+from envs.cli import DefaultsFormatter, OneLineParser
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from evaluate import scoreboard
-from envs.cli import DefaultsFormatter, OneLineParser
 from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
 from evaluate.scoreboard import BASELINE, PolicyEntry, portable_path
 from policies import LearnedPolicy, OptimalControl, Policy

@@ -1,27 +1,26 @@
 """Throughput and latency benchmarks, each figure a ratio against an anchor measured in the same run.
 
-    python -m evaluate.benchmark            # about a minute
-    python -m evaluate.benchmark --quick    # a few seconds per figure
-    python -m evaluate.benchmark --solver   # adds the solver's throughput on 2 workers (about 10 min)
-    python -m evaluate.benchmark --json results.json
-    python -m evaluate.benchmark --twin-envs 256,1024   # the twin vector env at these batch sizes
+    python -m evaluate.benchmark                        # a few minutes
+    python -m evaluate.benchmark --quick                # fewer repeats (seconds per figure)
+    python -m evaluate.benchmark --solver               # adds the solver's rows on 2 workers (about 2 min)
+    python -m evaluate.benchmark --solver --json results/benchmark.json   # the committed figures
 
-Everything runs in one process pinned to one core (``os.sched_setaffinity``, where the
-platform has it) with one BLAS/OpenMP thread, so figures from different runs compare. On
-a shared machine absolute numbers still move with the load; the ratios move less, since
-numerator and anchor see the same machine a few seconds apart: throughputs are the best of
-several interleaved repeats (the least disturbed one), latencies the median of thousands of
-single calls.
+Everything runs in one process pinned to one core (``os.sched_setaffinity``, where the platform
+has it) with one BLAS/OpenMP thread, so figures from different runs compare. On a shared machine
+absolute numbers still move with the load; the ratios move less, since numerator and anchor see
+the same machine a few seconds apart: throughputs are the best of several interleaved repeats (the
+least disturbed one), latencies the median of many single calls.
 
-| Figure                          | Anchor                                                       |
-|---------------------------------|--------------------------------------------------------------|
-| env agent steps/s, zero / random / DME | raw ``mj_step`` of the same MJCF at the same time step, as agent steps/s (the limit) |
-| env agent steps/s, random       | also Gymnasium ``Reacher-v5``, random actions                |
-| DME expert µs per action        | the same ν from a finite-difference ∂G/∂q                    |
-| PPO env steps/s, 1 / 2 workers  | the env alone (1 worker); 1 worker (2 workers)               |
-| twin vs MuJoCo, episode torque  | issue 10's goal, 1e-3 relative                               |
-| twin vector env agent steps/s   | the MuJoCo env's agent steps/s, random actions, same run     |
-| solver tasks/min, 2 workers     | the finite-difference solver it replaced: 0.4 (issue 10's figure; not re-measured) |
+| Figure                                  | Anchor                                                      |
+|-----------------------------------------|-------------------------------------------------------------|
+| env agent steps/s, zero / DME / random  | raw ``mj_step`` of the same MJCF at the same time step (the limit) |
+| env agent steps/s, random               | also Gymnasium ``Reacher-v5``, random actions               |
+| DME expert µs per action                | the same ν with ∂G from central differences of the kernel's G |
+| twin, one task: forward, forward + gradient | the goal (1 ms, 10 ms; 1 ms at the 50 ms tick)         |
+| twin vector env agent steps/s           | the MuJoCo env's agent steps/s, random actions, same run    |
+| twin vs MuJoCo, episode torque          | the goal, 1e-3 relative                                     |
+| PPO env steps/s, MuJoCo 1 / 2 workers, twin | the env alone (1 worker); 1 worker (2 workers)          |
+| solver: one task and 10 tasks from a fresh process, tasks/min | the goals (20 s, 60 s, 500/min on 2 cores) |
 
 The PPO and solver figures need more than one core to show a speed-up: for them (only) the
 affinity is widened to at most two of the cores the process started with.
@@ -36,7 +35,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ.setdefault(_var, "1")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
@@ -49,17 +47,23 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
-from envs import dme  # noqa: E402
-from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv  # noqa: E402
-from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
+from envs import dme, kernel  # noqa: E402
+from envs.settings import DEFAULT_XML  # noqa: E402
+from envs.space_manipulator import SpaceManipulatorEnv  # noqa: E402
+from envs.tasks import EVALUATION_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
 
-ENV_GOAL_STEPS = 2000  # agent steps per second on one core (issue 13)
-TWIN_TORQUE_GOAL = 1e-3  # issue 10: worst relative twin − MuJoCo episode_torque error
-SOLVER_GOAL = 100.0  # issue 10: tasks per minute on 2 cores, at least 8 restarts each
-#: Issue 10's figure for the finite-difference L-BFGS-B solver on MuJoCo rollouts (about 150 s
-#: per task) that the twin solver replaced; that solver is gone, so this is not re-measured.
-OLD_SOLVER_TASKS_PER_MIN = 0.4
+#: The goals, each stated once (the table's last column says whether it is met).
+ENV_GOAL_OF_RAW = 0.75  # the env's agent steps/s as a fraction of raw mj_step's
+DME_GOAL_US = 50.0  # the DME expert's time per action, caches cleared
+TWIN_FORWARD_GOAL_MS = 1.0  # one task, 10 s episode, 5 ms tick
+TWIN_GRADIENT_GOAL_MS = 10.0  # forward + gradient over 12 coefficients, 5 ms tick
+TWIN_COARSE_GRADIENT_GOAL_MS = 1.0  # the same at the 50 ms tick
+VECTOR_GOAL_STEPS = 100_000.0  # twin vector env, 256 rows, one core
+TWIN_TORQUE_GOAL = 1e-3  # worst relative twin − MuJoCo episode_torque error
+SOLVER_GOAL = 500.0  # tasks per minute on 2 cores, 8 restarts each, MuJoCo replays included
+SOLVER_ONE_TASK_GOAL_S = 20.0  # one new task from a fresh process, compiling included
+SOLVER_TEN_TASKS_GOAL_S = 60.0  # ten new tasks from a fresh process on 2 cores
 
 
 @dataclass
@@ -161,40 +165,31 @@ def per_call_seconds(calls: int, fn: Callable[[], Any]) -> float:
     return float(np.median(samples))
 
 
-def finite_difference_sensitivity(env: SpaceManipulatorEnv, scratch: mujoco.MjData, gap_damping: float,
-                                  h: float = 1e-6) -> dme.AxisSensitivity:
-    """The env's axis sensitivity with ∂G/∂q̃ from central differences of G (eq. 7).
-
-    Perturbs q̃ = (q0, q1, q2, q3) by ±h [rad] on ``scratch`` (a copy of the env's state),
-    re-runs ``mj_forward`` and the free-floating terms for each, and feeds the differences
-    to the same eigenvector sensitivity (eqs. 8–19) the analytic path uses.
-    """
-    model, data = env.model, env.data
-    dG = np.empty((4, 2, 2))
-    for k in range(4):
-        column = []
+def finite_difference_dme(env: SpaceManipulatorEnv, gap_damping: float, h: float = 1e-6) -> np.ndarray:
+    """``envs.kernel.dme_sensitivity``'s output at the env's state with ∂G_b/∂q̃ from central differences
+    of the kernel's G (eq. 7) at q ± h [rad] instead of the analytic derivatives (the anchor)."""
+    qpos, qvel = env.data.qpos, env.data.qvel
+    T = np.zeros(kernel.T_SIZE)
+    kernel.terms(env.controller_model, *qpos[3:6].tolist(), *qvel[3:6].tolist(), T, True)
+    E = np.zeros(kernel.E_SIZE)
+    kernel.dme_sensitivity(T, float(qpos[2]), gap_damping, E)
+    for j in range(3):
+        G = []
         for sign in (1.0, -1.0):
-            scratch.qpos[:] = data.qpos
-            scratch.qvel[:] = data.qvel
-            scratch.qpos[2 + k] += sign * h
-            mujoco.mj_forward(model, scratch)
-            terms = env.dynamics.compute(scratch)
-            J_pinv, _ = terms.pinv_and_null()
-            column.append(dme.dme_matrix(terms.J_star, terms.H_star, J_pinv))
-        dG[k] = (column[0] - column[1]) / (2.0 * h)
-    terms = env.terms()
-    J_pinv, _ = terms.pinv_and_null()
-    G = dme.dme_matrix(terms.J_star, terms.H_star, J_pinv)
-    return dme.eigenvector_sensitivity(G, dG, terms.F, gap_damping)
-
-
-class _FiniteDifferenceEnv(SpaceManipulatorEnv):
-    """The env with :func:`finite_difference_sensitivity` in place of the analytic ∂G/∂q̃ (the anchor)."""
-
-    def axis_sensitivity(self, gap_damping: float = 1e-3) -> dme.AxisSensitivity:
-        if not hasattr(self, "_scratch"):
-            self._scratch = mujoco.MjData(self.model)
-        return finite_difference_sensitivity(self, self._scratch, gap_damping)
+            q = qpos[3:6].copy()
+            q[j] += sign * h
+            Tj, Ej = np.zeros(kernel.T_SIZE), np.zeros(kernel.E_SIZE)
+            kernel.terms(env.controller_model, *q.tolist(), *qvel[3:6].tolist(), Tj, True)
+            kernel.dme_sensitivity(Tj, float(qpos[2]), gap_damping, Ej)
+            G.append(Ej[kernel.E_G:kernel.E_G + 3].copy())
+        E[kernel.E_DG + 3 * (j + 1):kernel.E_DG + 3 * (j + 2)] = (G[0] - G[1]) / (2 * h)
+    alpha_b = dme.wrap_axis(E[kernel.E_ALPHA] - qpos[2])
+    lam = E[kernel.E_LAM_MIN], E[kernel.E_LAM_MAX]
+    a0 = dme.axis_rate(alpha_b, *lam, *E[kernel.E_DG:kernel.E_DG + 3], gap_damping)
+    for j in range(3):
+        dG = E[kernel.E_DG + 3 * (j + 1):kernel.E_DG + 3 * (j + 2)]
+        E[kernel.E_H + j] = dme.axis_rate(alpha_b, *lam, *dG, gap_damping) + a0 * T[kernel.T_F + j]
+    return E
 
 
 def dme_latency(calls: int) -> dict[str, float]:
@@ -214,23 +209,24 @@ def dme_latency(calls: int) -> dict[str, float]:
     out["expert"] = per_call_seconds(calls, fresh(expert))
     out["gradient"] = per_call_seconds(calls, fresh(gradient))
     out["expert_cached"] = per_call_seconds(calls, lambda: expert.predict(obs))  # as in the env loop: obs did the work
-    out["sensitivity"] = per_call_seconds(calls, lambda: (env.invalidate_caches(), env.axis_sensitivity()))
+    out["sensitivity"] = per_call_seconds(calls, lambda: (env.invalidate_caches(), env.kernel_dme()))
 
-    # The anchor: the same expert on the same state, its sensitivity from finite differences.
-    fd_env = _FiniteDifferenceEnv()
-    fd_env.reset()
-    fd_env.set_state(env.data.qpos, env.data.qvel)
-    fd_env.t = env.t
-    fd_expert = DMEExpert()
-    fd_expert.reset(fd_env)
-    out["finite_difference"] = per_call_seconds(max(calls // 4, 50),
-                                                lambda: (fd_env.invalidate_caches(), fd_expert.predict(obs)))
-    # The two ν agree: the anchor computes the same quantity.
+    # The anchor: the same law on the same state, its sensitivity from finite differences.
+    vdx, vdy = env.desired_hand_velocity().tolist()
+    ux, uy = env.motion_direction()
+    nu = np.empty(3)
+
+    def fd_expert() -> np.ndarray:
+        E = finite_difference_dme(env, expert.gap_damping)
+        kernel.dme_null_velocity(env.kernel_terms(), E, float(env.data.qpos[2]), vdx, vdy, ux, uy, expert.gain,
+                                 expert.h_damping, nu)
+        return nu / env.settings.nu_max
+
+    out["finite_difference"] = per_call_seconds(max(calls // 4, 50), lambda: (env.invalidate_caches(), fd_expert()))
     env.invalidate_caches()
     analytic = expert.null_velocity()
-    fd = fd_expert.null_velocity()
+    fd = fd_expert() * env.settings.nu_max
     out["fd_relative_difference"] = float(np.linalg.norm(fd - analytic) / max(np.linalg.norm(analytic), 1e-300))
-    fd_env.close()
     env.close()
     return out
 
@@ -260,26 +256,21 @@ def ppo_steps_per_second(n_envs: int, total_steps: int) -> float:
 
 # ------------------------------------------------------------------------- twin and solver
 def twin_vs_mujoco(n_tasks: int, n_coef: int = 12, scale: float = 0.3) -> dict[str, Any]:
-    """Relative |twin − MuJoCo| of ``episode_torque`` on ``n_tasks`` validation tasks (spread
-    over seeds 0–999), each with the zero action and a random ``n_coef``-coefficient null-speed
-    B-spline (uniform in ±``scale`` rad/s): one batched eager twin rollout of all 2·n_tasks
-    episodes, and their MuJoCo replays (``NullProfilePolicy``). Also whether every success
-    flag agrees, and both sides' wall times [s]."""
-    import torch
-
+    """Relative |twin − MuJoCo| of ``episode_torque`` on ``n_tasks`` validation tasks (spread over seeds
+    0–999), each with the zero action and a random ``n_coef``-coefficient null-speed B-spline (uniform in
+    ±``scale`` rad/s): one batched twin rollout of all 2·n_tasks episodes, and their MuJoCo replays
+    (``NullProfilePolicy``). Also whether every success flag agrees, and both sides' wall times [s]."""
     from envs.twin import Twin
     from policies.optimal import agent_step_basis, replay
 
-    torch.set_num_threads(1)
     seeds = list(VALIDATION_SEEDS[::max(1, len(VALIDATION_SEEDS) // n_tasks)][:n_tasks])
     env = gym.make("envs:SpaceManipulator-v0", task="random").unwrapped
     twin = Twin.from_env(env)
     rng = np.random.default_rng(0)
     coefficients = np.vstack([np.zeros((n_tasks, n_coef)), rng.uniform(-scale, scale, (n_tasks, n_coef))])
-    speeds = torch.as_tensor(coefficients @ agent_step_basis(n_coef, env).T)
+    speeds = coefficients @ agent_step_basis(n_coef, twin.settings).T
     t0 = time.perf_counter()
-    with torch.no_grad():
-        out = twin.rollout(twin.tasks_from_seeds(seeds + seeds), twin.null_speed_policy(speeds))
+    out = twin.rollout(twin.tasks_from_seeds(seeds + seeds), speeds)
     twin_s = time.perf_counter() - t0
     infos = []
     t0 = time.perf_counter()
@@ -288,23 +279,46 @@ def twin_vs_mujoco(n_tasks: int, n_coef: int = 12, scale: float = 0.3) -> dict[s
         infos.append(replay(env, c))
     mujoco_s = time.perf_counter() - t0
     env.close()
-    rel = np.abs(out.torque.numpy() / np.array([i["episode_torque"] for i in infos]) - 1)
+    rel = np.abs(out.torque / np.array([i["episode_torque"] for i in infos]) - 1)
     return {"worst": float(rel.max()), "mean": float(rel.mean()), "worst_zero": float(rel[:n_tasks].max()),
             "worst_random": float(rel[n_tasks:].max()), "tasks": n_tasks, "seeds": seeds,
-            "success_agree": bool((out.success.numpy() == [i["success"] for i in infos]).all()),
+            "success_agree": bool((out.success == [i["success"] for i in infos]).all()),
             "successes": int(out.success.sum()), "twin_s": twin_s, "mujoco_s": mujoco_s}
 
 
-def _solver_worker(seed_chunks: list[list[int]], pad_to: int) -> dict[str, Any]:
-    """In one worker process: ``solve_chunk`` (compiled, ``SolverConfig`` defaults, MuJoCo
-    replays included) on each chunk in turn; each chunk's wall time [s] and results."""
+def twin_task_latency(repeats: int) -> dict[str, float]:
+    """Best wall times [s] of one task's 10 s episode on the twin: forward at the 5 ms tick, and forward plus
+    the exact gradient over 12 B-spline coefficients at the 5 ms and at the 50 ms tick (the solver's and
+    ``mpc``'s objective, ``envs.kernel.profile_objective``), on the reference task."""
+    from envs.twin import Twin
+    from policies.optimal import ProfileSolver, SolverConfig
+
+    out: dict[str, float] = {}
+    coefficients = np.random.default_rng(0).uniform(-0.3, 0.3, (1, 12))
+    for tick, label in ((0.005, "exact"), (0.05, "coarse")):
+        solver = ProfileSolver(Twin().with_tick(tick), SolverConfig(coarse_control_dt=tick))
+        tasks = solver.fine.tasks_from_seeds([None])
+        for grad in (False, True):
+            solver.objective(solver.fine, tasks, coefficients, grad=grad)  # loads the compiled code
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                solver.objective(solver.fine, tasks, coefficients, grad=grad)
+                times.append(time.perf_counter() - t0)
+            out[f"{label}_{'gradient' if grad else 'forward'}"] = min(times)
+    return out
+
+
+def _solver_worker(seed_chunks: list[list[int]]) -> dict[str, Any]:
+    """In one worker process: ``solve_chunk`` (``SolverConfig`` defaults, MuJoCo replays included) on each
+    chunk in turn; each chunk's wall time [s] and results."""
     from policies.optimal import SolverConfig
     from policies.solve_optimal import solve_chunk
 
     times, results = [], []
     for seeds in seed_chunks:
         t0 = time.perf_counter()
-        results.extend(solve_chunk(seeds, SolverConfig(), {}, pad_to, True))
+        results.extend(solve_chunk(seeds, SolverConfig(), {}))
         times.append(time.perf_counter() - t0)
     return {"pid": os.getpid(), "times": times, "successes": sum(r.success for r in results),
             "ratios": [r.ratio for r in results], "tasks": len(results)}
@@ -312,52 +326,62 @@ def _solver_worker(seed_chunks: list[list[int]], pad_to: int) -> dict[str, Any]:
 
 def solver_throughput(chunk: int, workers: int = 2, chunks_per_worker: int = 2,
                       first_seed: int = TRAINING_SEED_START + 900_000) -> dict[str, Any]:
-    """Tasks per minute of ``python -m policies.solve_optimal``'s work, compiled, on ``workers``
-    spawned processes running at once, each solving ``chunks_per_worker`` chunks of ``chunk``
-    training tasks in turn. The first chunk of each worker compiles; the rate counts the later
-    ones (sum over workers of tasks / wall time), and ``compile_s`` is the first chunk's extra
-    time over the later ones' mean (the slowest worker's)."""
+    """Tasks per minute of ``python -m policies.solve_optimal``'s work on ``workers`` spawned processes
+    running at once, each solving ``chunks_per_worker`` chunks of ``chunk`` training tasks in turn. The
+    rate counts the chunks after each worker's first (which loads the compiled code): the sum over
+    workers of tasks / wall time."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     if chunks_per_worker < 2:
-        raise ValueError("chunks_per_worker must be at least 2: the first one compiles")
+        raise ValueError("chunks_per_worker must be at least 2: the first one loads the compiled code")
     jobs = [[list(range(first_seed + (w * chunks_per_worker + k) * chunk,
                         first_seed + (w * chunks_per_worker + k + 1) * chunk)) for k in range(chunks_per_worker)]
             for w in range(workers)]
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        done = [f.result() for f in [pool.submit(_solver_worker, job, chunk) for job in jobs]]
+        done = [f.result() for f in [pool.submit(_solver_worker, job) for job in jobs]]
     if len({d["pid"] for d in done}) != workers:
         raise RuntimeError("the workers did not run in separate processes; the rate would be wrong")
     rate = 60.0 * sum(chunk * (len(d["times"]) - 1) / sum(d["times"][1:]) for d in done)
-    compile_s = max(d["times"][0] - float(np.mean(d["times"][1:])) for d in done)
     ratios = [r for d in done for r in d["ratios"]]
-    return {"tasks_per_min": rate, "compile_s": compile_s, "times": [d["times"] for d in done],
-            "tasks": sum(d["tasks"] for d in done), "successes": sum(d["successes"] for d in done),
-            "median_ratio": float(np.median(ratios)), "chunk": chunk, "workers": workers}
+    return {"tasks_per_min": rate, "times": [d["times"] for d in done], "tasks": sum(d["tasks"] for d in done),
+            "successes": sum(d["successes"] for d in done), "median_ratio": float(np.median(ratios)),
+            "chunk": chunk, "workers": workers}
+
+
+def solver_fresh_process(seeds: str, workers: int, cold: bool = False) -> float:
+    """Wall time [s] of ``python -m policies.solve_optimal --no-reference --seeds SEEDS`` in a fresh process
+    (new evaluation tasks into a scratch cache), as a user runs it; with ``cold``, numba's cache is an
+    empty folder, so the process compiles everything first (the first run on a machine)."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        env = dict(os.environ)
+        if cold:
+            env["NUMBA_CACHE_DIR"] = os.path.join(scratch, "numba")
+        argv = [sys.executable, "-m", "policies.solve_optimal", "--no-reference", "--seeds", seeds, "--workers",
+                str(workers), "--chunk", "5", "--cache", os.path.join(scratch, "cache.json")]
+        t0 = time.perf_counter()
+        subprocess.run(argv, env=env, check=True, capture_output=True, text=True, timeout=1800)
+        return time.perf_counter() - t0
 
 
 # ------------------------------------------------------------------------------ twin vector env
 def twin_vector_throughput(num_envs: int, repeats: int, vector_steps: int) -> dict[str, Any]:
-    """Agent steps/s of the compiled twin vector env and of the MuJoCo env, interleaved.
+    """Agent steps/s of the twin vector env and of the MuJoCo env, interleaved.
 
     Both run random tasks with uniform random actions in [−1, 1]³. The twin vector env
-    (``envs.twin_vector.TwinVectorEnv``, ``num_envs`` sub-envs, SAME_STEP autoreset, so every
-    step is ``num_envs`` agent steps) runs ``vector_steps`` steps per repeat; the MuJoCo env one
-    episode. Returns the best rates [agent steps/s] of ``repeats`` rounds, each round's wall
-    times [s] and the one-off compile time [s].
+    (``envs.twin_vector.TwinVectorEnv``, ``num_envs`` sub-envs, SAME_STEP autoreset, so every step is
+    ``num_envs`` agent steps) runs ``vector_steps`` steps per repeat; the MuJoCo env one episode.
+    Returns the best rates [agent steps/s] of ``repeats`` rounds and each round's wall times [s].
     """
-    import torch
-
     from envs.twin_vector import TwinVectorEnv
 
-    torch.set_num_threads(1)
-    venv = TwinVectorEnv(num_envs, task="random", compile=True, autoreset_mode="SameStep")
+    venv = TwinVectorEnv(num_envs, task="random", autoreset_mode="SameStep")
     rng = np.random.default_rng(0)
-    start = time.perf_counter()
     venv.reset(seed=TRAINING_SEED_START)
-    venv.step(np.zeros((num_envs, 3), dtype=np.float32))
-    compile_s = time.perf_counter() - start
+    venv.step(np.zeros((num_envs, 3), dtype=np.float32))  # loads the compiled code
     env = gym.make("SpaceManipulator-v0", task="random")
     env.reset(seed=TRAINING_SEED_START)
     twin_times, env_times, env_rates = [], [], []
@@ -373,17 +397,34 @@ def twin_vector_throughput(num_envs: int, repeats: int, vector_steps: int) -> di
     env.close()
     venv.close()
     return {"twin": vector_steps * num_envs / min(twin_times), "env": max(env_rates), "twin_times": twin_times,
-            "env_times": env_times, "compile_s": compile_s, "torch": torch.__version__}
+            "env_times": env_times}
+
+
+def ppo_twin_steps_per_second(total_steps: int, num_envs: int = 256) -> float:
+    """SB3 PPO environment steps per wall second on the twin vector env (``vec_env: twin``): the update's
+    cost against the env's, with a 64×64 MLP and one epoch per 256×16 rollout."""
+    from stable_baselines3 import PPO
+
+    from policies.action_modes import ActionSpec
+    from train.twin_vec_env import TwinVecEnv
+
+    venv = TwinVecEnv(num_envs, ActionSpec(action_mode="null_speed"), task="random")
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=1024, n_epochs=1, device="cpu", seed=0, verbose=0)
+    model.learn(total_timesteps=num_envs * 16)  # warm-up
+    start = time.perf_counter()
+    model.learn(total_timesteps=total_steps, reset_num_timesteps=False)
+    wall = time.perf_counter() - start
+    venv.close()
+    return total_steps / wall
 
 
 # ------------------------------------------------------------------------------------- driver
-def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str], None] = print,
-        twin_envs: tuple[int, ...] = (256,), twin_tasks: int = 20) -> dict[str, Any]:
+def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = print,
+        twin_envs: tuple[int, ...] = (256,), twin_tasks: int = 20, solver_chunk: int = 128) -> dict[str, Any]:
     """Measure everything; returns {"figures": [...], "meta": {...}} (JSON-ready).
 
-    ``twin_envs``: batch sizes of the twin vector env rows (each compiles once, 0.5–1 min);
-    ``twin_tasks``: tasks of the twin-vs-MuJoCo row; ``solver_chunk``: tasks per chunk of the
-    solver throughput row (None: skip it; 128 takes about 10 minutes).
+    ``twin_envs``: batch sizes of the twin vector env rows; ``twin_tasks``: tasks of the twin-vs-MuJoCo
+    row; ``solver``: also the solver rows (2 workers), ``solver_chunk`` tasks per chunk.
     """
     start_cores = _usable_cores()
     pinned = None
@@ -400,14 +441,16 @@ def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str
     base = env.unwrapped
     expert = DMEExpert()
     rng = np.random.default_rng(0)
-    sim_s = base.duration
+    s = base.settings
+    env_episode_seconds(env, 1, expert)  # loads the compiled code
     times: dict[str, list[float]] = {"raw": [], "zero": [], "dme": [], "random": []}
+
     def per_episode(wall_and_steps: tuple[float, int]) -> float:  # wall time of n_steps agent steps [s]
         wall, steps = wall_and_steps
         return wall * base.n_steps / steps
 
     for _ in range(repeats):
-        times["raw"].append(raw_mujoco_seconds(sim_s, base.agent_dt))
+        times["raw"].append(raw_mujoco_seconds(s.duration, s.agent_dt))
         times["zero"].append(per_episode(env_episode_seconds(env, 1)))
         times["dme"].append(per_episode(env_episode_seconds(env, 1, expert)))
         times["random"].append(per_episode(env_episode_seconds(env, 1, rng=rng)))
@@ -419,13 +462,14 @@ def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str
                                 f"{base.n_ticks * base.n_substeps} mj_step per agent step"))
     for key, name in (("zero", "env, zero action"), ("random", "env, random actions"),
                       ("dme", "env, DME expert in the loop")):
-        figures.append(Figure(name, rate[key], "agent steps/s", "raw mj_step", rate["raw"], rate[key] / rate["raw"],
-                              "of raw", f"≥ {ENV_GOAL_STEPS:,} steps/s", rate[key] >= ENV_GOAL_STEPS, times[key]))
+        of_raw = rate[key] / rate["raw"]
+        figures.append(Figure(name, rate[key], "agent steps/s", "raw mj_step", rate["raw"], of_raw, "of raw",
+                              f"≥ {ENV_GOAL_OF_RAW:g} of raw", of_raw >= ENV_GOAL_OF_RAW, times[key]))
 
     log("Reacher-v5 ...")
     ours = rate["random"]
     reacher_steps = 2000 if quick else 5000
-    reacher_wall, reacher_reps = _best_of(repeats, lambda: reacher_steps_seconds(reacher_steps))
+    reacher_wall, _ = _best_of(repeats, lambda: reacher_steps_seconds(reacher_steps))
     reacher = reacher_steps / reacher_wall
     figures.append(Figure("env agent steps/s, random actions", ours, "steps/s", "Reacher-v5, random actions",
                           reacher, ours / reacher, "of Reacher-v5", repeats=times["random"],
@@ -436,8 +480,8 @@ def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str
     lat = dme_latency(500 if quick else 3000)
     us = {k: v * 1e6 for k, v in lat.items() if k != "fd_relative_difference"}
     figures.append(Figure("DME expert, per action (caches cleared)", us["expert"], "µs", "same ν, finite-difference ∂G",
-                          us["finite_difference"], us["finite_difference"] / us["expert"], "× faster", "≤ 50 µs",
-                          us["expert"] <= 50.0,
+                          us["finite_difference"], us["finite_difference"] / us["expert"], "× faster",
+                          f"≤ {DME_GOAL_US:g} µs", us["expert"] <= DME_GOAL_US,
                           notes=f"ν differs from the FD anchor by {lat['fd_relative_difference']:.1e} (relative)"))
     figures.append(Figure("DME gradient, per action (caches cleared)", us["gradient"], "µs",
                           "same ν, finite-difference ∂G", us["finite_difference"],
@@ -445,8 +489,38 @@ def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str
     figures.append(Figure("DME expert, per action in the env loop", us["expert_cached"], "µs",
                           "DME expert, caches cleared", us["expert"], us["expert"] / us["expert_cached"], "× faster",
                           notes="the observation already computed the state's DME sensitivity"))
-    figures.append(Figure("axis sensitivity (eqs. 7–19) alone", us["sensitivity"], "µs", "DME expert, caches cleared",
-                          us["expert"], us["sensitivity"] / us["expert"], "of expert"))
+
+    log("twin, one task ...")
+    latency = twin_task_latency(20 if quick else 50)
+    ms = {k: 1e3 * v for k, v in latency.items()}
+    for key, name, goal in (("exact_forward", "twin, one task, 10 s: forward at the 5 ms tick", TWIN_FORWARD_GOAL_MS),
+                            ("exact_gradient", "twin, one task, 10 s: forward + gradient (12 coef.), 5 ms tick",
+                             TWIN_GRADIENT_GOAL_MS),
+                            ("coarse_gradient", "twin, one task, 10 s: forward + gradient (12 coef.), 50 ms tick",
+                             TWIN_COARSE_GRADIENT_GOAL_MS)):
+        figures.append(Figure(name, ms[key], "ms", "goal", goal, ms[key] / goal, "of goal", f"≤ {goal:g} ms",
+                              ms[key] <= goal, notes="best of repeats; the reference task; exact forward-mode "
+                                                     "derivatives through the closed loop" if "gradient" in key else
+                                                     "best of repeats; the reference task"))
+
+    log(f"twin vs MuJoCo, {twin_tasks} tasks × (zero, random profile) ...")
+    accuracy = twin_vs_mujoco(twin_tasks)
+    figures.append(Figure(f"twin vs MuJoCo, worst relative episode_torque error ({2 * twin_tasks} episodes)",
+                          accuracy["worst"], "relative", "goal", TWIN_TORQUE_GOAL,
+                          accuracy["worst"] / TWIN_TORQUE_GOAL, "of goal", f"≤ {TWIN_TORQUE_GOAL:g}",
+                          accuracy["worst"] <= TWIN_TORQUE_GOAL and accuracy["success_agree"],
+                          notes=f"validation seeds, zero action (worst {accuracy['worst_zero']:.1e}) and random "
+                                f"12-coefficient profiles in ±0.3 rad/s (worst {accuracy['worst_random']:.1e}); mean "
+                                f"{accuracy['mean']:.1e}; success flags agree: {accuracy['success_agree']}"))
+
+    twin_results = {}
+    for num_envs in twin_envs:
+        log(f"twin vector env, {num_envs} envs ...")
+        twin = twin_results[num_envs] = twin_vector_throughput(num_envs, repeats, 10 if quick else 40)
+        figures.append(Figure(f"twin vector env agent steps/s, {num_envs} envs (one core)", twin["twin"], "steps/s",
+                              "MuJoCo env agent steps/s, random actions", twin["env"], twin["twin"] / twin["env"],
+                              "× the MuJoCo env", f"≥ {VECTOR_GOAL_STEPS:,.0f}/s", twin["twin"] >= VECTOR_GOAL_STEPS,
+                              twin["twin_times"], notes="random tasks and actions, SAME_STEP autoreset"))
 
     log("PPO training throughput ...")
     if start_cores:
@@ -457,58 +531,57 @@ def run(quick: bool = False, solver_chunk: int | None = None, log: Callable[[str
     cores = len(_usable_cores() or [0]) if start_cores else os.cpu_count()
     if start_cores:
         os.sched_setaffinity(0, {pinned})
+    ppo_twin = ppo_twin_steps_per_second(256 * 16 * (2 if quick else 8))
     env_steps = rate["zero"]
-    figures.append(Figure("PPO, 1 worker (DummyVecEnv)", ppo1, "env steps/s", "env alone, zero action", env_steps,
-                          ppo1 / env_steps, "of env", notes="n_steps 128, batch 64, 2 epochs, MlpPolicy, CPU"))
-    figures.append(Figure("PPO, 2 workers (SubprocVecEnv)", ppo2, "env steps/s", "PPO, 1 worker", ppo1, ppo2 / ppo1,
-                          "× (speed-up)", notes=f"{cores} core(s) available to the workers"))
+    figures.append(Figure("PPO on the MuJoCo env, 1 worker (DummyVecEnv)", ppo1, "env steps/s",
+                          "env alone, zero action", env_steps, ppo1 / env_steps, "of env",
+                          notes="n_steps 128, batch 64, 2 epochs, MlpPolicy, CPU"))
+    figures.append(Figure("PPO on the MuJoCo env, 2 workers (SubprocVecEnv)", ppo2, "env steps/s", "PPO, 1 worker",
+                          ppo1, ppo2 / ppo1, "× (speed-up)", notes=f"{cores} core(s) available to the workers"))
+    vector = twin_results[twin_envs[0]]["twin"] if twin_envs else float("nan")
+    figures.append(Figure("PPO on the twin vector env, 256 envs (one core)", ppo_twin, "env steps/s",
+                          "twin vector env alone", vector, ppo_twin / vector, "of the env",
+                          notes="n_steps 16, batch 1024, 1 epoch, MlpPolicy (64×64), CPU: SB3's update sets the pace"))
 
-    log(f"twin vs MuJoCo, {twin_tasks} tasks × (zero, random profile) ...")
-    accuracy = twin_vs_mujoco(twin_tasks)
-    figures.append(Figure(f"twin vs MuJoCo, worst relative episode_torque error ({2 * twin_tasks} episodes)",
-                          accuracy["worst"], "relative", "issue 10's goal", TWIN_TORQUE_GOAL,
-                          accuracy["worst"] / TWIN_TORQUE_GOAL, "of goal", f"≤ {TWIN_TORQUE_GOAL:g}",
-                          accuracy["worst"] <= TWIN_TORQUE_GOAL and accuracy["success_agree"],
-                          notes=f"validation seeds, zero action (worst {accuracy['worst_zero']:.1e}) and random "
-                                f"12-coefficient profiles in ±0.3 rad/s (worst {accuracy['worst_random']:.1e}); mean "
-                                f"{accuracy['mean']:.1e}; success flags agree: {accuracy['success_agree']}"))
-
-    twin_results = {}
-    for num_envs in twin_envs:
-        log(f"twin vector env, {num_envs} envs (compiling first) ...")
-        twin = twin_results[num_envs] = twin_vector_throughput(num_envs, repeats, 10 if quick else 40)
-        ratio = twin["twin"] / twin["env"]
-        figures.append(Figure(f"twin vector env agent steps/s, {num_envs} envs (compiled)", twin["twin"], "steps/s",
-                              "MuJoCo env agent steps/s, random actions", twin["env"], ratio, "× the MuJoCo env",
-                              "≥ 25×", ratio >= 25.0, twin["twin_times"],
-                              notes=f"one core, random tasks and actions, SAME_STEP autoreset; compiled once in "
-                                    f"{twin['compile_s']:.0f} s (torch {twin['torch']})"))
-
-    solver = None
-    if solver_chunk:
-        log(f"solver throughput, 2 workers × 2 chunks of {solver_chunk} tasks (compiling first) ...")
+    solver_meta = None
+    if solver:
+        log(f"solver: tasks/min on 2 workers × 2 chunks of {solver_chunk} tasks ...")
         if start_cores:
             os.sched_setaffinity(0, set(sorted(start_cores)[:2]))  # the spawned workers inherit it
-        solver = solver_throughput(solver_chunk)
+        throughput = solver_throughput(solver_chunk)
+        first_seed = EVALUATION_SEEDS.stop - 20  # evaluation tasks no cache holds
+        log("solver: one and ten new tasks from a fresh process (a warm and a cold compile cache) ...")
+        one = solver_fresh_process(str(first_seed), 1)
+        one_cold = solver_fresh_process(str(first_seed), 1, cold=True)
+        ten = solver_fresh_process(f"{first_seed}-{first_seed + 9}", 2)
         if start_cores:
             os.sched_setaffinity(0, {pinned})
-        rate = solver["tasks_per_min"]
-        figures.append(Figure("solver tasks/min, 2 workers (SolverConfig defaults: 8 restarts)", rate, "tasks/min",
-                              "finite-difference solver (issue 10's figure; removed)", OLD_SOLVER_TASKS_PER_MIN,
-                              rate / OLD_SOLVER_TASKS_PER_MIN, "×", f"≥ {SOLVER_GOAL:g}/min", rate >= SOLVER_GOAL,
-                              [t for times in solver["times"] for t in times[1:]],
-                              notes=f"compiled, MuJoCo pinv and replay measurements included; chunks of "
-                                    f"{solver_chunk} after each worker's first (compile: +{solver['compile_s']:.0f} "
-                                    f"s); {solver['successes']}/{solver['tasks']} successful, median optimum/pinv "
-                                    f"{solver['median_ratio']:.3f}"))
+        solver_meta = {**throughput, "one_task_s": one, "one_task_cold_s": one_cold, "ten_tasks_s": ten}
+        rate_min = throughput["tasks_per_min"]
+        figures.append(Figure("solver tasks/min, 2 workers (SolverConfig defaults: 8 restarts)", rate_min,
+                              "tasks/min", "goal", SOLVER_GOAL, rate_min / SOLVER_GOAL, "of goal",
+                              f"≥ {SOLVER_GOAL:g}/min", rate_min >= SOLVER_GOAL,
+                              [t for times in throughput["times"] for t in times[1:]],
+                              notes=f"MuJoCo pinv and replay measurements included; chunks of {solver_chunk} after "
+                                    f"each worker's first; {throughput['successes']}/{throughput['tasks']} "
+                                    f"successful, median optimum/pinv {throughput['median_ratio']:.3f}"))
+        figures.append(Figure("solver, one new task from a fresh process", one, "s", "goal",
+                              SOLVER_ONE_TASK_GOAL_S, one / SOLVER_ONE_TASK_GOAL_S, "of goal",
+                              f"≤ {SOLVER_ONE_TASK_GOAL_S:g} s", one <= SOLVER_ONE_TASK_GOAL_S,
+                              notes=f"python -m policies.solve_optimal --no-reference --seeds {first_seed}; with an "
+                                    f"empty compile cache (a machine's first run): {one_cold:.0f} s"))
+        figures.append(Figure("solver, ten new tasks from a fresh process, 2 workers", ten, "s", "goal",
+                              SOLVER_TEN_TASKS_GOAL_S, ten / SOLVER_TEN_TASKS_GOAL_S, "of goal",
+                              f"≤ {SOLVER_TEN_TASKS_GOAL_S:g} s", ten <= SOLVER_TEN_TASKS_GOAL_S,
+                              notes=f"--seeds {first_seed}-{first_seed + 9} --workers 2 --chunk 5"))
 
     meta = {
         "python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(),
         "numpy": np.__version__, "mujoco": mujoco.__version__, "gymnasium": gym.__version__,
         "pinned_core": pinned, "cores_at_start": sorted(start_cores) if start_cores else None,
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "quick": quick, "repeats": repeats, "dme_latency_raw_s": lat,
-        "twin_vs_mujoco": accuracy, "solver": solver, "twin_vector": twin_results,
+        "quick": quick, "repeats": repeats, "dme_latency_raw_s": lat, "twin_task_latency_s": latency,
+        "twin_vs_mujoco": accuracy, "solver": solver_meta, "twin_vector": twin_results,
     }
     if start_cores:
         os.sched_setaffinity(0, start_cores)
@@ -543,34 +616,42 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m evaluate.benchmark", description=__doc__.split("\n\n")[0])
+    from envs.cli import OneLineParser
+
+    parser = OneLineParser(prog="python -m evaluate.benchmark", description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs (seconds, noisier)")
     parser.add_argument("--solver", action="store_true",
-                        help="also measure the solver's throughput on 2 workers (about 10 minutes; nothing else "
-                             "should run on the cores)")
+                        help="also measure the solver on 2 workers and from fresh processes (about 2 minutes; "
+                             "nothing else should run on the cores)")
     parser.add_argument("--solver-chunk", type=int, default=128, metavar="N",
-                        help="tasks per chunk of the --solver row (default 128)")
+                        help="tasks per chunk of the solver's tasks/min row (default 128)")
     parser.add_argument("--twin-tasks", type=int, default=None, metavar="N",
                         help="tasks of the twin-vs-MuJoCo row (default 20, --quick 5)")
     parser.add_argument("--json", metavar="PATH", help="write the results (figures, repeats, metadata) as JSON")
     parser.add_argument("--twin-envs", default="256", metavar="N[,N...]",
-                        help="batch sizes of the twin vector env rows (default 256; each compiles once, 0.5-1 min)")
-    args = parser.parse_args(argv)
+                        help="batch sizes of the twin vector env rows (default 256)")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
     try:
         twin_envs = tuple(int(n) for n in args.twin_envs.split(",") if n.strip())
-        if any(n < 1 for n in twin_envs):
+        if not twin_envs or any(n < 1 for n in twin_envs):
             raise ValueError
     except ValueError:
         parser.error(f"--twin-envs expects positive integers separated by commas, got {args.twin_envs!r}")
     if args.solver_chunk < 1 or (args.twin_tasks is not None and args.twin_tasks < 1):
         parser.error("--solver-chunk and --twin-tasks must be at least 1")
-    results = run(quick=args.quick, solver_chunk=args.solver_chunk if args.solver else None,
-                  log=lambda msg: print(msg, file=sys.stderr, flush=True), twin_envs=twin_envs,
-                  twin_tasks=args.twin_tasks or (5 if args.quick else 20))
+    if args.json and not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
+        parser.error(f"--json: no folder for {args.json!r}")
+    results = run(quick=args.quick, solver=args.solver, log=lambda msg: print(msg, file=sys.stderr, flush=True),
+                  twin_envs=twin_envs, twin_tasks=args.twin_tasks or (5 if args.quick else 20),
+                  solver_chunk=args.solver_chunk)
     print(markdown_table(results))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=1)
+            f.write("\n")
     return 0
 
 

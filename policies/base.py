@@ -21,6 +21,7 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 
+from envs import kernel
 from envs.space_manipulator import SpaceManipulatorEnv
 
 
@@ -58,15 +59,17 @@ class Policy(ABC):
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """SB3-compatible prediction for one (unbatched) observation [31]."""
-        raw = np.asarray(self._action(np.asarray(observation)), dtype=np.float64)
-        if not np.all(np.isfinite(raw)):
+        """SB3-compatible prediction for one (unbatched) observation [31]: the action [3] float32, clipped."""
+        raw = self._action(observation)
+        if not (type(raw) is np.ndarray and raw.shape == (3,)):
+            raw = np.asarray(raw, dtype=np.float64).reshape(3)
+        action = np.empty(3, dtype=np.float32)
+        status = kernel.checked_action(raw, 1.0, np.empty(3), action)  # the env's own clip, one compiled call
+        if status < 0:
             raise FloatingPointError(f"{self.name} produced a non-finite action {raw.tolist()}")
-        action = np.clip(raw, -1.0, 1.0)
         self.action_count += 1
-        if np.any(action != raw):
-            self.clip_count += 1
-        return action.astype(np.float32), state
+        self.clip_count += status
+        return action, state
 
     def _bound_env(self) -> SpaceManipulatorEnv:
         if self.env is None:

@@ -8,7 +8,6 @@ import numpy as np
 from envs import kernel
 from policies.base import Policy
 
-
 #: Shipped settings, chosen by ``python -m studies.dme_sweep`` (see :class:`DMEExpert`).
 DME_GAIN = 0.003  # [1/s]
 DME_H_DAMPING = 0.1  # [rad/rad]
@@ -81,11 +80,9 @@ class DMEExpert(Policy):
     def null_velocity(self) -> np.ndarray:
         """ν [3, rad/s] from the bound env's current state (``envs.kernel.dme_null_velocity``)."""
         env = self._bound_env()
-        vdx, vdy = env.desired_hand_velocity().tolist()
-        ux, uy = env.motion_direction()
         nu = np.empty(3)
-        kernel.dme_null_velocity(env.kernel_terms(), env.kernel_dme(self.gap_damping), float(env.data.qpos[2]),
-                                 vdx, vdy, ux, uy, self.gain, self.h_damping, nu)
+        kernel.dme_expert_velocity(env.controller_model, env.loop, env.kernel_task, env.data.qpos, env.step_count,
+                                   env.kernel_terms(), env.kernel_dme(self.gap_damping), self.gain, self.h_damping, nu)
         return nu
 
     def _action(self, observation: np.ndarray) -> np.ndarray:

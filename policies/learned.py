@@ -18,9 +18,7 @@ import json
 import os
 import pickle
 import zipfile
-from typing import Any
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np

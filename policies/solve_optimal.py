@@ -40,8 +40,19 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser
-from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds
-from policies.optimal.cache import DEFAULT_CACHE, CachedProfile, load_cache, store_results
+from envs.tasks import (
+    EVALUATION_SEEDS,
+    SCOREBOARD_SEEDS,
+    TRAINING_SEED_START,
+    VALIDATION_SEEDS,
+    parse_seeds,
+)
+from policies.optimal.cache import (
+    DEFAULT_CACHE,
+    CachedProfile,
+    load_cache,
+    store_results,
+)
 from policies.optimal.solver import RESTART_KINDS, SolverConfig
 
 PROG = "python -m policies.solve_optimal"
@@ -127,14 +138,18 @@ def summary(results: Sequence[dict[str, Any]] | Any) -> dict[str, Any]:
 
 
 def comparison(new: dict[str, dict[str, Any]], old: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
-    """The cache ``new`` against ``old`` on the tasks both hold: MuJoCo torque ratios new / old."""
-    shared = sorted(set(new) & set(old))
+    """The cache ``new`` against ``old`` on the tasks both hold (matched by seed, None for the reference
+    task, so that a cache keyed by an older task-key format still compares): MuJoCo torque ratios new / old."""
+    new_by_seed = {entry["seed"]: entry for entry in new.values()}
+    old_by_seed = {entry["seed"]: entry for entry in old.values()}
+    shared = sorted(set(new_by_seed) & set(old_by_seed), key=lambda s: -1 if s is None else s)
     if not shared:
         return None
-    ratio = np.array([new[k]["episode_torque"] / old[k]["episode_torque"] for k in shared])
+    ratio = np.array([new_by_seed[s]["episode_torque"] / old_by_seed[s]["episode_torque"] for s in shared])
     return {"tasks": len(shared), "median_ratio": float(np.median(ratio)), "min_ratio": float(ratio.min()),
             "max_ratio": float(ratio.max()), "worse": int((ratio > 1).sum()),
-            "successes": int(sum(bool(new[k]["success"]) for k in shared))}
+            "worse_than_0.1_percent": int((ratio > 1.001).sum()),
+            "successes": int(sum(bool(new_by_seed[s]["success"]) for s in shared))}
 
 
 def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
@@ -177,8 +192,8 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
             print(f"{PROG}: error: {cache} and {compare} share no task", file=sys.stderr)
             return 2
         print(f"against {compare}: {c['tasks']} shared tasks, torque ratio median {c['median_ratio']:.3f} "
-              f"(min {c['min_ratio']:.3f}, max {c['max_ratio']:.3f}), {c['worse']} worse; "
-              f"{c['successes']}/{c['tasks']} replays successful")
+              f"(min {c['min_ratio']:.3f}, max {c['max_ratio']:.3f}), {c['worse']} worse "
+              f"({c['worse_than_0.1_percent']} by more than 0.1 %); {c['successes']}/{c['tasks']} replays successful")
     return 0
 
 
@@ -275,7 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"already solved)", flush=True)
     if not todo:
         return 0
-    jobs = chunks(todo, args.chunk)
+    workers = 1 if args.ray_address else args.workers
+    jobs = chunks(todo, min(args.chunk, -(-len(todo) // workers)))  # every worker gets a share
     started = time.perf_counter()
     solved = 0
     try:

@@ -22,7 +22,8 @@ import tempfile
 
 import numpy as np
 
-from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
+from envs.settings import DEFAULT_XML
+from envs.space_manipulator import SpaceManipulatorEnv
 from envs.tasks import parse_seeds, require_not_evaluation
 from policies import Policy, make_policy
 

@@ -12,8 +12,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from envs.dynamics import HAND_SITE, N_ARM, ROBOT_BODIES, robot_parameters, validate_model
+from envs.dynamics import (
+    HAND_SITE,
+    N_ARM,
+    ROBOT_BODIES,
+    robot_parameters,
+    validate_model,
+)
 from envs.rules import SINGULAR_DAMPING, SINGULAR_SIGMA
+
 
 def reduce_free_floating(M: list[list[float]], J: list[list[float]], bias: list[float]) -> tuple:
     """The reduced quantities of the module docstring, on Python floats.

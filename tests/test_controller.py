@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-
 from conftest import random_bent_q, set_state
-from envs import kernel, rules
 from reference_dynamics import MujocoReduction
+
+from envs import kernel, rules
 
 
 def _line_through(p_ref: np.ndarray, v_ref: np.ndarray, step: int, env) -> tuple[np.ndarray, np.ndarray]:

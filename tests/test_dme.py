@@ -5,10 +5,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import random_bent_q, set_state
-from envs import dme
 from reference_dynamics import MujocoReduction, closed_form_axis_rate
+
+from envs import dme
 
 
 def _G(env) -> np.ndarray:

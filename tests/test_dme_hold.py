@@ -6,11 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from conftest import random_bent_q, set_state
+from reference_dynamics import damped_pinv
 
 from envs import dme
 from policies import POLICY_NAMES, DMEExpert, DMEHold, PseudoInverse, make_policy
 from policies.base import rollout
-from reference_dynamics import damped_pinv
 from studies.dme_sweep import run_task
 
 

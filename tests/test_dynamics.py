@@ -5,10 +5,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import random_bent_q, set_state
-from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
 from reference_dynamics import MujocoReduction, jacobian_derivatives
+
+from envs.settings import DEFAULT_XML
+from envs.space_manipulator import SpaceManipulatorEnv
 
 
 def test_kernel_terms_equal_mujocos_reduction_of_its_full_model(env):

@@ -13,7 +13,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
-from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
+from envs.settings import DEFAULT_XML
+from envs.space_manipulator import SpaceManipulatorEnv
 
 
 def _episode(env: gym.Env, actions, seed=0, options=None):

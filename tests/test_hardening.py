@@ -21,16 +21,17 @@ import tracemalloc
 import mujoco
 import numpy as np
 import pytest
+from conftest import random_bent_q, set_state
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from reference_dynamics import MujocoReduction, damped_pinv, jacobian_derivatives
 from scipy.optimize import brentq, minimize
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
-from conftest import random_bent_q, set_state
 from envs import kernel
 from envs.rules import SINGULAR_SIGMA
-from reference_dynamics import MujocoReduction, damped_pinv, jacobian_derivatives
-from envs.space_manipulator import DEFAULT_XML, OBS_BOUND, OBS_SIZE, SpaceManipulatorEnv
+from envs.settings import DEFAULT_XML
+from envs.space_manipulator import OBS_BOUND, OBS_SIZE, SpaceManipulatorEnv
 from policies import DMEExpert, DMEGradient, PseudoInverse, make_policy
 
 ANALYTIC = ("pinv", "dme", "dme-gradient")

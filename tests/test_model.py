@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from envs.dynamics import ARM_JOINTS, BASE_JOINTS, robot_parameters, validate_model
-from envs.space_manipulator import DEFAULT_XML
+from envs.settings import DEFAULT_XML
 
 
 @pytest.fixture(scope="module")

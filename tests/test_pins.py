@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
-from envs.space_manipulator import DEFAULT_XML, SpaceManipulatorEnv
+from envs.settings import DEFAULT_XML
+from envs.space_manipulator import SpaceManipulatorEnv
 from evaluate.rollout import run_episode
 from policies import PseudoInverse, make_policy
 from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE

@@ -8,7 +8,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from policies import DMEExpert, DMEGradient, DMEHold, OptimalControl, PseudoInverse, make_policy
+from policies import (
+    DMEExpert,
+    DMEGradient,
+    DMEHold,
+    OptimalControl,
+    PseudoInverse,
+    make_policy,
+)
 from policies.base import rollout
 from policies.optimal import load_cache, task_key
 

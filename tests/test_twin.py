@@ -16,7 +16,13 @@ from envs.settings import EnvSettings
 from envs.space_manipulator import SpaceManipulatorEnv
 from envs.tasks import VALIDATION_SEEDS
 from envs.twin import Twin
-from policies.optimal import NullProfilePolicy, ProfileSolver, SolverConfig, agent_step_basis, replay
+from policies.optimal import (
+    NullProfilePolicy,
+    ProfileSolver,
+    SolverConfig,
+    agent_step_basis,
+    replay,
+)
 
 #: 20 validation tasks spread over the range, plus the reference task (None).
 SEEDS = [None] + list(VALIDATION_SEEDS[::50][:20])

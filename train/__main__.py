@@ -9,7 +9,13 @@ from __future__ import annotations
 import os
 import sys
 
-from train.config import CONFIG_FILE, DEFAULT_ENV, DEFAULT_LOG_FOLDER, build_parser, resolve
+from train.config import (
+    CONFIG_FILE,
+    DEFAULT_ENV,
+    DEFAULT_LOG_FOLDER,
+    build_parser,
+    resolve,
+)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,7 +12,12 @@ import sys
 from dataclasses import dataclass
 
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    EvalCallback,
+)
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from train.config import RunConfig
@@ -72,7 +77,9 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
         if cfg.bc_warmstart > 0 and not resume:
             meta.update(behaviour_cloning(model, cfg))
         if cfg.dataset and not resume:
-            from train.stages import pretrain  # torch.compile and the twin only when asked for
+            from train.stages import (
+                pretrain,  # torch.compile and the twin only when asked for
+            )
 
             meta.update(pretrain(model, cfg, folder, lambda m, path: save_agent(m, path, cfg),
                                  log=lambda line: print(line, flush=True) if cfg.verbose else None))

@@ -8,11 +8,26 @@
 """
 
 from policies.optimal.basis import agent_step_basis, horizon_basis, spline_basis
-from policies.optimal.cache import (DEFAULT_CACHE, CachedProfile, load_cache, measure, replay, store_results, task_key,
-                                    task_key_for, user_cache_path)
+from policies.optimal.cache import (
+                                    DEFAULT_CACHE,
+                                    CachedProfile,
+                                    load_cache,
+                                    measure,
+                                    replay,
+                                    store_results,
+                                    task_key,
+                                    task_key_for,
+                                    user_cache_path,
+)
 from policies.optimal.lbfgs import BatchedLBFGS
 from policies.optimal.policy import NullProfilePolicy, OptimalControl
-from policies.optimal.solver import RESTART_KINDS, ProfileSolver, Solution, SolverConfig, objective_weights
+from policies.optimal.solver import (
+                                    RESTART_KINDS,
+                                    ProfileSolver,
+                                    Solution,
+                                    SolverConfig,
+                                    objective_weights,
+)
 
 __all__ = ["DEFAULT_CACHE", "RESTART_KINDS", "BatchedLBFGS", "CachedProfile", "NullProfilePolicy", "OptimalControl",
            "ProfileSolver", "Solution", "SolverConfig", "agent_step_basis", "horizon_basis", "load_cache", "measure",

@@ -11,8 +11,15 @@ import numpy as np
 from envs.twin import Twin
 from policies.base import Policy, unwrap
 from policies.optimal.basis import agent_step_basis
-from policies.optimal.cache import (DEFAULT_CACHE, CachedProfile, load_cache, measure, store_results, task_key,
-                                    user_cache_path)
+from policies.optimal.cache import (
+    DEFAULT_CACHE,
+    CachedProfile,
+    load_cache,
+    measure,
+    store_results,
+    task_key,
+    user_cache_path,
+)
 from policies.optimal.solver import ProfileSolver, SolverConfig
 
 

@@ -59,7 +59,7 @@ class SolverConfig:
     coarse_control_dt: float = 0.05
     coarse_evals: int = 50
     keep: int = 2
-    fine_evals: int = 8
+    fine_evals: int = 12
     error_weight: float = 1e3
     memory: int = 8
     bound: float = 1.0
