@@ -46,3 +46,22 @@ class KeyValueAction(argparse.Action):
                 parser.error(f"{option_string} expects key:value pairs, got {item!r}")
             out[key] = parse_value(value)
         setattr(namespace, self.dest, out)
+
+
+def single_threaded() -> None:
+    """One CPU thread for torch and the BLAS/OpenMP libraries in this process (every command line calls it).
+
+    The project's networks are small (256×256 MLPs) and its batches modest: on the 2-core machines this
+    project runs on, torch's intra-op threads made a 256×256 layer's batch-1 forward 70× and a batch-2560
+    forward and backward 10× slower than one thread (``evaluate.benchmark``'s machine notes). Work is
+    spread over processes instead (``--workers``). A value the user set in the environment is kept.
+    """
+    import os
+    import sys
+
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+    if "torch" in sys.modules:
+        import torch
+
+        torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))

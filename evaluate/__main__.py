@@ -34,7 +34,7 @@ import warnings
 from importlib import metadata
 from typing import Any, Sequence
 
-from envs.cli import DefaultsFormatter, OneLineParser
+from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
 from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from evaluate import scoreboard
 from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
@@ -43,7 +43,7 @@ from policies import LearnedPolicy, OptimalControl, Policy
 from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
 
 PROG = "python -m evaluate"
-DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo")
+DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "mpc")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
@@ -296,6 +296,7 @@ def _first_line(err: BaseException) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m evaluate`` / ``space-manipulator-evaluate``; the exit status."""
+    single_threaded()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -354,8 +355,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     table = scoreboard.format_scoreboard(aggregates, task_sets)
     print(table)
     for label, t in decision_ms.items():
-        print(f"{label}: {t['median_ms']:.0f} ms per decision (median of {t['episodes']} episodes; p90 "
-              f"{t['p90_ms']:.0f}, max {t['max_ms']:.0f}; one decision per episode)")
+        print(f"{label}: first decision {t['first_median_ms']:.0f} ms (median of {t['episodes']} episodes; max "
+              f"{t['first_max_ms']:.0f}), later decisions {t['later_median_ms']:.1f} ms (p99 {t['later_p99_ms']:.1f}, "
+              f"max {t['later_max_ms']:.1f}), per episode {t['episode_median_ms']:.0f} ms; one core per worker")
     eval_seconds = time.perf_counter() - started
 
     # The results first, in files that depend only on the tree: a rerun rewrites the same bytes.

@@ -64,6 +64,10 @@ TWIN_TORQUE_GOAL = 1e-3  # worst relative twin − MuJoCo episode_torque error
 SOLVER_GOAL = 500.0  # tasks per minute on 2 cores, 8 restarts each, MuJoCo replays included
 SOLVER_ONE_TASK_GOAL_S = 20.0  # one new task from a fresh process, compiling included
 SOLVER_TEN_TASKS_GOAL_S = 60.0  # ten new tasks from a fresh process on 2 cores
+MPC_FIRST_GOAL_MS = 1000.0  # mpc's first decision, without compiling
+MPC_LATER_GOAL_MS = 20.0  # every later decision: median
+MPC_LATER_P99_GOAL_MS = 100.0  # and p99
+MPC_EPISODE_GOAL_S = 3.0  # a whole 10 s episode's computation (real-time factor above 3)
 
 
 @dataclass
@@ -367,6 +371,49 @@ def solver_fresh_process(seeds: str, workers: int, cold: bool = False) -> float:
         return time.perf_counter() - t0
 
 
+def mpc_decision_times(seeds: list[int]) -> dict[str, float]:
+    """``mpc`` (its defaults) in MuJoCo on ``seeds``: ms per decision (the episodes' first decisions, and every
+    later one), ms of computation per 10 s episode, and the episodes' median torque ratio to pinv."""
+    from evaluate.rollout import run_episode
+    from policies import PseudoInverse, make_policy
+
+    env = gym.make("SpaceManipulator-v0", task="random")
+    mpc = make_policy("mpc")
+    run_episode(mpc, env, seed=seeds[0])  # loads the compiled code and the network
+    first, later, totals, ratios = [], [], [], []
+    for seed in seeds:
+        done = len(mpc.decision_seconds)
+        info = run_episode(mpc, env, seed=seed).info
+        pinv = run_episode(PseudoInverse(), env, seed=seed).info
+        times = 1e3 * np.array(mpc.decision_seconds[done:])
+        first.append(times[0])
+        later.extend(times[1:])
+        totals.append(times.sum())
+        ratios.append(info["episode_torque"] / pinv["episode_torque"])
+    env.close()
+    return {"first_median_ms": float(np.median(first)), "first_max_ms": float(np.max(first)),
+            "later_median_ms": float(np.median(later)), "later_p99_ms": float(np.percentile(later, 99)),
+            "later_max_ms": float(np.max(later)), "episode_median_ms": float(np.median(totals)),
+            "episode_max_ms": float(np.max(totals)), "median_to_pinv": float(np.median(ratios)), "episodes": len(seeds)}
+
+
+def mpc_fresh_process(cold: bool) -> float:
+    """Wall time [s] of a fresh process that builds ``mpc`` and runs one episode (imports included), with
+    numba's compile cache as it is, or (``cold``) empty: the compile cost of a machine's first run."""
+    import subprocess
+    import tempfile
+
+    code = ("import gymnasium as gym, envs; from policies import make_policy; from evaluate.rollout import "
+            "run_episode; run_episode(make_policy('mpc'), gym.make('SpaceManipulator-v0', task='random'), seed=3)")
+    with tempfile.TemporaryDirectory() as scratch:
+        env = dict(os.environ)
+        if cold:
+            env["NUMBA_CACHE_DIR"] = os.path.join(scratch, "numba")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, timeout=1800)
+        return time.perf_counter() - t0
+
+
 # ------------------------------------------------------------------------------ twin vector env
 def twin_vector_throughput(num_envs: int, repeats: int, vector_steps: int) -> dict[str, Any]:
     """Agent steps/s of the twin vector env and of the MuJoCo env, interleaved.
@@ -522,6 +569,26 @@ def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = 
                               "× the MuJoCo env", f"≥ {VECTOR_GOAL_STEPS:,.0f}/s", twin["twin"] >= VECTOR_GOAL_STEPS,
                               twin["twin_times"], notes="random tasks and actions, SAME_STEP autoreset"))
 
+    log("mpc decision times ...")
+    mpc = mpc_decision_times(list(VALIDATION_SEEDS[100:103 if quick else 110]))
+    figures.append(Figure("mpc, first decision (plans the maneuver, before the arm moves)", mpc["first_median_ms"],
+                          "ms", "goal", MPC_FIRST_GOAL_MS, mpc["first_median_ms"] / MPC_FIRST_GOAL_MS, "of goal",
+                          f"≤ {MPC_FIRST_GOAL_MS:g} ms", mpc["first_max_ms"] <= MPC_FIRST_GOAL_MS,
+                          notes=f"median of {mpc['episodes']} validation tasks, max {mpc['first_max_ms']:.0f} ms; "
+                                f"9 candidates (the network's plan, zero, rns, 6 random), coarse then exact twin"))
+    figures.append(Figure("mpc, every later decision", mpc["later_median_ms"], "ms", "goal", MPC_LATER_GOAL_MS,
+                          mpc["later_median_ms"] / MPC_LATER_GOAL_MS, "of goal",
+                          f"median ≤ {MPC_LATER_GOAL_MS:g} ms, p99 ≤ {MPC_LATER_P99_GOAL_MS:g} ms",
+                          mpc["later_median_ms"] <= MPC_LATER_GOAL_MS and mpc["later_p99_ms"] <= MPC_LATER_P99_GOAL_MS,
+                          notes=f"p99 {mpc['later_p99_ms']:.1f} ms, max {mpc['later_max_ms']:.1f} ms; one re-plan per "
+                                f"0.1 s agent step, K = 10 iterations on the exact twin"))
+    rtf = 10.0 / (mpc["episode_median_ms"] / 1e3)
+    figures.append(Figure("mpc, computation per 10 s episode", mpc["episode_median_ms"] / 1e3, "s", "goal",
+                          MPC_EPISODE_GOAL_S, mpc["episode_median_ms"] / 1e3 / MPC_EPISODE_GOAL_S, "of goal",
+                          f"≤ {MPC_EPISODE_GOAL_S:g} s", mpc["episode_max_ms"] / 1e3 <= MPC_EPISODE_GOAL_S,
+                          notes=f"real-time factor {rtf:.1f} (median), max {mpc['episode_max_ms'] / 1e3:.2f} s; median "
+                                f"torque {mpc['median_to_pinv']:.3f} × pinv on these tasks"))
+
     log("PPO training throughput ...")
     if start_cores:
         os.sched_setaffinity(0, set(sorted(start_cores)[:2]))  # parallel workers need cores
@@ -554,9 +621,12 @@ def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = 
         one = solver_fresh_process(str(first_seed), 1)
         one_cold = solver_fresh_process(str(first_seed), 1, cold=True)
         ten = solver_fresh_process(f"{first_seed}-{first_seed + 9}", 2)
+        log("mpc: one episode from a fresh process (a warm and a cold compile cache) ...")
+        mpc_warm, mpc_cold = mpc_fresh_process(False), mpc_fresh_process(True)
         if start_cores:
             os.sched_setaffinity(0, {pinned})
-        solver_meta = {**throughput, "one_task_s": one, "one_task_cold_s": one_cold, "ten_tasks_s": ten}
+        solver_meta = {**throughput, "one_task_s": one, "one_task_cold_s": one_cold, "ten_tasks_s": ten,
+                       "mpc_fresh_process_s": mpc_warm, "mpc_fresh_process_cold_s": mpc_cold}
         rate_min = throughput["tasks_per_min"]
         figures.append(Figure("solver tasks/min, 2 workers (SolverConfig defaults: 8 restarts)", rate_min,
                               "tasks/min", "goal", SOLVER_GOAL, rate_min / SOLVER_GOAL, "of goal",
@@ -574,6 +644,11 @@ def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = 
                               SOLVER_TEN_TASKS_GOAL_S, ten / SOLVER_TEN_TASKS_GOAL_S, "of goal",
                               f"≤ {SOLVER_TEN_TASKS_GOAL_S:g} s", ten <= SOLVER_TEN_TASKS_GOAL_S,
                               notes=f"--seeds {first_seed}-{first_seed + 9} --workers 2 --chunk 5"))
+        figures.append(Figure("mpc, a fresh process's first episode (imports, network, compiled code loaded)",
+                              mpc_warm, "s", "the same with an empty compile cache", mpc_cold, mpc_cold / mpc_warm,
+                              "× (the first run's compiling)",
+                              notes="the compiled kernels cache on disk (~/.cache/space-manipulator/numba): a "
+                                    "machine compiles once"))
 
     meta = {
         "python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(),
@@ -581,7 +656,7 @@ def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = 
         "pinned_core": pinned, "cores_at_start": sorted(start_cores) if start_cores else None,
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "quick": quick, "repeats": repeats, "dme_latency_raw_s": lat, "twin_task_latency_s": latency,
-        "twin_vs_mujoco": accuracy, "solver": solver_meta, "twin_vector": twin_results,
+        "twin_vs_mujoco": accuracy, "solver": solver_meta, "twin_vector": twin_results, "mpc": mpc,
     }
     if start_cores:
         os.sched_setaffinity(0, start_cores)

@@ -114,7 +114,7 @@ def run_job(job: Job) -> dict[str, Any]:
     if env is None:
         env = _ENVS[job.task] = make_env(job.task)
     row: dict[str, Any] = {"index": job.index, "policy": job.label, "spec": entry.spec}
-    decisions = getattr(policy, "decision_seconds", None)  # a planner's wall time per decision
+    decisions = getattr(policy, "decision_seconds", None)  # a planner's wall time per decision, the first first
     decided = len(decisions) if decisions is not None else 0
     try:
         result = run_episode(policy, env, seed=job.seed)
@@ -128,21 +128,32 @@ def run_job(job: Job) -> dict[str, Any]:
     row.update(status="ok", reason="")
     row.update(result.row())
     if decisions is not None and len(decisions) > decided:
-        row[DECISION_MS] = 1000.0 * sum(decisions[decided:])  # a timing: kept out of results.json
+        row[DECISION_MS] = [1000.0 * d for d in decisions[decided:]]  # timings: kept out of results.json
     return row
 
 
-DECISION_MS = "decision_ms"  # key of a planner's planning time in an episode's row [ms]
+DECISION_MS = "decision_ms"  # key of a planner's decision times [ms] in an episode's row, the first first
 
 
 def decision_times(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Pop the planning times out of ``rows``; {policy: {median_ms, p90_ms, max_ms, episodes}}."""
-    times: dict[str, list[float]] = {}
+    """Pop the decision times out of ``rows``: {policy: {first_median_ms, first_max_ms (the episodes'
+    first decisions), later_median_ms, later_p99_ms, later_max_ms (every decision after the first),
+    episode_median_ms, episode_max_ms (all of an episode's decisions), episodes}}, on one core each."""
+    times: dict[str, list[list[float]]] = {}
     for row in rows:
         if DECISION_MS in row:
             times.setdefault(row["policy"], []).append(row.pop(DECISION_MS))
-    return {label: {"median_ms": round(float(np.median(v)), 1), "p90_ms": round(float(np.percentile(v, 90)), 1),
-                    "max_ms": round(float(np.max(v)), 1), "episodes": len(v)} for label, v in times.items()}
+    out = {}
+    for label, episodes in times.items():
+        first = [e[0] for e in episodes]
+        later = [d for e in episodes for d in e[1:]] or [0.0]
+        total = [sum(e) for e in episodes]
+        out[label] = {"first_median_ms": round(float(np.median(first)), 1), "first_max_ms": round(max(first), 1),
+                      "later_median_ms": round(float(np.median(later)), 2),
+                      "later_p99_ms": round(float(np.percentile(later, 99)), 2), "later_max_ms": round(max(later), 2),
+                      "episode_median_ms": round(float(np.median(total)), 1), "episode_max_ms": round(max(total), 1),
+                      "episodes": len(episodes)}
+    return out
 
 
 def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,

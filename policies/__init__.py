@@ -11,6 +11,7 @@
 | `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
 | `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
+| `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from policies.optimal import OptimalControl
 from policies.pinv import PseudoInverse
 from policies.reaction_null_space import ReactionNullSpace
 
-POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo")
+POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "mpc")
 
 
 def make_policy(spec: str, **kwargs: Any) -> Policy:
@@ -39,6 +40,13 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
     name = name.strip().lower()
     if name == "ppo":
         return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
+    if name == "mpc":
+        from policies.mpc import (  # the twin and the solver only when asked for
+            MPC,
+            MPCConfig,
+        )
+
+        return MPC(MPCConfig.parse(path), **kwargs)
     if name == "optimal" and path:
         if not os.path.isfile(os.path.expanduser(path)):
             raise FileNotFoundError(f"optimal-control cache not found: {path}")
@@ -48,7 +56,7 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
     classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-hold": DMEHold, "dme-gradient": DMEGradient,
                "rns": ReactionNullSpace, "optimal": OptimalControl}
     if name not in classes:
-        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE])")
+        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE], mpc as mpc[:key=value,...])")
     return classes[name](**kwargs)
 
 

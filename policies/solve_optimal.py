@@ -39,7 +39,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser
+from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, single_threaded
 from envs.tasks import (
     EVALUATION_SEEDS,
     SCOREBOARD_SEEDS,
@@ -238,6 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    single_threaded()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -355,12 +355,16 @@ def test_seed_lists_and_the_help_shows_every_default(tmp_path):
 
 
 def test_planning_times_leave_the_rows_for_run_metadata_only():
-    """A planner's ms per decision is a timing: popped from the rows (results.json regenerates
-    byte-identical) and summarised per policy for run_metadata.json."""
+    """A planner's ms per decision are timings: popped from the rows (results.json regenerates
+    byte-identical) and summarised per policy for run_metadata.json: the episodes' first decisions
+    apart from the later ones, and each episode's sum."""
     from evaluate.scoreboard import DECISION_MS, decision_times
 
-    rows = [{"policy": "planner", DECISION_MS: ms, "episode_torque": 1.0} for ms in (10.0, 20.0, 30.0)]
+    rows = [{"policy": "mpc", DECISION_MS: ms, "episode_torque": 1.0}
+            for ms in ([100.0, 1.0, 2.0], [300.0, 3.0, 4.0], [200.0, 5.0, 6.0])]
     rows.append({"policy": "pinv", "episode_torque": 2.0})
     times = decision_times(rows)
-    assert times == {"planner": {"median_ms": 20.0, "p90_ms": 28.0, "max_ms": 30.0, "episodes": 3}}
+    assert times == {"mpc": {"first_median_ms": 200.0, "first_max_ms": 300.0, "later_median_ms": 3.5,
+                             "later_p99_ms": 5.95, "later_max_ms": 6.0, "episode_median_ms": 211.0,
+                             "episode_max_ms": 307.0, "episodes": 3}}
     assert all(DECISION_MS not in row for row in rows)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import sys
 
+from envs.cli import single_threaded
 from train.config import (
     CONFIG_FILE,
     DEFAULT_ENV,
@@ -19,6 +20,7 @@ from train.config import (
 
 
 def main(argv: list[str] | None = None) -> int:
+    single_threaded()
     parser = build_parser()
     args = parser.parse_args(argv)
 

@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from envs import kernel
-from envs.cli import DefaultsFormatter, OneLineParser
+from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
 from envs.twin import Twin
 from policies import profile_set
 from policies.optimal import agent_step_basis
@@ -73,6 +73,7 @@ def replay(profiles: profile_set.ProfileSet, twin: Twin | None = None) -> Trajec
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    single_threaded()
     parser = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0], formatter_class=DefaultsFormatter)
     parser.add_argument("--dataset", default="train/data/optimal_profiles", help="a profile set folder")
     parser.add_argument("--out", required=True, help="output .npz of (observation, action) trajectories")

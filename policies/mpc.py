@@ -1,0 +1,215 @@
+"""``mpc``: receding-horizon control of the null-space speed, planned on the twin from the measured MuJoCo state.
+
+The redundancy is one null speed s(t) along the unit null vector n(q) of J*; a plan is s at the end
+of every agent step left (the action is s_k n(q_k)/ν_max, as the off-line optimum replays it).
+
+* **The first decision**, at the episode's start before the arm moves, picks the branch: the
+  solver's candidates (``policies.optimal.ProfileSolver``) evaluated in one batched call on the
+  twin: the network's plan (the learned agent rolled out on the twin, fitted to the optimum's
+  12-coefficient B-spline family), the zero profile (pinv), the ``rns`` profile and random
+  starts; all refined on the coarse twin, the best two on the exact one, the best feasible kept.
+* **Every ``every`` agent steps after it** the plan is re-planned from the env's state
+  (``Twin.state_from_env``: MuJoCo's base attitude and centre of mass, the controller's q_d, q̇_d
+  and ν): K L-BFGS iterations (or as many as a wall-time budget allows) on corrections
+  s = plan + B_k x, with B_k a clamped cubic B-spline over the steps left, [t_k, T], started at
+  x = 0 (the previous plan, shifted: the warm start). The horizon shrinks to the episode's end.
+
+**Why corrections on a spline over [t_k, T].** The basis follows the horizon as it shrinks, so the
+knots stay dense where there is still something to plan (at the end, every step has its own
+coefficient, up to ``n_coef``), and a plan never loses resolution the way a fixed spline over
+[0, T] does when only its last few coefficients are left. Parametrizing the correction, not the
+plan, makes the warm start exact (x = 0 *is* the previous plan, no re-fit), so K = 0 replays the
+first plan, and L-BFGS accepts only steps that lower the twin's objective: no decision raises it
+over its start.
+
+``every = 0`` plans once, at the start (the former ``planner``: the network's plan refined on the
+twin). Each decision's wall time is kept in ``decision_seconds`` (the first one of each episode
+first).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from envs.twin import Twin
+from policies.base import Policy, unwrap
+from policies.optimal.basis import agent_step_basis, horizon_basis
+from policies.optimal.lbfgs import BatchedLBFGS
+from policies.optimal.solver import ProfileSolver, SolverConfig
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Settings of :class:`MPC` (``mpc:key=value,...`` on the command line).
+
+    Args:
+        iterations: K, L-BFGS objective-and-gradient evaluations per re-plan (0: replay the first plan).
+        budget_ms: a wall-time budget per re-plan [ms] instead of K (0: use K).
+        every: re-plan every N agent steps (0: plan once, at the start).
+        n_coef: coefficients of the correction spline over the steps left (≥ 4).
+        control_dt: the re-planning twin's control tick [s] (the env's 5 ms is exact).
+        network: the learned agent whose plan is a first-plan candidate ("" for none, "shipped" for
+            the shipped one, or a model folder).
+        first_restarts: the first plan's starts besides the network's (zero, rns, random).
+    """
+
+    iterations: int = 10
+    budget_ms: float = 0.0
+    every: int = 1
+    n_coef: int = 8
+    control_dt: float = 0.005
+    network: str = "shipped"
+    first_restarts: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("iterations", "every", "n_coef", "first_restarts"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"mpc: {name} must be a non-negative integer, got {value!r}")
+        if self.n_coef < 4:
+            raise ValueError(f"mpc: n_coef must be at least 4 (a cubic B-spline), got {self.n_coef}")
+        if self.first_restarts < 2:
+            raise ValueError(f"mpc: first_restarts must be at least 2 (zero and rns), got {self.first_restarts}")
+        for name in ("budget_ms", "control_dt"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"mpc: {name} must be a non-negative number, got {value!r}")
+        if self.control_dt <= 0:
+            raise ValueError(f"mpc: control_dt must be positive, got {self.control_dt!r}")
+
+    @classmethod
+    def parse(cls, text: str) -> "MPCConfig":
+        """``"iterations=5,every=2"`` → a config (``""``: the defaults).
+
+        Raises:
+            ValueError: naming an unknown key or a bad value.
+        """
+        values: dict[str, Any] = {}
+        types = {f.name: f.type for f in fields(cls)}
+        for part in (p.strip() for p in text.split(",") if p.strip()):
+            key, sep, value = part.partition("=")
+            key = key.strip().replace("-", "_")
+            if not sep or key not in types:
+                raise ValueError(f"mpc options are key=value pairs of {', '.join(types)}; got {part!r}")
+            kind = {"int": int, "float": float, "str": str}[str(types[key])]
+            try:
+                values[key] = kind(value.strip())
+            except ValueError:
+                raise ValueError(f"mpc: {key} must be {kind.__name__}, got {value.strip()!r}") from None
+        return cls(**values)
+
+
+def _task_seed(task: Any) -> int:
+    """A seed for a task's random starts from its start angles and target (reproducible, batch-free)."""
+    payload = np.round(np.concatenate([task.q0, task.target]), 12).tobytes()
+    return int.from_bytes(hashlib.sha256(payload).digest()[:4], "little")
+
+
+class MPC(Policy):
+    """Receding-horizon control on the twin (see the module docstring).
+
+    Args:
+        config: :class:`MPCConfig` (or pass its fields as keyword arguments).
+    """
+
+    name = "mpc"
+
+    def __init__(self, config: MPCConfig | None = None, **options: Any) -> None:
+        super().__init__()
+        self.config = replace(config or MPCConfig(), **options)
+        self.agent = None
+        if self.config.network:
+            from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy
+            from policies.twin_rollout import require_twin_spec
+
+            path = DEFAULT_MODEL_DIR if self.config.network == "shipped" else os.path.expanduser(self.config.network)
+            self.agent = LearnedPolicy(path)
+            try:
+                require_twin_spec(self.agent.spec)
+            except ValueError as err:
+                raise ValueError(f"mpc cannot plan with {self.agent.path}: {err}") from None
+        self.decision_seconds: list[float] = []
+        self.speeds = np.zeros(1)
+        self.first_kind = ""
+        self._key: Any = None
+        self._twin: Twin | None = None
+        self._planner: Twin | None = None
+        self._solver: ProfileSolver | None = None
+
+    # ------------------------------------------------------------------ twins
+    def _bind_twins(self, env: Any) -> None:
+        """The twins of the env's settings and controller model (built once per kind of env)."""
+        key = (env.settings, env.controller_model.tobytes())
+        if key != self._key:
+            self._key = key
+            self._twin = Twin.from_env(env)
+            self._planner = self._twin.with_tick(self.config.control_dt)
+            config = SolverConfig(restarts=self.config.first_restarts + (self.agent is not None))
+            self._solver = ProfileSolver(self._twin, config)
+
+    # ------------------------------------------------------------------ decisions
+    def reset(self, env: gym.Env) -> None:
+        super().reset(env)
+        base = unwrap(env)
+        if base.step_count != 0:
+            raise RuntimeError("mpc plans from the episode's start; reset the env first")
+        started = time.perf_counter()
+        self._bind_twins(base)
+        solver, twin = self._solver, self._twin
+        state, task = twin.state_from_env(base)
+        initial = None
+        if self.agent is not None:
+            from policies.twin_rollout import policy_rollout
+
+            plan = policy_rollout(self.agent.model.policy, self.agent.spec, self.agent.twin_normalizer(), twin, task)
+            basis = agent_step_basis(solver.config.n_coef, twin.settings)
+            initial = np.linalg.lstsq(basis, plan.speeds[0], rcond=None)[0][None]
+        solution = solver.solve(task, initial=initial, states=state, task_seeds=[_task_seed(base.task)])[0]
+        self.first_kind = "network" if solution.kind == "initial" else solution.kind
+        self.speeds = solver.basis @ solution.coefficients
+        self.decision_seconds.append(time.perf_counter() - started)
+
+    def replan(self) -> None:
+        """Correct the plan over the steps left from the env's current state (the module docstring)."""
+        started = time.perf_counter()
+        env, cfg = self._bound_env(), self.config
+        twin = self._planner
+        state, task = twin.state_from_env(env)
+        k = env.step_count
+        basis = horizon_basis(cfg.n_coef, twin.settings, k)
+        weights = self._solver.weights
+        x0 = np.zeros((1, basis.shape[1]))
+        f0, g0, _ = twin.objective(task, basis, x0, weights, state, offsets=self.speeds)
+        if not np.isfinite(f0[0]):  # no correction can help a plan the twin says diverges from here
+            self.decision_seconds.append(time.perf_counter() - started)
+            return
+        opt = BatchedLBFGS(x0, f0, g0, memory=self._solver.config.memory, bound=self._solver.config.bound)
+        budget = cfg.budget_ms / 1e3
+        evaluations = 0
+        while (budget > 0 and time.perf_counter() - started < budget) or (budget <= 0 and evaluations < cfg.iterations):
+            f, g, _ = twin.objective(task, basis, opt.ask(), weights, state, offsets=self.speeds)
+            opt.tell(f, g)
+            evaluations += 1
+        if evaluations and opt.f[0] < f0[0]:
+            self.speeds = self.speeds + basis @ opt.x[0]
+        self.decision_seconds.append(time.perf_counter() - started)
+
+    def _action(self, observation: np.ndarray) -> np.ndarray:
+        env = self._bound_env()
+        k = env.step_count
+        every = self.config.every
+        if k > 0 and every > 0 and k % every == 0:
+            self.replan()
+        return self.speeds[min(k, len(self.speeds) - 1)] * env.null_vector() / env.settings.nu_max
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state.update(_key=None, _twin=None, _planner=None, _solver=None)  # rebuilt in the worker
+        return state
