@@ -55,7 +55,7 @@ STATEFUL_MODES = ("null_accel", "null_knots")
 #: files load unchanged, and older readers refuse the unknown key by name.
 SCHEMA_VERSION = 1
 #: ``policy.json`` keys besides the action's own that the trainer records (ignored on load).
-INFO_KEYS = ("env_kwargs", "task")
+INFO_KEYS = ("env_kwargs", "task", "algo")
 
 
 def _is_torch(x: Any) -> bool:

@@ -52,7 +52,7 @@ def resolve_model_dir(path: str) -> str:
 
 
 class LearnedPolicy(Policy):
-    """A trained SB3 PPO model (optionally a residual on an analytic expert).
+    """A trained SB3 model, PPO or SAC (``policy.json``'s "algo"), optionally a residual on an analytic expert.
 
     Args:
         path: model folder or its ``model.zip``.
@@ -79,13 +79,16 @@ class LearnedPolicy(Policy):
             self.decoder = ActionDecoder(self.spec)
         except ValueError as err:  # e.g. an unknown residual expert
             raise ModelLoadError(f"bad {META_FILE} in {self.path}: {err}") from err
-        from stable_baselines3 import PPO
+        import stable_baselines3
 
+        algo = str(self.meta.get("algo", "ppo"))
+        if algo not in ("ppo", "sac"):
+            raise ModelLoadError(f"bad {META_FILE} in {self.path}: unknown algo {algo!r} (ppo or sac)")
         model_file = os.path.join(self.path, MODEL_FILE)
         if not zipfile.is_zipfile(model_file):
             raise ModelLoadError(f"{model_file} is not a valid SB3 model archive (corrupt or truncated)")
         try:
-            self.model = PPO.load(model_file, device=device)
+            self.model = getattr(stable_baselines3, algo.upper()).load(model_file, device=device)
         except Exception as err:  # SB3 raises many types for a bad archive
             raise ModelLoadError(f"could not load {model_file}: {type(err).__name__}: {err}") from err
         expected = ((self.spec.observation_size,), (self.spec.agent_dim,))

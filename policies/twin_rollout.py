@@ -45,9 +45,21 @@ class ObservationNormalizer:
 
 
 def actor_mean(policy: Any, obs: torch.Tensor) -> torch.Tensor:
-    """The mean action [B×action_dim] of an SB3 ``ActorCriticPolicy`` for normalized observations."""
-    features = policy.extract_features(obs, policy.pi_features_extractor)
-    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+    """The deterministic action [B×action_dim] of an SB3 policy for normalized observations: an
+    ``ActorCriticPolicy``'s (PPO) Gaussian mean, or a SAC actor's squashed mean."""
+    if hasattr(policy, "action_net"):
+        features = policy.extract_features(obs, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+    return policy.actor(obs, deterministic=True)
+
+
+def actor_parameters(policy: Any) -> list[torch.nn.Parameter]:
+    """What :func:`actor_mean` depends on, and the exploration it adds: an ``ActorCriticPolicy``'s policy
+    network, action head and log σ, or a SAC actor's parameters. The one list the cloning fits and the
+    critic's warm-up holds still."""
+    if hasattr(policy, "action_net"):
+        return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+    return list(policy.actor.parameters())
 
 
 def actor_actions(policy: Any, normalized: np.ndarray) -> np.ndarray:

@@ -15,9 +15,7 @@ import numpy as np
 import pytest
 
 from policies import make_policy, profile_set
-from policies.optimal import SolverConfig
 from train.__main__ import main as train_main
-from train.dagger import DaggerConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -29,18 +27,16 @@ def _subset(source: str, count: int, folder) -> str:
     return str(folder)
 
 
-def test_a_tiny_staged_run_writes_each_stage_and_its_scores(tmp_path, monkeypatch):
-    import train.stages
+def test_a_tiny_staged_run_writes_each_stage_and_its_scores(tmp_path):
 
-    small = SolverConfig(restarts=2, coarse_evals=2, keep=1, fine_evals=1)  # n_coef 12, as the sets were solved
-    monkeypatch.setattr(train.stages, "DaggerConfig",
-                        lambda tasks: DaggerConfig(tasks=tasks, checkpoints=(50,), span=5, solver=small))
     train_set = _subset("train/data/optimal_profiles", 3, tmp_path / "train")
     validation_set = _subset("train/data/validation_profiles", 2, tmp_path / "validation")
     argv = ["--timesteps", "32", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0", "--no-progress-bar",
             "-v", "0", "--seed", "3", "-f", str(tmp_path / "logs"), "--name", "staged",
             "--hyperparams", f"dataset:{train_set}", f"validation_dataset:{validation_set}", "clone_epochs:2",
-            "clone_batch:64", "dagger_rounds:1", "dagger_tasks:2", "dagger_epochs:1", "critic_warmup:1", "n_steps:16", "batch_size:32",
+            "clone_batch:64", "dagger_rounds:1", "dagger_tasks:2", "dagger_epochs:1", "dagger.checkpoints:[50]",
+            "dagger.span:5", "dagger.solver:{'restarts': 2, 'coarse_evals': 2, 'keep': 1, 'fine_evals': 1}",
+            "critic_warmup:1", "n_steps:16", "batch_size:32",
             "n_epochs:1", "eval_seeds:900-901"]
     assert train_main(argv) == 0
     run = tmp_path / "logs" / "ppo" / "staged"
@@ -68,9 +64,9 @@ def test_stages_refuse_sets_from_the_wrong_seed_range(tmp_path):
     assert not (tmp_path / "logs" / "ppo" / "wrong").exists()  # no stub run folder
 
 
-@pytest.mark.parametrize("key", ["dagger_rounds", "clone_epochs"])
+@pytest.mark.parametrize("key", ["dagger.rounds", "clone.epochs", "clone.tasks"])
 def test_negative_stage_sizes_are_refused(key):
     from train.config import RunConfig
 
     with pytest.raises(ValueError, match=f"{key} must be non-negative"):
-        RunConfig(**{key: -1})
+        RunConfig.from_block({key: -1})

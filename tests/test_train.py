@@ -19,7 +19,8 @@ from policies import DEFAULT_MODEL_DIR, ModelLoadError, PseudoInverse, make_poli
 from policies.action_modes import ActionSpec
 from policies.base import rollout
 from train.__main__ import main as train_main
-from train.config import RunConfig
+from envs.tasks import TRAINING_SEED_START
+from train.config import ExpertConfig, RunConfig
 from train.wrappers import ActionModeWrapper, RelativeTorqueReward
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -68,9 +69,9 @@ def test_resume_uses_the_runs_own_settings_and_folder(tiny_run, tmp_path, capsys
     assert sorted(os.listdir(tmp_path / "ppo")) == ["tiny"]  # no new run folder
     assert "rollout/" not in capsys.readouterr().out  # verbosity 0, from the run's config
     cfg = RunConfig.from_run_folder(run)
-    assert (cfg.action_mode, cfg.knot_hold, cfg.seed, cfg.verbose, cfg.env_kwargs) == (
+    assert (cfg.action.mode, cfg.action.knot_hold, cfg.run.seed, cfg.run.verbose, cfg.env.kwargs) == (
         "null_knots", 5, 7, 0, {"duration": 2.0})
-    assert cfg.n_timesteps == 64  # the override applied
+    assert cfg.algo.n_timesteps == 64  # the override applied
     assert ActionSpec.from_json(json.load(open(os.path.join(run, "policy.json")))).action_mode == "null_knots"
     meta = json.load(open(os.path.join(run, "metadata.json")))
     assert meta["resumed_at_timesteps"] == first["num_timesteps"]
@@ -98,17 +99,19 @@ def test_resume_refuses_flags_that_would_change_the_run(tiny_run, tmp_path, caps
     assert "no config.yml in or above" in capsys.readouterr().err
 
 
-def test_bad_flags_exit_2_with_usage(capsys):
-    for argv in (["--algo", "sac"], ["--timesteps", "many"], ["--task", "orbit"], ["--env-kwargs", "novalue"]):
+def test_bad_flags_exit_2_with_one_line(capsys):
+    for argv in (["--algo", "td3"], ["--timesteps", "many"], ["--task", "orbit"], ["--env-kwargs", "novalue"]):
         with pytest.raises(SystemExit) as exc:
             train_main(argv)
         assert exc.value.code == 2
-        assert "usage:" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert err.startswith("python -m train: error: ") and err.endswith("(see --help)\n")
+        assert err.count("\n") == 1
 
 
 @pytest.mark.parametrize("argv, message", [
     (["--hyperparams", "foo:1"], "--hyperparams: unknown key(s) 'foo'"),
-    (["--env-kwargs", "nu_max:abc"], "env_kwargs: nu_max must be a positive finite number, got 'abc'"),
+    (["--env-kwargs", "nu_max:abc"], "env.kwargs: nu_max must be a positive finite number, got 'abc'"),
     (["--env-kwargs", "nu_max:-1"], "nu_max must be a positive finite number"),
     (["--hyperparams", "n_steps:abc"], "PPO hyperparameter n_steps must be a number"),
     (["--hyperparams", "residual_expert:oracle"], "unknown policy 'oracle'"),
@@ -418,7 +421,7 @@ def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_pa
 @pytest.mark.parametrize("config", sorted(glob.glob(os.path.join(ROOT, "train", "configs", "*.yml"))))
 def test_every_shipped_config_resolves_to_valid_settings(config):
     cfg = RunConfig.from_file(config)
-    assert cfg.action_spec().action_mode == cfg.action_mode
+    assert cfg.action_spec().action_mode == cfg.action.mode
     assert RunConfig.from_block(cfg.to_block()) == cfg  # config.yml round trip
 
 
@@ -426,20 +429,28 @@ def test_run_config_has_one_default_per_key_and_refuses_unknown_keys(tmp_path):
     spec = ActionSpec()
     cfg = RunConfig()
     assert cfg.action_spec() == spec  # the action defaults are ActionSpec's, wherever they are read
-    assert (cfg.residual_scale, cfg.null_accel_step, cfg.knot_hold) == (spec.residual_scale, spec.null_accel_step,
-                                                                       spec.knot_hold)
+    assert (cfg.action.residual_scale, cfg.action.null_accel_step, cfg.action.knot_hold) == (
+        spec.residual_scale, spec.null_accel_step, spec.knot_hold)
     with pytest.raises(ValueError, match="unknown key\\(s\\) 'residual_scal'"):
         RunConfig.from_block({"residual_scal": 1.0})
-    with pytest.raises(ValueError, match="n_envs must be an integer, got 'two'"):
-        RunConfig.from_block({"n_envs": "two"})
-    assert RunConfig.from_block({"bc_seeds": "10000-10002", "residual_scale": 1}).bc_seeds == [10000, 10001, 10002]
-    with pytest.raises(ValueError, match="bc_seeds must not be evaluation seeds"):
-        RunConfig(bc_seeds=[998, 999, 1000])
-    # a run folder's config.yml reads back as the same settings, with PPO's kwargs apart
-    cfg = RunConfig.from_block({"action_mode": "null_speed", "seed": 3, "n_steps": 64})
+    with pytest.raises(ValueError, match="action: unknown setting\\(s\\) 'residual_scal'"):
+        RunConfig.from_block({"action": {"residual_scal": 1.0}})
+    with pytest.raises(ValueError, match="unknown section 'actions'"):
+        RunConfig.from_block({"actions.mode": "joint"})
+    with pytest.raises(ValueError, match="env.n_envs must be an integer, got 'two'"):
+        RunConfig.from_block({"env": {"n_envs": "two"}})
+    flat = RunConfig.from_block({"bc_seeds": "10000-10002", "residual_scale": 1})  # the flat layout still reads
+    assert flat.expert.seeds == [10000, 10001, 10002] and flat.action.residual_scale == 1.0
+    with pytest.raises(ValueError, match="expert.seeds must not be evaluation seeds"):
+        RunConfig(expert=ExpertConfig(seeds=[998, 999, 1000]))
+    # the former hidden settings are fields: DAgger's learning rate, the expert's first training seed
+    assert cfg.dagger.learning_rate == pytest.approx(cfg.clone.learning_rate / 3)
+    assert cfg.training_seed_start == TRAINING_SEED_START + cfg.run.seed
+    # a run folder's config.yml reads back as the same settings, with the algorithm's kwargs apart
+    cfg = RunConfig.from_block({"action": {"mode": "null_speed"}, "run.seed": 3, "n_steps": 64})
     cfg.save(str(tmp_path))
     again = RunConfig.from_run_folder(str(tmp_path))
-    assert again == cfg and again.ppo_kwargs == {"n_steps": 64}
+    assert again == cfg and again.algo.kwargs == {"n_steps": 64} and again.run.seed == 3
 
 
 # ----------------------------------------------------------------------------- trainer callbacks

@@ -17,7 +17,7 @@ from envs.twin import Twin
 from policies.learned import LearnedPolicy
 from policies.twin_rollout import ObservationNormalizer, actor_mean, policy_rollout
 from train.config import RunConfig
-from train.dagger import normalizer_of
+from train.imitation import normalizer_of
 from train.run_folder import save_agent
 from train.wrappers import ActionModeWrapper
 
@@ -29,8 +29,8 @@ SEEDS = [3, 4]  # validation tasks
 def _model(duration: float, constant: float | None = None, seed: int = 0) -> tuple[PPO, RunConfig]:
     """A PPO never trained: random weights and VecNormalize statistics (or, with ``constant``, an
     actor whose mean is that constant: zero action_net weights, bias = constant)."""
-    cfg = RunConfig(action_mode="null_speed", drop_observations=DROPPED, task_features=True,
-                    env_kwargs={"duration": duration}, seed=seed)
+    cfg = RunConfig.from_block({"action": {"mode": "null_speed", "drop_observations": DROPPED, "task_features": True},
+                                "env": {"kwargs": {"duration": duration}}, "run": {"seed": seed}})
     spec = cfg.action_spec()
     venv = VecNormalize(DummyVecEnv([lambda: ActionModeWrapper(
         gym.make("SpaceManipulator-v0", task="random", duration=duration), spec)]), norm_obs=True, norm_reward=False)

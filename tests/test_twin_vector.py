@@ -324,13 +324,13 @@ def test_python_m_train_runs_on_the_twin(tmp_path):
     assert train_main(argv) == 0
     folder = tmp_path / "ppo" / "twin"
     assert (folder / "model.zip").is_file() and (folder / "best" / "model.zip").is_file()
-    assert yaml.safe_load(open(folder / "config.yml"))["SpaceManipulator-v0"]["vec_env"] == "twin"
+    assert yaml.safe_load(open(folder / "config.yml"))["SpaceManipulator-v0"]["env"]["vec_env"] == "twin"
     assert train_main(["--config", mujoco_config, "--hyperparams", "vec_env:twin", "-f", str(tmp_path), "--name",
                        "refused"]) == 2  # residual
     with pytest.raises(ValueError, match="vec_env must be one of"):
-        RunConfig(vec_env="gpu")
+        RunConfig.from_block({"env": {"vec_env": "gpu"}})
     with pytest.raises(ValueError, match="seed \\+ env index"):
-        RunConfig(seed=900, n_envs=256)
+        RunConfig.from_block({"run": {"seed": 900}, "env": {"n_envs": 256}})
 
 
 def test_relative_reward_is_the_episodes_torque_over_the_twins_pinv_torque():

@@ -1,10 +1,24 @@
-"""Run settings (:class:`RunConfig`) and the command line of ``python -m train`` (rl-zoo3 conventions).
+"""Run settings (:class:`RunConfig`, typed and nested by concern) and the command line of ``python -m train``.
 
-A config file holds one block per env id (rl-zoo3 style) of flat keys: the fields of
-:class:`RunConfig`, and ``stable_baselines3.PPO``'s own keyword arguments. A run folder's
-``config.yml`` is such a file with every setting spelled out, so ``--resume RUN``
-continues that run with its own settings, and ``--config RUN/config.yml`` starts a new
-run with them.
+A config file holds one block per env id (rl-zoo3 style); each block holds one mapping per section
+of :class:`RunConfig`::
+
+    SpaceManipulator-v0:
+      env:    {task: random, vec_env: twin, n_envs: 256}        # EnvConfig: where samples come from
+      action: {mode: null_speed, task_features: true}            # ActionConfig: what the action means
+      reward: {relative: 10.0}                                   # RewardConfig
+      expert: {samples: 0}                                       # ExpertConfig: cloning an analytic expert
+      clone:  {dataset: train/data/optimal_profiles, ...}        # CloneConfig: cloning solved tasks
+      dagger: {rounds: 2}                                        # train.dagger.DaggerConfig
+      algo:   {name: ppo, n_timesteps: 204800, learning_rate: 1.0e-5, ...}   # AlgoConfig + SB3 kwargs
+      run:    {seed: 0, eval_seeds: 900-949}                     # RunSettings
+
+Every field has its one default in its section's dataclass. ``--hyperparams`` takes ``section.field:value``,
+or a bare name of the algorithm's (SB3's) own keyword arguments. Blocks of the flat layout before the
+sections (``dagger_rounds: 2``, ``learning_rate: 1e-5`` side by side) still load, through
+:data:`FLAT_NAMES`, so older run folders resume. A run folder's ``config.yml`` spells every setting
+out, so ``--resume RUN`` continues that run with its own settings and ``--config RUN/config.yml``
+starts a new run with them.
 """
 
 from __future__ import annotations
@@ -21,7 +35,7 @@ from typing import Any
 import yaml
 
 from envs.cli import KeyValueAction, parse_value  # noqa: F401  (parse_value: re-exported for tests)
-from envs.tasks import VALIDATION_SEEDS, parse_seeds, require_not_evaluation
+from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds, require_not_evaluation
 from policies import POLICY_NAMES
 from policies.action_modes import ActionSpec
 from train.dagger import DaggerConfig
@@ -30,174 +44,261 @@ DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 DEFAULT_ENV = "SpaceManipulator-v0"
 DEFAULT_LOG_FOLDER = "logs"
 CONFIG_FILE = "config.yml"
-#: Where PPO's samples come from (``RunConfig.vec_env``).
+#: Where the agent's samples come from (``EnvConfig.vec_env``).
 VEC_ENVS = ("mujoco", "twin")
-#: PPO arguments that ``python -m train`` sets itself (from the run settings and flags).
-PPO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
+#: The SB3 algorithms ``python -m train`` trains (``AlgoConfig.name``).
+ALGOS = ("ppo", "sac")
+#: Algorithm arguments that ``python -m train`` sets itself (from the run settings and flags).
+ALGO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
-_ACTION = ActionSpec()  # the action settings' defaults live in policies.action_modes
-_DAGGER = DaggerConfig()  # the stages' defaults live with the stages
+_ACTION = ActionSpec()  # the action's defaults live in policies.action_modes
 
 
+# ------------------------------------------------------------------------------- sections
 @dataclass
-class RunConfig:
-    """Settings of one training run; each key has its one default here.
+class EnvConfig:
+    """Where the agent's samples come from.
 
-    To add a setting, add a typed field with its default (config files and ``config.yml``
-    pick it up, and unknown keys stay refused) and use it in ``train/trainer.py``.
-    Field types are checked on construction: ``int``, ``float``, ``bool``, ``str``,
-    ``dict``, ``X | None`` and ``list[int]`` (seed lists, also given as text "900-909").
-
-    Env:
-        env: Gymnasium env id (a config file's block key).
+    Args:
+        id: Gymnasium env id (a config file's block key).
         task: training task, "reference" or "random".
-        env_kwargs: extra env keyword arguments.
+        kwargs: ``envs.settings.EnvSettings`` fields (``--env-kwargs``).
         n_envs: parallel envs (mujoco: SubprocVecEnv when > 1; twin: rows of one batch).
-        vec_env: where PPO collects its samples: "mujoco" (copies of the MuJoCo env) or "twin"
-            (``train.twin_vec_env.TwinVecEnv``, the compiled twin: many envs on one core;
-            non-residual action modes and the env's own reward only). Evaluation is MuJoCo's.
+        vec_env: "mujoco" (copies of the MuJoCo env) or "twin" (``train.twin_vec_env.TwinVecEnv``, the
+            compiled twin: many envs on one core; non-residual action modes and the env's own reward or
+            the plain relative one). Evaluation is MuJoCo's.
         normalize: VecNormalize keyword arguments ({} or None: no normalization).
-    Action (see :class:`policies.action_modes.ActionSpec`):
-        action_mode, residual, residual_expert, residual_expert_kwargs, residual_scale,
-        null_accel_step, knot_hold, drop_observations, task_features.
-    Reward (see ``train.wrappers.RelativeTorqueReward``; relative_reward 0: the env's own):
-        relative_reward, relative_baseline, relative_per_step, relative_normalizer.
-    Behaviour cloning before PPO (``train.imitation``; bc_warmstart 0: none):
-        bc_warmstart (samples), bc_expert, bc_expert_kwargs, bc_seeds, bc_noise, bc_epochs,
-        bc_learning_rate.
-    Learning from solved tasks before PPO (``train.stages``; dataset None: none):
-        dataset: a profile set of training tasks (``python -m policies.solve_optimal --dataset``);
-            dataset_tasks: use its first N (0: all); validation_dataset: a profile set of
-            validation tasks (seeds 0–999) that scores each stage.
-        clone_epochs, clone_batch, clone_learning_rate: cloning the replayed optima.
-        dagger_rounds, dagger_tasks, dagger_epochs: DAgger on the solver's re-plans.
-        stage_snapshots: save each stage's agent under RUN/stages/.
-        critic_warmup: PPO updates with the actor held still (the critic learns the returns first).
-    Run:
-        seed: RNG seed of the model and the training envs (not an evaluation seed).
-        n_timesteps: PPO env steps of this invocation (0: imitation only).
-        eval_seeds: held-out validation tasks of EvalCallback, which picks ``best/``.
-        eval_freq, save_freq: evaluate / checkpoint every N total env steps (≤ 0: never).
-        verbose: SB3 verbosity.
-        ppo_kwargs: ``stable_baselines3.PPO`` keyword arguments (flat keys in a config file).
     """
 
-    env: str = DEFAULT_ENV
+    id: str = DEFAULT_ENV
     task: str = "random"
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    kwargs: dict[str, Any] = field(default_factory=dict)
     n_envs: int = 1
     vec_env: str = "mujoco"
     normalize: dict[str, Any] | None = field(default_factory=lambda: {"norm_obs": True, "norm_reward": True})
 
-    action_mode: str = _ACTION.action_mode
+
+@dataclass
+class ActionConfig:
+    """What the agent's action means (``policies.action_modes.ActionSpec``, stored in ``policy.json``)."""
+
+    mode: str = _ACTION.action_mode
     residual: bool = _ACTION.residual
-    residual_expert: str = _ACTION.expert
-    residual_expert_kwargs: dict[str, Any] = field(default_factory=dict)
+    expert: str = _ACTION.expert
+    expert_kwargs: dict[str, Any] = field(default_factory=dict)
     residual_scale: float = _ACTION.residual_scale
     null_accel_step: float = _ACTION.null_accel_step
     knot_hold: int = _ACTION.knot_hold
     drop_observations: list[int] = field(default_factory=list)
     task_features: bool = _ACTION.task_features
 
-    relative_reward: float = 0.0
-    relative_baseline: str = "pinv"
-    relative_per_step: bool = False
-    relative_normalizer: float | None = None
+    def spec(self) -> ActionSpec:
+        return ActionSpec(action_mode=self.mode, residual=self.residual, residual_scale=self.residual_scale,
+                          expert=self.expert, expert_kwargs=dict(self.expert_kwargs),
+                          null_accel_step=self.null_accel_step, knot_hold=self.knot_hold,
+                          drop_observations=tuple(self.drop_observations), task_features=self.task_features)
 
-    bc_warmstart: int = 0
-    bc_expert: str = "dme"
-    bc_expert_kwargs: dict[str, Any] = field(default_factory=dict)
-    bc_seeds: list[int] = field(default_factory=list)
-    bc_noise: float = 0.0
-    bc_epochs: int = 30
-    bc_learning_rate: float = 1e-3
+
+@dataclass
+class RewardConfig:
+    """The training reward (``train.wrappers.RelativeTorqueReward``; ``relative`` 0: the env's own)."""
+
+    relative: float = 0.0
+    baseline: str = "pinv"
+    per_step: bool = False
+    normalizer: float | None = None
+
+
+@dataclass
+class ExpertConfig:
+    """Behaviour cloning of an analytic expert before the algorithm (``train.imitation``; samples 0: none)."""
+
+    samples: int = 0
+    policy: str = "dme"
+    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    seeds: list[int] = field(default_factory=list)
+    noise: float = 0.0
+    epochs: int = 30
+    learning_rate: float = 1e-3
+
+
+@dataclass
+class CloneConfig:
+    """Cloning solved tasks, the stages' first (``train.stages``; dataset None: no stages).
+
+    Args:
+        dataset: a profile set of training tasks (``python -m policies.solve_optimal --dataset``).
+        tasks: use the set's first N tasks (0: all).
+        validation_dataset: a profile set of validation tasks (seeds 0–999) that scores each stage.
+        epochs, batch, learning_rate: the fit of the actor's mean.
+        snapshots: save each stage's agent under RUN/stages/.
+    """
 
     dataset: str | None = None
-    dataset_tasks: int = 0
+    tasks: int = 0
     validation_dataset: str | None = None
-    clone_epochs: int = 40
-    clone_batch: int = 1024
-    clone_learning_rate: float = 1e-3
-    dagger_rounds: int = 0
-    dagger_tasks: int = _DAGGER.tasks
-    dagger_epochs: int = 10
-    stage_snapshots: bool = True
+    epochs: int = 40
+    batch: int = 1024
+    learning_rate: float = 1e-3
+    snapshots: bool = True
+
+
+@dataclass
+class AlgoConfig:
+    """The RL algorithm (SB3): its name, steps, the critic's warm-up, and its own keyword arguments.
+
+    Args:
+        name: one of :data:`ALGOS`.
+        n_timesteps: env steps of this invocation (0: the stages or the expert's cloning only).
+        critic_warmup: PPO updates with the actor held still (the critic learns the returns first).
+        kwargs: the algorithm's keyword arguments (``stable_baselines3.PPO`` or ``SAC``).
+    """
+
+    name: str = "ppo"
+    n_timesteps: int = 100_000
     critic_warmup: int = 0
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class RunSettings:
+    """The run: seeds, evaluation and checkpoints.
+
+    Args:
+        seed: RNG seed of the model and the training envs (not an evaluation seed).
+        eval_seeds: held-out validation tasks of EvalCallback, which picks ``best/``.
+        eval_freq, save_freq: evaluate / checkpoint every N total env steps (≤ 0: never).
+        verbose: SB3 verbosity.
+    """
 
     seed: int = 0
-    n_timesteps: int = 100_000
     eval_seeds: list[int] = field(default_factory=lambda: list(range(900, 910)))
     eval_freq: int = 20_000
     save_freq: int = 50_000
     verbose: int = 1
-    ppo_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+SECTIONS = {"env": EnvConfig, "action": ActionConfig, "reward": RewardConfig, "expert": ExpertConfig,
+            "clone": CloneConfig, "dagger": DaggerConfig, "algo": AlgoConfig, "run": RunSettings}
+
+#: The flat layout's names (before the sections), read by old config files and run folders.
+FLAT_NAMES = {
+    "task": "env.task", "env_kwargs": "env.kwargs", "n_envs": "env.n_envs", "vec_env": "env.vec_env",
+    "normalize": "env.normalize", "action_mode": "action.mode", "residual": "action.residual",
+    "residual_expert": "action.expert", "residual_expert_kwargs": "action.expert_kwargs",
+    "residual_scale": "action.residual_scale", "null_accel_step": "action.null_accel_step",
+    "knot_hold": "action.knot_hold", "drop_observations": "action.drop_observations",
+    "task_features": "action.task_features", "relative_reward": "reward.relative",
+    "relative_baseline": "reward.baseline", "relative_per_step": "reward.per_step",
+    "relative_normalizer": "reward.normalizer", "bc_warmstart": "expert.samples", "bc_expert": "expert.policy",
+    "bc_expert_kwargs": "expert.policy_kwargs", "bc_seeds": "expert.seeds", "bc_noise": "expert.noise",
+    "bc_epochs": "expert.epochs", "bc_learning_rate": "expert.learning_rate", "dataset": "clone.dataset",
+    "dataset_tasks": "clone.tasks", "validation_dataset": "clone.validation_dataset",
+    "clone_epochs": "clone.epochs", "clone_batch": "clone.batch", "clone_learning_rate": "clone.learning_rate",
+    "stage_snapshots": "clone.snapshots", "dagger_rounds": "dagger.rounds", "dagger_tasks": "dagger.tasks",
+    "dagger_epochs": "dagger.epochs", "critic_warmup": "algo.critic_warmup", "n_timesteps": "algo.n_timesteps",
+    "seed": "run.seed", "eval_seeds": "run.eval_seeds", "eval_freq": "run.eval_freq",
+    "save_freq": "run.save_freq", "verbose": "run.verbose",
+}
+
+
+# ------------------------------------------------------------------------------- the config
+@dataclass
+class RunConfig:
+    """Settings of one training run: one section per concern (see the module docstring).
+
+    To add a setting, add a typed field with its default to its section (config files and
+    ``config.yml`` pick it up, and unknown keys stay refused). Field types are checked on
+    construction: ``int``, ``float``, ``bool``, ``str``, ``dict``, ``X | None``, ``list[int]`` (seed
+    lists, also given as text "900-909") and nested sections.
+    """
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    clone: CloneConfig = field(default_factory=CloneConfig)
+    dagger: DaggerConfig = field(default_factory=DaggerConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    run: RunSettings = field(default_factory=RunSettings)
 
     def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
-        for f in dataclasses.fields(self):
-            setattr(self, f.name, _checked(f.name, getattr(self, f.name), hints[f.name]))
-        self.action_spec()  # validates the action settings
-        if self.n_timesteps < 0 or (self.n_timesteps == 0 and self.bc_warmstart <= 0 and not self.dataset):
-            raise ValueError(f"n_timesteps must be positive (0 only with bc_warmstart or a dataset: imitation "
-                             f"only), got {self.n_timesteps}")
-        expert = self.residual_expert.partition(":")[0].strip().lower()
-        if expert not in POLICY_NAMES:
-            raise ValueError(f"residual_expert: unknown policy {self.residual_expert!r}; expected one of "
+        for name, kind in SECTIONS.items():
+            section = getattr(self, name)
+            if not isinstance(section, kind):
+                raise ValueError(f"{name} must be a mapping of {kind.__name__} fields, got {section!r}")
+            _check_section(name, section)
+        self.action.spec()  # validates the action settings
+        env, action, reward, expert, clone, dagger, algo, run = (self.env, self.action, self.reward, self.expert,
+                                                                 self.clone, self.dagger, self.algo, self.run)
+        if algo.name not in ALGOS:
+            raise ValueError(f"algo.name must be one of {', '.join(ALGOS)}, got {algo.name!r}")
+        if algo.n_timesteps < 0 or (algo.n_timesteps == 0 and expert.samples <= 0 and not clone.dataset):
+            raise ValueError(f"algo.n_timesteps must be positive (0 only with expert.samples or a clone.dataset: "
+                             f"imitation only), got {algo.n_timesteps}")
+        policy = action.expert.partition(":")[0].strip().lower()
+        if policy not in POLICY_NAMES:
+            raise ValueError(f"action.expert: unknown policy {action.expert!r}; expected one of "
                              f"{', '.join(POLICY_NAMES)}")
-        if self.dataset and (self.action_mode != "null_speed" or self.residual):
-            raise ValueError(f"the stages (dataset) teach the null_speed action mode, not residual; got action_mode "
-                             f"{self.action_mode!r}{' residual' if self.residual else ''} (set dataset: null to skip "
-                             f"them)")
-        if self.dataset and not self.validation_dataset:
-            raise ValueError("a dataset needs a validation_dataset (validation seeds 0–999) to score its stages")
-        for name in ("dataset_tasks", "dagger_rounds", "clone_epochs", "dagger_epochs"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
-        if "task" in self.env_kwargs:
-            raise ValueError("env_kwargs must not set the task; use the task setting (--task)")
-        if self.n_envs < 1:
-            raise ValueError(f"n_envs must be at least 1, got {self.n_envs}")
-        if self.vec_env not in VEC_ENVS:
-            raise ValueError(f"vec_env must be one of {', '.join(VEC_ENVS)}, got {self.vec_env!r}")
-        if self.vec_env == "twin" and (self.residual or (self.relative_reward and (
-                self.relative_baseline != "pinv" or self.relative_per_step or self.relative_normalizer))):
-            raise ValueError("vec_env 'twin' runs no residual actions, and its relative_reward is the plain one "
+        if clone.dataset and (action.mode != "null_speed" or action.residual):
+            raise ValueError(f"the stages (clone.dataset) teach the null_speed action mode, not residual; got "
+                             f"action.mode {action.mode!r}{' residual' if action.residual else ''} (set "
+                             f"clone.dataset: null to skip them)")
+        if clone.dataset and not clone.validation_dataset:
+            raise ValueError("a clone.dataset needs a clone.validation_dataset (validation seeds 0–999) to score "
+                             "its stages")
+        for label, value in (("clone.tasks", clone.tasks), ("clone.epochs", clone.epochs),
+                             ("dagger.rounds", dagger.rounds), ("dagger.epochs", dagger.epochs),
+                             ("expert.samples", expert.samples), ("algo.critic_warmup", algo.critic_warmup)):
+            if value < 0:
+                raise ValueError(f"{label} must be non-negative, got {value}")
+        if "task" in env.kwargs:
+            raise ValueError("env.kwargs must not set the task; use env.task (--task)")
+        if env.n_envs < 1:
+            raise ValueError(f"env.n_envs must be at least 1, got {env.n_envs}")
+        if env.vec_env not in VEC_ENVS:
+            raise ValueError(f"env.vec_env must be one of {', '.join(VEC_ENVS)}, got {env.vec_env!r}")
+        if env.vec_env == "twin" and (action.residual or (reward.relative and (
+                reward.baseline != "pinv" or reward.per_step or reward.normalizer))):
+            raise ValueError("env.vec_env 'twin' runs no residual actions, and its reward.relative is the plain one "
                              "against pinv (other experts and baselines read the MuJoCo simulator); use vec_env "
                              "'mujoco'")
-        if self.bc_warmstart < 0:
-            raise ValueError(f"bc_warmstart must be non-negative, got {self.bc_warmstart}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be non-negative, got {self.seed}")
-        require_not_evaluation([self.seed], "seed")
-        require_not_evaluation(range(self.seed, self.seed + self.n_envs), "seed + env index (the training envs' seeds)")
-        require_not_evaluation(self.bc_seeds, "bc_seeds")
-        if not self.eval_seeds or any(s not in VALIDATION_SEEDS for s in self.eval_seeds):
-            raise ValueError(f"eval_seeds must be validation seeds "
-                             f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {self.eval_seeds}")
-        check_ppo_keys(self.ppo_kwargs)
+        if run.seed < 0:
+            raise ValueError(f"run.seed must be non-negative, got {run.seed}")
+        require_not_evaluation([run.seed], "run.seed")
+        require_not_evaluation(range(run.seed, run.seed + env.n_envs), "run.seed + env index (the training envs' "
+                                                                       "seeds)")
+        require_not_evaluation(expert.seeds, "expert.seeds")
+        if not run.eval_seeds or any(s not in VALIDATION_SEEDS for s in run.eval_seeds):
+            raise ValueError(f"run.eval_seeds must be validation seeds "
+                             f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {run.eval_seeds}")
+        check_algo_keys(algo.name, algo.kwargs)
 
     def action_spec(self) -> ActionSpec:
         """What the agent's action means (stored in the model's ``policy.json``)."""
-        return ActionSpec(action_mode=self.action_mode, residual=self.residual, residual_scale=self.residual_scale,
-                          expert=self.residual_expert, expert_kwargs=dict(self.residual_expert_kwargs),
-                          null_accel_step=self.null_accel_step, knot_hold=self.knot_hold,
-                          drop_observations=tuple(self.drop_observations), task_features=self.task_features)
+        return self.action.spec()
+
+    @property
+    def training_seed_start(self) -> int:
+        """The first seed the expert's cloning draws tasks from when ``expert.seeds`` is empty."""
+        return TRAINING_SEED_START + self.run.seed
 
     # ------------------------------------------------------------------ files
     @classmethod
     def from_block(cls, block: dict[str, Any], env: str = DEFAULT_ENV, source: str | None = None) -> RunConfig:
-        """A config from one block of flat keys: run fields, and PPO kwargs for the rest.
+        """A config from one block: section mappings, or the flat layout's names, or algorithm kwargs.
 
         Raises:
-            ValueError: for a key that is neither, or a bad value (the message names ``source``,
+            ValueError: for a key that is none of these, or a bad value (the message names ``source``,
                 the file, if given).
         """
         prefix = f"{source}: " if source else ""
         if not isinstance(block, dict):
             raise ValueError(f"{prefix}the {env!r} block must be a mapping of keys to values")
-        run, ppo = split_keys(block, source or "settings")
         try:
-            return cls(env=env, **run, ppo_kwargs=ppo)
+            sections = nested(block, source or "settings")
+            sections.setdefault("env", {})["id"] = env
+            return cls(**{name: build_section(name, values) for name, values in sections.items()})
         except (TypeError, ValueError) as err:
             raise ValueError(f"{prefix}{err}") from None
 
@@ -212,27 +313,21 @@ class RunConfig:
 
     @classmethod
     def from_run_folder(cls, folder: str) -> RunConfig:
-        """The settings a run was trained with, from its ``config.yml``.
-
-        Also reads the layout of runs from before :class:`RunConfig` (``run:``, ``ppo:``,
-        ``seed:`` and ``env:`` blocks).
-        """
+        """The settings a run was trained with, from its ``config.yml`` (either layout)."""
         path = os.path.join(folder, CONFIG_FILE)
         data = _read_yaml(path)
-        if set(data) >= {"run", "ppo"}:  # the older layout
-            block = {**data["run"], **data["ppo"], "seed": data.get("seed", 0)}
-            return cls.from_block(block, data.get("env", DEFAULT_ENV), source=path)
         if len(data) != 1:
             raise ValueError(f"{path}: expected one block (the env id), got {', '.join(map(str, data)) or 'none'}")
         (env, block), = data.items()
         return cls.from_block(block, env, source=path)
 
     def to_block(self) -> dict[str, Any]:
-        """Flat keys (run fields, then PPO kwargs), as in a config file."""
-        values = dataclasses.asdict(self)
-        values.pop("env")
-        ppo = values.pop("ppo_kwargs")
-        return {**values, **ppo}
+        """The sections as mappings, as in a config file (the env id is the block's key)."""
+        out = {name: _plain(dataclasses.asdict(getattr(self, name))) for name in SECTIONS}
+        out["env"].pop("id")
+        algo = out["algo"]
+        algo.update(algo.pop("kwargs"))
+        return out
 
     def save(self, folder: str) -> str:
         """Write ``folder/config.yml``; returns its path."""
@@ -240,12 +335,87 @@ class RunConfig:
         with open(path, "w") as f:
             f.write("# Settings of this run (python -m train). --resume RUN continues it with them;\n"
                     "# --config RUN/config.yml starts a new run with them.\n")
-            yaml.safe_dump({self.env: self.to_block()}, f, sort_keys=False)
+            yaml.safe_dump({self.env.id: self.to_block()}, f, sort_keys=False)
         return path
 
     def replace(self, **changes: Any) -> RunConfig:
-        """A copy with ``changes`` (validated again)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with ``changes`` (dotted names, ``section.field``, or flat-layout names), checked again."""
+        sections = self.to_block()
+        sections["env"]["id"] = self.env.id
+        for key, value in changes.items():
+            name, _, rest = FLAT_NAMES.get(key, key).partition(".")
+            if name not in SECTIONS or not rest:
+                raise ValueError(f"unknown setting {key!r}")
+            sections[name][rest] = value
+        return RunConfig(**{name: build_section(name, values) for name, values in sections.items()})
+
+
+def nested(block: dict[str, Any], source: str) -> dict[str, dict[str, Any]]:
+    """{section: {field: value}} of a block in either layout; a key that is neither a section, a dotted
+    ``section.field``, a flat-layout name nor an algorithm kwarg is refused by name."""
+    sections: dict[str, dict[str, Any]] = {}
+    loose: dict[str, Any] = {}
+    for key, value in block.items():
+        key = str(key)
+        if key in SECTIONS and isinstance(value, dict):
+            sections.setdefault(key, {}).update(value)
+        elif key in FLAT_NAMES or "." in key:
+            name, _, rest = FLAT_NAMES.get(key, key).partition(".")
+            if name not in SECTIONS:
+                raise ValueError(f"{source}: unknown section {name!r} in {key!r}; sections are {', '.join(SECTIONS)}")
+            sections.setdefault(name, {})[rest] = value
+        else:
+            loose[key] = value
+    if loose:
+        algo = str(sections.get("algo", {}).get("name", AlgoConfig.name))
+        unknown = sorted(set(loose) - set(algo_parameters(algo)))
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}: neither a section "
+                             f"({', '.join(SECTIONS)}), a setting (section.field) nor a stable_baselines3 "
+                             f"{algo.upper()} argument")
+        sections.setdefault("algo", {}).setdefault("kwargs", {}).update(loose)
+    return sections
+
+
+def build_section(name: str, values: dict[str, Any]) -> Any:
+    """Section ``name`` from ``values``: its fields, and (the algo section) the algorithm's kwargs for the rest."""
+    kind = SECTIONS[name]
+    values = dict(values)
+    known = {f.name for f in dataclasses.fields(kind)}
+    if name == "algo":  # the algorithm's arguments, side by side in the section; "kwargs" (later keys) win
+        overrides = dict(values.pop("kwargs", {}) or {})
+        values["kwargs"] = {**{k: values.pop(k) for k in list(values) if k not in known}, **overrides}
+    if name == "dagger" and isinstance(values.get("solver"), dict):
+        from policies.optimal.solver import SolverConfig
+
+        solver = dict(values["solver"])
+        if "random_scales" in solver:
+            solver["random_scales"] = tuple(solver["random_scales"])
+        values["solver"] = SolverConfig(**solver)
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"{name}: unknown setting(s) {', '.join(map(repr, unknown))}; {kind.__name__} has "
+                         f"{', '.join(sorted(known))}")
+    return kind(**values)
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively (what YAML writes and reads back)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _check_section(name: str, section: Any) -> None:
+    """Check (and coerce) every field of a section against its type hint."""
+    hints = typing.get_type_hints(type(section))
+    for f in dataclasses.fields(section):
+        value = getattr(section, f.name)
+        if dataclasses.is_dataclass(value):
+            continue  # a nested settings object checks itself (e.g. dagger.solver)
+        setattr(section, f.name, _checked(f"{name}.{f.name}", value, hints[f.name]))
 
 
 def _read_yaml(path: str) -> dict[str, Any]:
@@ -278,6 +448,8 @@ def _checked(name: str, value: Any, hint: Any) -> Any:
         return float(value)
     if origin is dict and isinstance(value, dict):
         return dict(value)
+    if origin is tuple and isinstance(value, (list, tuple)):
+        return tuple(value)
     if origin is list:  # seed lists
         if isinstance(value, str):
             return parse_seeds(value)
@@ -290,21 +462,27 @@ def _checked(name: str, value: Any, hint: Any) -> Any:
     raise ValueError(f"{name} must be {kind}, got {value!r}")
 
 
-def ppo_parameters() -> list[str]:
-    """The ``stable_baselines3.PPO`` keyword arguments a config may set."""
-    from stable_baselines3 import PPO
+# ------------------------------------------------------------------------------- the algorithm
+def algorithm_class(name: str) -> type:
+    """The SB3 class of :data:`ALGOS` ``name``."""
+    import stable_baselines3
 
-    return [p for p in inspect.signature(PPO.__init__).parameters if p not in PPO_RESERVED]
+    return getattr(stable_baselines3, name.upper())
 
 
-def check_ppo_keys(kwargs: dict[str, Any]) -> None:
-    """Refuse unknown PPO arguments, and text where PPO's default is a number."""
-    from stable_baselines3 import PPO
+def algo_parameters(name: str) -> list[str]:
+    """The keyword arguments a config may give the algorithm ``name`` (SB3's, minus what the run sets)."""
+    if name not in ALGOS:
+        return []
+    return [p for p in inspect.signature(algorithm_class(name).__init__).parameters if p not in ALGO_RESERVED]
 
-    unknown = sorted(set(kwargs) - set(ppo_parameters()))
+
+def check_algo_keys(name: str, kwargs: dict[str, Any]) -> None:
+    """Refuse unknown algorithm arguments, and text where the algorithm's default is a number."""
+    unknown = sorted(set(kwargs) - set(algo_parameters(name)))
     if unknown:
-        raise ValueError(f"unknown PPO hyperparameter(s) {', '.join(map(repr, unknown))}")
-    check_numbers(PPO.__init__, kwargs, "PPO hyperparameter")
+        raise ValueError(f"unknown {name.upper()} hyperparameter(s) {', '.join(map(repr, unknown))}")
+    check_numbers(algorithm_class(name).__init__, kwargs, f"{name.upper()} hyperparameter")
 
 
 def check_numbers(function: Any, kwargs: dict[str, Any], what: str) -> None:
@@ -317,34 +495,26 @@ def check_numbers(function: Any, kwargs: dict[str, Any], what: str) -> None:
             raise ValueError(f"{what} {key} must be a number, got {value!r}")
 
 
-def split_keys(block: dict[str, Any], source: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(run fields, PPO kwargs) of a flat block; ValueError for a key that is neither."""
-    fields = {f.name for f in dataclasses.fields(RunConfig)} - {"env", "ppo_kwargs"}
-    ppo_names = set(ppo_parameters())
-    unknown = sorted(str(k) for k in block if k not in fields and k not in ppo_names)
-    if unknown:
-        raise ValueError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}: neither a run setting "
-                         f"(train.config.RunConfig) nor a stable_baselines3.PPO argument")
-    return ({k: v for k, v in block.items() if k in fields}, {k: v for k, v in block.items() if k not in fields})
-
-
 # ---------------------------------------------------------------------- command line
 def build_parser() -> argparse.ArgumentParser:
     """Flags left out keep the config's value (or, with ``--resume``, the run's own)."""
-    p = argparse.ArgumentParser(prog="python -m train",
-                                description="Train PPO on SpaceManipulator-v0 to cut joint torque.")
-    p.add_argument("--algo", default="ppo", choices=["ppo"], help="RL algorithm (only PPO)")
+    from envs.cli import OneLineParser
+
+    p = OneLineParser(prog="python -m train", description="Train an agent (SB3 PPO or SAC) on SpaceManipulator-v0 "
+                                                          "to cut joint torque.")
+    p.add_argument("--algo", default=None, choices=ALGOS, help="RL algorithm (config: algo.name)")
     p.add_argument("--env", default=None, help=f"environment id (default {DEFAULT_ENV})")
     p.add_argument("-n", "--timesteps", type=int, default=None,
-                   help="timesteps to train in this run (config: n_timesteps)")
+                   help="env steps to train in this run (config: algo.n_timesteps)")
     p.add_argument("--seed", type=int, default=None,
-                   help="random seed (config: seed; not an evaluation seed 1000-9999)")
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs; SubprocVecEnv when > 1")
-    p.add_argument("--task", choices=["reference", "random"], default=None, help="training task")
+                   help="random seed (config: run.seed; not an evaluation seed 1000-9999)")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (config: env.n_envs)")
+    p.add_argument("--task", choices=["reference", "random"], default=None, help="training task (config: env.task)")
     p.add_argument("--env-kwargs", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
-                   help="extra env keyword arguments")
+                   help="env settings (envs.settings.EnvSettings; config: env.kwargs)")
     p.add_argument("--hyperparams", "-params", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
-                   help="override config keys: PPO hyperparameters or run settings")
+                   help="override settings: section.field (e.g. clone.epochs:2) or the algorithm's own arguments "
+                        "(e.g. learning_rate:1e-4)")
     p.add_argument("--config", default=None, help="YAML of settings (default: train/configs/ppo.yml)")
     p.add_argument("-f", "--log-folder", default=None, help=f"where run folders go (default: {DEFAULT_LOG_FOLDER})")
     p.add_argument("-tb", "--tensorboard", default=None, help="tensorboard log folder (default: RUN/tb)")
@@ -353,23 +523,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", default=None, metavar="RUN",
                    help="continue a run (its folder, model.zip or a checkpoint) with its own settings, in its folder")
     p.add_argument("--residual", action="store_true", default=None,
-                   help="learn a residual on top of the expert")
-    p.add_argument("--residual-expert", default=None, help="expert for --residual (default from config)")
+                   help="learn a residual on top of the expert (config: action.residual)")
+    p.add_argument("--residual-expert", default=None, help="expert for --residual (config: action.expert)")
     p.add_argument("--bc-warmstart", type=int, default=None, metavar="N",
-                   help="imitate the expert for N samples before PPO")
+                   help="imitate the expert for N samples before the algorithm (config: expert.samples)")
     p.add_argument("--name", default=None, help="run folder name (default: ENV_N)")
     p.add_argument("--device", default="cpu", help="torch device")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
-    p.add_argument("-v", "--verbose", type=int, default=None, help="SB3 verbosity (config: verbose, default 1)")
+    p.add_argument("-v", "--verbose", type=int, default=None, help="SB3 verbosity (config: run.verbose, default 1)")
     return p
 
 
 #: Flags that change what is trained; ``--resume`` refuses them (the run's config.yml decides).
 RESUME_REFUSED = ("config", "env", "task", "env_kwargs", "hyperparams", "residual", "residual_expert",
-                  "bc_warmstart", "name", "log_folder")
-#: Flags that ``--resume`` applies on top of the run's settings: flag dest → RunConfig field.
-OVERRIDES = {"timesteps": "n_timesteps", "n_envs": "n_envs", "seed": "seed", "eval_freq": "eval_freq",
-             "save_freq": "save_freq", "verbose": "verbose"}
+                  "bc_warmstart", "name", "log_folder", "algo")
+#: Flags that ``--resume`` applies on top of the run's settings: flag dest → setting.
+OVERRIDES = {"timesteps": "algo.n_timesteps", "n_envs": "env.n_envs", "seed": "run.seed",
+             "eval_freq": "run.eval_freq", "save_freq": "run.save_freq", "verbose": "run.verbose"}
 
 
 def _flag(dest: str) -> str:
@@ -383,8 +553,7 @@ def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfi
         FileNotFoundError, ValueError: for a missing file, a bad key or value, or a flag that
             ``--resume`` cannot honour.
     """
-    overrides = {field_name: getattr(args, dest) for dest, field_name in OVERRIDES.items()
-                 if getattr(args, dest) is not None}
+    overrides = {setting: getattr(args, dest) for dest, setting in OVERRIDES.items() if getattr(args, dest) is not None}
     if run_folder is not None:
         given = [_flag(dest) for dest in RESUME_REFUSED if getattr(args, dest) is not None]
         if given:
@@ -394,17 +563,19 @@ def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfi
     env = args.env or DEFAULT_ENV
     base = RunConfig.from_file(args.config or DEFAULT_CONFIG, env)
     if args.task is not None:
-        overrides["task"] = args.task
+        overrides["env.task"] = args.task
+    if args.algo is not None:
+        overrides["algo.name"] = args.algo
     if args.residual:
-        overrides["residual"] = True
+        overrides["action.residual"] = True
     if args.residual_expert is not None:
-        overrides["residual_expert"] = args.residual_expert
+        overrides["action.expert"] = args.residual_expert
     if args.bc_warmstart is not None:
-        overrides["bc_warmstart"] = args.bc_warmstart
+        overrides["expert.samples"] = args.bc_warmstart
     if args.env_kwargs:
-        overrides["env_kwargs"] = {**base.env_kwargs, **args.env_kwargs}
+        overrides["env.kwargs"] = {**base.env.kwargs, **args.env_kwargs}
     block = {**base.to_block(), **overrides}
     if args.hyperparams:
-        split_keys(args.hyperparams, "--hyperparams")  # unknown keys, named as given
+        nested(args.hyperparams, "--hyperparams")  # unknown keys, named as given
         block.update(args.hyperparams)
     return RunConfig.from_block(block, env)

@@ -20,7 +20,7 @@ import numpy as np
 from envs.twin import Twin
 from policies.action_modes import ActionSpec, task_features
 from policies.optimal import ProfileSolver, SolverConfig, agent_step_basis
-from policies.twin_rollout import ObservationNormalizer, actor_actions
+from policies.twin_rollout import actor_actions
 
 if TYPE_CHECKING:  # annotations only: train.config reads this module's defaults without SB3
     from stable_baselines3 import PPO
@@ -28,25 +28,26 @@ if TYPE_CHECKING:  # annotations only: train.config reads this module's defaults
 
 @dataclass
 class DaggerConfig:
-    """Settings of :func:`dagger_labels`.
+    """Settings of the DAgger stage (``train.stages``) and of :func:`dagger_labels`.
 
     Args:
+        rounds: DAgger rounds (0: no DAgger stage).
         tasks: training tasks per round.
+        epochs: epochs of each round's refit on all labels so far.
+        learning_rate: the refit's learning rate (a third of the first cloning's, which fits from scratch).
         checkpoints: agent steps at which the solver re-plans.
         span: learner steps labelled by each re-plan.
         solver: the re-planning solver's settings (fewer restarts than the training set's: one
             start is the task's optimum).
     """
 
+    rounds: int = 0
     tasks: int = 256
+    epochs: int = 10
+    learning_rate: float = 1e-3 / 3
     checkpoints: tuple[int, ...] = (10, 30, 50, 70)
     span: int = 20
     solver: SolverConfig = SolverConfig(restarts=4, coarse_evals=30, fine_evals=4, keep=1)
-
-
-def normalizer_of(model: PPO) -> ObservationNormalizer:
-    """The model's frozen VecNormalize observation statistics (identity without normalization)."""
-    return ObservationNormalizer.from_vec_normalize(model.get_vec_normalize_env(), model.observation_space.shape[0])
 
 
 def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients: np.ndarray, config: DaggerConfig,
@@ -57,6 +58,8 @@ def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients:
     if spec.action_mode != "null_speed" or spec.residual:
         raise ValueError("DAgger labels the null_speed action mode (non-residual)")
     started = time.perf_counter()
+    from train.imitation import normalizer_of
+
     solver = solver or ProfileSolver(twin, config.solver)
     normalizer = normalizer_of(model)
     tasks = twin.tasks_from_seeds([int(s) for s in seeds])

@@ -48,10 +48,11 @@ def make_base_env(cfg: RunConfig, task: str | None = None) -> gym.Env:
     """
     if multiprocessing.parent_process() is not None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    env = gym.make(cfg.env, task=task or cfg.task, **cfg.env_kwargs)
-    if cfg.relative_reward:
-        env = RelativeTorqueReward(env, scale=cfg.relative_reward, baseline=cfg.relative_baseline,
-                                   per_step=cfg.relative_per_step, normalizer=cfg.relative_normalizer)
+    env = gym.make(cfg.env.id, task=task or cfg.env.task, **cfg.env.kwargs)
+    if cfg.reward.relative:
+        reward = cfg.reward
+        env = RelativeTorqueReward(env, scale=reward.relative, baseline=reward.baseline, per_step=reward.per_step,
+                                   normalizer=reward.normalizer)
     return env
 
 
@@ -69,24 +70,24 @@ def check_env(cfg: RunConfig) -> None:
         ValueError: naming the env kwargs, for any error the env or a wrapper raises.
     """
     try:
-        gym.spec(cfg.env)
+        gym.spec(cfg.env.id)
     except gym.error.Error as err:
-        raise ValueError(f"unknown env {cfg.env!r}: {err}") from None
+        raise ValueError(f"unknown env {cfg.env.id!r}: {err}") from None
     try:
-        EnvSettings.from_kwargs(cfg.env_kwargs)
+        EnvSettings.from_kwargs(cfg.env.kwargs)
     except ValueError as err:
-        raise ValueError(f"env_kwargs: {err}") from None
+        raise ValueError(f"env.kwargs: {err}") from None
     try:
         env = wrap_action(make_base_env(cfg), cfg)
-        env.reset(seed=cfg.seed)
+        env.reset(seed=cfg.run.seed)
         env.close()
-        if cfg.vec_env == "twin":
+        if cfg.env.vec_env == "twin":
             twin = make_twin_env(cfg, num_envs=1)
             twin.reset()
             twin.close()
     except Exception as err:  # the env validates its kwargs; wrappers their experts and baselines
-        raise ValueError(f"could not build the training env {cfg.env} (task {cfg.task!r}, env_kwargs "
-                         f"{cfg.env_kwargs}): {type(err).__name__}: {err}") from None
+        raise ValueError(f"could not build the training env {cfg.env.id} (task {cfg.env.task!r}, env.kwargs "
+                         f"{cfg.env.kwargs}): {type(err).__name__}: {err}") from None
 
 
 def make_twin_env(cfg: RunConfig, num_envs: int | None = None) -> VecEnv:
@@ -97,25 +98,25 @@ def make_twin_env(cfg: RunConfig, num_envs: int | None = None) -> VecEnv:
     """
     from train.twin_vec_env import TwinVecEnv
 
-    return TwinVecEnv(num_envs or cfg.n_envs, cfg.action_spec(), task=cfg.task, **MONITOR_KWARGS,
-                      relative_reward=cfg.relative_reward, **cfg.env_kwargs)
+    return TwinVecEnv(num_envs or cfg.env.n_envs, cfg.action_spec(), task=cfg.env.task, **MONITOR_KWARGS,
+                      relative_reward=cfg.reward.relative, **cfg.env.kwargs)
 
 
 def make_train_env(cfg: RunConfig) -> VecEnv:
-    """``n_envs`` training envs (MuJoCo: SubprocVecEnv when > 1; or the twin), seeded with ``cfg.seed`` + rank."""
-    if cfg.vec_env == "twin":
+    """``n_envs`` training envs (MuJoCo: SubprocVecEnv when > 1; or the twin), seeded with ``run.seed`` + rank."""
+    if cfg.env.vec_env == "twin":
         venv = make_twin_env(cfg)
-        venv.seed(cfg.seed)
+        venv.seed(cfg.run.seed)
         return venv
-    return make_vec_env(functools.partial(make_base_env, cfg), n_envs=cfg.n_envs, seed=cfg.seed,
-                        vec_env_cls=SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv,
+    return make_vec_env(functools.partial(make_base_env, cfg), n_envs=cfg.env.n_envs, seed=cfg.run.seed,
+                        vec_env_cls=SubprocVecEnv if cfg.env.n_envs > 1 else DummyVecEnv,
                         wrapper_class=functools.partial(wrap_action, cfg=cfg), monitor_kwargs=MONITOR_KWARGS)
 
 
 def make_eval_env(cfg: RunConfig) -> VecEnv:
-    """One env cycling through the random tasks ``cfg.eval_seeds`` (EvalCallback's)."""
+    """One env cycling through the random tasks ``run.eval_seeds`` (EvalCallback's)."""
 
     def factory() -> gym.Env:
-        return FixedSeedCycle(wrap_action(make_base_env(cfg, task="random"), cfg), cfg.eval_seeds)
+        return FixedSeedCycle(wrap_action(make_base_env(cfg, task="random"), cfg), cfg.run.eval_seeds)
 
     return make_vec_env(factory, n_envs=1, monitor_kwargs=MONITOR_KWARGS)

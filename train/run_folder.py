@@ -87,7 +87,8 @@ def save_agent(model: PPO, folder: str, cfg: RunConfig) -> None:
     if vec_normalize is not None:
         vec_normalize.save(os.path.join(folder, NORMALIZE_FILE))
     with open(os.path.join(folder, META_FILE), "w") as f:
-        json.dump({**cfg.action_spec().to_json(), "env_kwargs": cfg.env_kwargs, "task": cfg.task}, f, indent=1)
+        json.dump({**cfg.action_spec().to_json(), "env_kwargs": cfg.env.kwargs, "task": cfg.env.task,
+                   "algo": cfg.algo.name}, f, indent=1)
 
 
 class SaveAgentCallback(BaseCallback):
@@ -140,7 +141,7 @@ def start_metadata(cfg: RunConfig, resumed_from: str | None) -> dict[str, Any]:
     return {"package_version": package_version(), "python": platform.python_version(), "torch": torch.__version__,
             "stable_baselines3": metadata.version("stable-baselines3"), "gymnasium": gym.__version__,
             "mujoco": metadata.version("mujoco"), "started": time.ctime(), "start_time": time.time(),
-            "resumed_from": resumed_from, "seed": cfg.seed}
+            "resumed_from": resumed_from, "seed": cfg.run.seed}
 
 
 def finish_metadata(folder: str, meta: dict[str, Any], model: PPO, interrupted: bool) -> None:

@@ -28,13 +28,15 @@ import torch
 from stable_baselines3 import PPO
 
 from envs.settings import EnvSettings
+from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS
 from envs.twin import Twin
 from policies import profile_set
 from policies.action_modes import task_features
 from policies.twin_rollout import actor_mean, policy_rollout
 from train.config import RunConfig
-from train.dagger import DaggerConfig, dagger_labels, normalizer_of
+from train.dagger import dagger_labels
 from train.dataset import replay
+from train.imitation import fit_actor, normalizer_of
 
 Log = Callable[[str], None]
 
@@ -61,37 +63,29 @@ def agent_view(cfg: RunConfig, observations: np.ndarray, seeds: np.ndarray, twin
     return spec.observe(observations, None, task)
 
 
-def fit_actor(model: PPO, data: Demonstrations, epochs: int, learning_rate: float, batch: int, seed: int) -> float:
-    """MSE of the actor's mean on ``data`` (normalized with the model's frozen statistics); the last epoch's loss."""
-    normalizer = normalizer_of(model)
-    obs = torch.as_tensor(normalizer(data.observations))
-    target = torch.as_tensor(data.actions, dtype=torch.float32)
-    optimizer = torch.optim.Adam(model.policy.parameters(), lr=learning_rate)
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(epochs, 1), eta_min=learning_rate / 20)
-    generator = torch.Generator().manual_seed(seed)
-    loss_sum = float("nan")
-    for _ in range(epochs):
-        order = torch.randperm(len(obs), generator=generator)
-        loss_sum = 0.0
-        for start in range(0, len(obs), batch):
-            idx = order[start:start + batch]
-            loss = torch.nn.functional.mse_loss(actor_mean(model.policy, obs[idx]), target[idx])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            loss_sum += loss.item() * len(idx)
-        schedule.step()
-        loss_sum /= len(obs)
-    return loss_sum
+def check_seed_range(path: str, seeds: np.ndarray, training: bool) -> None:
+    """Refuse a training set with seeds below the training range, or a validation set outside 0–999."""
+    if training and any(int(s) < TRAINING_SEED_START for s in seeds):
+        raise ValueError(f"{path} must hold training seeds (≥ {TRAINING_SEED_START}) only")
+    if not training and any(int(s) not in VALIDATION_SEEDS for s in seeds):
+        raise ValueError(f"{path} must hold validation seeds ({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}) only")
+
+
+def check_datasets(cfg: RunConfig) -> None:
+    """The stage sets' seed ranges, checked before an env or a model is built (raises ValueError)."""
+    if cfg.clone.dataset:
+        check_seed_range(cfg.clone.dataset, profile_set.load(cfg.clone.dataset).seed, training=True)
+    if cfg.clone.validation_dataset:
+        check_seed_range(cfg.clone.validation_dataset, profile_set.load(cfg.clone.validation_dataset).seed,
+                         training=False)
 
 
 class Validation:
     """The median over validation tasks of the actor's exact-twin torque / the optimum's (lower is better)."""
 
     def __init__(self, cfg: RunConfig, twin: Twin) -> None:
-        data = profile_set.load(cfg.validation_dataset)
-        if any(int(s) >= 1000 for s in data.seed):
-            raise ValueError(f"{cfg.validation_dataset} must hold validation seeds (0–999) only")
+        data = profile_set.load(cfg.clone.validation_dataset)
+        check_seed_range(cfg.clone.validation_dataset, data.seed, training=False)
         self.twin, self.spec = twin, cfg.action_spec()
         self.tasks = twin.tasks_from_seeds([int(s) for s in data.seed])
         self.optimum = data.twin_torque
@@ -109,13 +103,13 @@ class Validation:
 def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO, str], None],
              log: Log = print) -> dict[str, float]:
     """Run the configured stages on ``model``; returns metrics for ``metadata.json``."""
-    torch.manual_seed(cfg.seed)
-    twin = Twin(EnvSettings.from_kwargs({**cfg.env_kwargs, "task": "random"}))
-    data = profile_set.load(cfg.dataset)
-    if any(int(s) < 10_000 for s in data.seed):
-        raise ValueError(f"{cfg.dataset} must hold training seeds (≥ 10000) only")
-    if cfg.dataset_tasks:
-        data = data.select(slice(0, cfg.dataset_tasks))
+    clone, dagger, seed = cfg.clone, cfg.dagger, cfg.run.seed
+    torch.manual_seed(seed)
+    twin = Twin(EnvSettings.from_kwargs({**cfg.env.kwargs, "task": "random"}))
+    data = profile_set.load(clone.dataset)
+    check_seed_range(clone.dataset, data.seed, training=True)
+    if clone.tasks:
+        data = data.select(slice(0, clone.tasks))
     validation = Validation(cfg, twin)
     metrics: dict[str, float] = {"dataset_tasks": float(len(data))}
 
@@ -124,7 +118,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
         metrics.update({f"{name}_validation_{k}": v for k, v in scores.items()})
         log(f"stage {name}: validation median torque / optimum {scores['to_optimum']:.4f}, / pinv "
             f"{scores['to_pinv']:.4f}, success {scores['success']:.3f}")
-        if cfg.stage_snapshots and folder is not None:
+        if clone.snapshots and folder is not None:
             save(model, os.path.join(folder, "stages", name))
 
     # 1. clone the optima
@@ -136,26 +130,25 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
     if vec_normalize is not None and vec_normalize.norm_obs:
         vec_normalize.obs_rms.update(demos.observations)
         vec_normalize.training = False  # frozen from here on: the actor is fitted to these statistics
-    metrics["clone_loss"] = fit_actor(model, demos, cfg.clone_epochs, cfg.clone_learning_rate, cfg.clone_batch,
-                                      cfg.seed)
+    metrics["clone_loss"] = fit_actor(model, demos.observations, demos.actions, clone.epochs, clone.learning_rate,
+                                      clone.batch, seed)
     metrics["clone_seconds"] = time.perf_counter() - started
     checkpoint("clone")
 
     # 2. DAgger
-    rng = np.random.default_rng(cfg.seed)
-    dagger = DaggerConfig(tasks=cfg.dagger_tasks)
-    for round_ in range(1, cfg.dagger_rounds + 1):
+    rng = np.random.default_rng(seed)
+    for round_ in range(1, dagger.rounds + 1):
         started = time.perf_counter()
-        idx = rng.choice(len(data), size=min(cfg.dagger_tasks, len(data)), replace=False)
+        idx = rng.choice(len(data), size=min(dagger.tasks, len(data)), replace=False)
         obs, labels = dagger_labels(model, cfg.action_spec(), data.seed[idx], data.coefficients[idx], dagger, twin,
                                     log=log)
         task_seeds = np.tile(data.seed[idx], len(obs) // len(idx))
         view = agent_view(cfg, obs[:, None], task_seeds, twin)[:, 0]
         demos = demos + Demonstrations(view, labels[:, None])
-        metrics[f"dagger{round_}_loss"] = fit_actor(model, demos, cfg.dagger_epochs, cfg.clone_learning_rate / 3,
-                                                    cfg.clone_batch, cfg.seed + round_)
+        metrics[f"dagger{round_}_loss"] = fit_actor(model, demos.observations, demos.actions, dagger.epochs,
+                                                    dagger.learning_rate, clone.batch, seed + round_)
         metrics[f"dagger{round_}_seconds"] = time.perf_counter() - started
-    if cfg.dagger_rounds:
+    if dagger.rounds:
         checkpoint("dagger")
 
     return metrics

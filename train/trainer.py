@@ -1,4 +1,4 @@
-"""Train one PPO agent, top to bottom: check → env → model → optional stages → learn → save.
+"""Train one agent (SB3 PPO or SAC), top to bottom: check → env → model → optional stages → learn → save.
 
 Nothing is written before training starts, so a run that fails on its settings leaves no
 run folder. The folder's layout is in :mod:`train.run_folder`. Ctrl-C stops at the next
@@ -11,7 +11,7 @@ import os
 import sys
 from dataclasses import dataclass
 
-from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import (
     BaseCallback,
     CallbackList,
@@ -20,7 +20,8 @@ from stable_baselines3.common.callbacks import (
 )
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from train.config import RunConfig
+from policies.twin_rollout import actor_parameters
+from train.config import RunConfig, algorithm_class
 from train.environments import check_env, make_eval_env, make_train_env
 from train.imitation import behaviour_cloning
 from train.interrupt import GracefulInterrupt, StopOnInterrupt, silence
@@ -63,6 +64,10 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
     """
     # 0. settings that only the env can check, in this process (workers would hide the error)
     check_env(cfg)
+    if cfg.clone.dataset and not resume:
+        from train.stages import check_datasets
+
+        check_datasets(cfg)
     meta = start_metadata(cfg, resume)
 
     # 1. env
@@ -73,16 +78,15 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
         model = build_model(cfg, venv, resume, device, tensorboard or os.path.join(folder, "tb"))
         meta["resumed_at_timesteps"] = int(model.num_timesteps) if resume else None
 
-        # 3. optional stages before PPO, each adding its metrics to metadata.json (a resumed model is past them)
-        if cfg.bc_warmstart > 0 and not resume:
+        # 3. optional stages before the algorithm, each adding its metrics to metadata.json (a resumed model
+        #    is past them)
+        if cfg.expert.samples > 0 and not resume:
             meta.update(behaviour_cloning(model, cfg))
-        if cfg.dataset and not resume:
-            from train.stages import (
-                pretrain,  # torch.compile and the twin only when asked for
-            )
+        if cfg.clone.dataset and not resume:
+            from train.stages import pretrain  # the training set and the twin only when asked for
 
             meta.update(pretrain(model, cfg, folder, lambda m, path: save_agent(m, path, cfg),
-                                 log=lambda line: print(line, flush=True) if cfg.verbose else None))
+                                 log=lambda line: print(line, flush=True) if cfg.run.verbose else None))
 
         # 4. learn
         write_header(folder, cfg)
@@ -91,6 +95,8 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
             eval_env = eval_callback.eval_env
             if resume:
                 continue_evaluations(eval_callback, folder, model.num_timesteps)
+        meta["requested_timesteps"] = cfg.algo.n_timesteps
+        meta["planned_timesteps"] = rounded_timesteps(model, cfg.algo.n_timesteps) if cfg.algo.n_timesteps > 0 else 0
         interrupted = learn(model, cfg, callbacks, reset_num_timesteps=not resume, progress_bar=progress_bar)
 
         # 5. save
@@ -107,9 +113,13 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
             close_quietly(eval_env)
 
 
-def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, tensorboard: str) -> PPO:
-    """A new PPO on ``venv`` (VecNormalize'd as configured), or the one to resume with its statistics."""
-    norm = dict(cfg.normalize or {})
+def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, tensorboard: str
+                ) -> BaseAlgorithm:
+    """A new agent of ``cfg.algo`` on ``venv`` (VecNormalize'd as configured), or the one to resume with its
+    statistics."""
+    norm = dict(cfg.env.normalize or {})
+    algorithm = algorithm_class(cfg.algo.name)
+    verbose = cfg.run.verbose
     if resume:
         model_file, norm_file = resume_files(resume)
         if norm_file is not None:
@@ -118,20 +128,21 @@ def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, t
         elif norm:
             venv = VecNormalize(venv, **norm)
         try:
-            model = PPO.load(model_file, env=venv, device=device, tensorboard_log=tensorboard, verbose=cfg.verbose)
+            model = algorithm.load(model_file, env=venv, device=device, tensorboard_log=tensorboard, verbose=verbose)
         except Exception as err:  # SB3 raises many types for a bad or mismatched archive
             raise ValueError(f"--resume: could not load {model_file}: {type(err).__name__}: {err}") from None
-        model.set_random_seed(cfg.seed)
+        model.set_random_seed(cfg.run.seed)
         return model
     if norm:
         venv = VecNormalize(venv, **norm)
-    kwargs = dict(cfg.ppo_kwargs)
+    kwargs = dict(cfg.algo.kwargs)
     policy = kwargs.pop("policy", "MlpPolicy")
     try:
-        return PPO(policy, venv, seed=cfg.seed, device=device, tensorboard_log=tensorboard, verbose=cfg.verbose,
-                   **kwargs)
+        return algorithm(policy, venv, seed=cfg.run.seed, device=device, tensorboard_log=tensorboard, verbose=verbose,
+                         **kwargs)
     except Exception as err:  # e.g. a hyperparameter of the wrong type
-        raise ValueError(f"could not build PPO from the hyperparameters: {type(err).__name__}: {err}") from None
+        raise ValueError(f"could not build {cfg.algo.name.upper()} from the hyperparameters: "
+                         f"{type(err).__name__}: {err}") from None
 
 
 class EvalFromStart(EvalCallback):
@@ -154,8 +165,7 @@ class CriticWarmup(BaseCallback):
         self.done = 0
 
     def _actor(self) -> list:
-        policy = self.model.policy
-        return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+        return actor_parameters(self.model.policy)
 
     def _on_training_start(self) -> None:
         for p in self._actor():
@@ -173,32 +183,51 @@ class CriticWarmup(BaseCallback):
 
 def make_callbacks(cfg: RunConfig, folder: str) -> tuple[list[BaseCallback], EvalCallback | None]:
     """Critic warm-up, checkpoints every ``save_freq`` and evaluation (saving ``best/``) every ``eval_freq`` env steps."""
-    callbacks: list[BaseCallback] = [CriticWarmup(cfg.critic_warmup)] if cfg.critic_warmup else []
-    if cfg.save_freq > 0:
-        callbacks.append(CheckpointCallback(max(cfg.save_freq // cfg.n_envs, 1), os.path.join(folder, "checkpoints"),
+    run, n_envs, normalize = cfg.run, cfg.env.n_envs, cfg.env.normalize
+    callbacks: list[BaseCallback] = [CriticWarmup(cfg.algo.critic_warmup)] if cfg.algo.critic_warmup else []
+    if run.save_freq > 0:
+        callbacks.append(CheckpointCallback(max(run.save_freq // n_envs, 1), os.path.join(folder, "checkpoints"),
                                             save_vecnormalize=True))
-    if cfg.eval_freq <= 0:
+    if run.eval_freq <= 0:
         return callbacks, None
     eval_env = make_eval_env(cfg)
-    if cfg.normalize:
+    if normalize:
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
-                                **{k: v for k, v in cfg.normalize.items() if k in ("clip_obs", "epsilon")})
+                                **{k: v for k, v in normalize.items() if k in ("clip_obs", "epsilon")})
     evaluation = EvalFromStart(eval_env, callback_on_new_best=SaveAgentCallback(os.path.join(folder, "best"), cfg),
-                              n_eval_episodes=len(cfg.eval_seeds), eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
-                              log_path=folder, deterministic=True, verbose=cfg.verbose)
+                              n_eval_episodes=len(run.eval_seeds), eval_freq=max(run.eval_freq // n_envs, 1),
+                              log_path=folder, deterministic=True, verbose=run.verbose)
     return [*callbacks, evaluation], evaluation
 
 
-def learn(model: PPO, cfg: RunConfig, callbacks: list[BaseCallback], reset_num_timesteps: bool,
+def rollout_size(model: BaseAlgorithm) -> int:
+    """Env steps per collection: PPO's whole rollouts of n_steps × n_envs; one step of every env otherwise."""
+    return getattr(model, "n_steps", 1) * model.n_envs
+
+
+def rounded_timesteps(model: BaseAlgorithm, requested: int) -> int:
+    """The env steps ``model.learn(requested)`` takes: ``requested`` rounded up to whole collections."""
+    rollout = rollout_size(model)
+    return -(-requested // rollout) * rollout
+
+
+def learn(model: BaseAlgorithm, cfg: RunConfig, callbacks: list[BaseCallback], reset_num_timesteps: bool,
           progress_bar: bool) -> bool:
-    """``model.learn`` for ``cfg.n_timesteps`` (0: nothing); True if Ctrl-C stopped it."""
-    if cfg.n_timesteps <= 0:  # imitation only
+    """``model.learn`` for ``algo.n_timesteps`` (0: nothing); True if Ctrl-C stopped it. Where whole rollouts
+    round the count up, one line says so, with the real number."""
+    requested = cfg.algo.n_timesteps
+    if requested <= 0:  # imitation only
         return False
+    steps = rounded_timesteps(model, requested)
+    if steps != requested:
+        print(f"-n {requested:,}: {cfg.algo.name.upper()} collects {rollout_size(model):,} env steps at a time "
+              f"(n_steps × n_envs), so this run trains {steps:,} env steps", flush=True)
     with GracefulInterrupt() as interrupt:
         try:
-            model.learn(total_timesteps=cfg.n_timesteps,
+            model.learn(total_timesteps=requested,
                         callback=CallbackList([StopOnInterrupt(interrupt), *callbacks]),
-                        reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar, tb_log_name="PPO")
+                        reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar,
+                        tb_log_name=cfg.algo.name.upper())
         except KeyboardInterrupt:  # a second Ctrl-C: stop at once, still save
             return True
         except (BrokenPipeError, SystemExit):  # stdout's reader (`| tee`) died of the same Ctrl-C;
