@@ -32,7 +32,7 @@ from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS
 from envs.twin import Twin
 from policies import profile_set
 from policies.action_modes import task_features
-from policies.twin_rollout import actor_mean, policy_rollout
+from policies.twin_rollout import policy_rollout
 from train.config import RunConfig
 from train.dagger import dagger_labels
 from train.dataset import replay
