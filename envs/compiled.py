@@ -1,6 +1,6 @@
 """Where the numba-compiled code caches itself, so that a second process starts in seconds.
 
-The first process that runs a kernel compiles it (about half a minute for everything, once) and
+The first process that runs a kernel compiles it (once; README "Performance" gives the cost) and
 numba writes the machine code to ``~/.cache/space-manipulator/numba/<digest>`` (or under
 ``$XDG_CACHE_HOME``); later processes load it. The digest covers every source file with compiled
 code, so an edit to any of them compiles afresh instead of loading stale code (numba alone checks
@@ -58,5 +58,5 @@ def announce_first_compile(what: str = "the closed-loop kernel") -> None:
     _ANNOUNCED = True
     path = cache_dir()
     if not os.path.isdir(path) or not any(name.endswith(".nbi") for _, _, files in os.walk(path) for name in files):
-        print(f"compiling {what} with numba (first run only, about 30 s; cached in {path})", file=sys.stderr,
-              flush=True)
+        print(f"compiling {what} with numba as it is first used (once; the machine code is cached in {path})",
+              file=sys.stderr, flush=True)

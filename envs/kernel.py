@@ -32,6 +32,7 @@ from __future__ import annotations
 from envs import compiled
 
 compiled.configure()
+compiled.announce_first_compile()
 
 import math  # noqa: E402
 
@@ -1044,6 +1045,85 @@ def record_profiles(m, loop, tasks, states, speeds, observations) -> None:
             observe(m, loop, task, st.q0, st.q[0], st.q[1], st.q[2], st.qd[0], st.qd[1], st.qd[2], hx, hy, st.step,
                     prev, T, E, observations[b, st.step])
             null_speed_action(loop, T0, speeds[b, st.step], nu)
+            twin_step(m, loop, task, st, nu, T0, T1, out, empty, none, 0)
+
+
+# ------------------------------------------------------------------------- a learned actor
+#: Hidden-layer activations of :func:`rollout_actors`' network (SB3's ``activation_fn``).
+ACTIVATION_TANH, ACTIVATION_RELU = 0, 1
+
+
+@njit(cache=True)
+def _actor_mean(weights, biases, activation: int, squash: bool, x, hidden) -> float:
+    """The first action of an MLP: hidden layers act(W h + b), a linear head, tanh with ``squash``.
+
+    ``weights``/``biases``: tuples of [out × in] / [out] arrays, the head last; ``x`` the normalized
+    input; ``hidden`` [2 × width] scratch. float64 throughout (the torch actor runs float32).
+    """
+    h = x
+    layers = len(weights)
+    for layer in range(layers):
+        W, bias = weights[layer], biases[layer]
+        z = hidden[layer % 2, :W.shape[0]]
+        np.dot(W, h, z)
+        for i in range(z.shape[0]):
+            v = z[i] + bias[i]
+            if layer < layers - 1:
+                v = math.tanh(v) if activation == ACTIVATION_TANH else max(v, 0.0)
+            z[i] = v
+        h = z
+    return math.tanh(h[0]) if squash else h[0]
+
+
+@njit(cache=True)
+def rollout_actors(m, loop, tasks, states, weights, biases, activation: int, squash: bool, keep, mean, std,
+                   clip: float, use_task: bool, speeds) -> None:
+    """Run B rows to their ends under a learned actor in the "null_speed" action mode, in place.
+
+    Each agent step: the env's 31 observations (:func:`observe`, as ``Twin.observe``) cast to float32,
+    times ``keep`` [31] (0 where the agent drops one), then with ``use_task`` the task [8] (cos, sin of
+    q(0), displacement / 2 m), normalized as VecNormalize does, clip((x − mean)/std, ±clip) (``mean``,
+    ``std`` [width of x]); the actor's first output a, s = clip(a, ±1), the env action float32(s·n)
+    (n the unit null vector), ν = ν_max clip(action). ``speeds`` [B × n_steps] records the null speed
+    of each step's action along n [rad/s], as ``policies.twin_rollout.policy_rollout`` does.
+    """
+    T0, T1, T, E, out = np.empty(T_SIZE), np.empty(T_SIZE), np.empty(T_SIZE), np.empty(E_SIZE), np.empty(S_SIZE)
+    obs, prev, nu = np.empty(rules.OBS_SIZE), np.empty(3), np.empty(3)
+    x = np.empty(mean.shape[0])
+    width = 1
+    for W in weights:
+        width = max(width, W.shape[0])
+    hidden = np.empty((2, width))
+    empty = np.empty((D_SIZE, 0))
+    none = np.empty((3, 0))
+    nu_max = loop[8]
+    for b in range(tasks.shape[0]):
+        st, task = states[b], tasks[b]
+        while not is_done(loop, st):
+            state_terms(m, st, T0, False)
+            hx, hy = twin_hand(task, st, T0)
+            for i in range(3):
+                prev[i] = st.nu[i] / nu_max
+            observe(m, loop, task, st.q0, st.q[0], st.q[1], st.q[2], st.qd[0], st.qd[1], st.qd[2], hx, hy, st.step,
+                    prev, T, E, obs)
+            for i in range(rules.OBS_SIZE):
+                x[i] = np.float32(obs[i]) * keep[i]
+            if use_task:
+                for i in range(3):
+                    x[rules.OBS_SIZE + i] = np.float32(math.cos(task.q_start[i]))
+                    x[rules.OBS_SIZE + 3 + i] = np.float32(math.sin(task.q_start[i]))
+                x[rules.OBS_SIZE + 6] = np.float32(task.delta[0] / rules.DISPLACEMENT_SCALE)
+                x[rules.OBS_SIZE + 7] = np.float32(task.delta[1] / rules.DISPLACEMENT_SCALE)
+            for i in range(x.shape[0]):
+                x[i] = min(max((x[i] - mean[i]) / std[i], -clip), clip)
+            a = _actor_mean(weights, biases, activation, squash, x, hidden)
+            s = min(max(a, -1.0), 1.0)
+            along = 0.0
+            for i in range(3):
+                action = float(np.float32(s * obs[rules.OBS_NULL + i]))
+                along += action * obs[rules.OBS_NULL + i]
+                nu[i] = nu_max * min(max(action, -1.0), 1.0)
+            speeds[b, st.step] = along * nu_max
             twin_step(m, loop, task, st, nu, T0, T1, out, empty, none, 0)
 
 

@@ -125,6 +125,8 @@ OBSERVATION = (
     ("28–30", "previous action", "unitless, [−1, 1]"),
 )
 OBS_SIZE = 31
+#: Where the unit null vector n starts in the observation (indices 23–25).
+OBS_NULL = 23
 #: Observations are clipped to ±OBS_BOUND (only reached far past divergence).
 OBS_BOUND = 100.0
 HAND_ERROR_SCALE = 0.05  # m

@@ -144,8 +144,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     ## Version History
     * v0: initial version (MJCF step 5 ms since the controller moved to ``envs.controller``;
       it was 1 ms, and episode torques agree to 4e-9, ``python -m studies.timestep_check``).
-      The controller's J*, H*, c* come from the compiled kernel's closed forms since issue 16
-      (equal to MuJoCo's reduction to 1e-13; the pinned torques are unchanged).
+      The controller's J*, H*, c* come from the compiled kernel's closed forms (``envs.kernel``;
+      equal to MuJoCo's reduction to 1e-13; the pinned torques are unchanged).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}

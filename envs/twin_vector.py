@@ -51,6 +51,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from envs import kernel, rules
+from envs.rules import OBS_NULL
 from envs.settings import EnvSettings
 from envs.tasks import draw_task
 from envs.twin import Twin
@@ -286,7 +287,7 @@ class TwinVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------ access
     def null_vector(self) -> np.ndarray:
         """Unit null vectors n [num_envs×3] of J* at the current states (float64, as ``env.null_vector()``)."""
-        return self._obs[:, 23:26].copy()
+        return self._obs[:, OBS_NULL:OBS_NULL + 3].copy()
 
     @property
     def tasks(self) -> np.ndarray:

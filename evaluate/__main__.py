@@ -1,10 +1,10 @@
 """``python -m evaluate``: one scoreboard for every policy, and the paper's figures.
 
-With no arguments it is the README's main job: pinv, dme, dme-gradient, rns, optimal (from
-its cache) and the shipped PPO model (skipped with a warning while it does not exist)
-on the reference task and 20 held-out random tasks (seeds 1000–1019), the table on
-stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in
-``results/``.
+With no arguments it is the README's main job: every policy of ``DEFAULT_POLICIES`` (pinv,
+the DME laws, rns, optimal from its cache, the shipped agent pure and checked, and mpc; the
+agent's two skipped with a warning while it is not shipped) on the reference task and the 100
+held-out random tasks of the scoreboard (seeds 1000–1099), the table on stdout,
+``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in ``results/``.
 
 The results are written first, then the figures and the GIF; a rendering failure costs
 only the GIF (one warning line). Everything written but ``run_metadata.json`` depends only
@@ -32,18 +32,18 @@ import sys
 import time
 import warnings
 from importlib import metadata
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
-from envs.tasks import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
-from evaluate import scoreboard
-from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
-from evaluate.scoreboard import BASELINE, PolicyEntry, portable_path
-from policies import LearnedPolicy, OptimalControl, Policy
-from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
+from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
+from policies.registry import BASELINE, SHIPPED_MODEL, check_spec, spec_forms
+
+if TYPE_CHECKING:  # the heavy modules load after the arguments are checked (a refusal costs no MuJoCo)
+    from evaluate.scoreboard import PolicyEntry
+    from policies import Policy
 
 PROG = "python -m evaluate"
-DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "mpc")
+DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-checked", "mpc")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
@@ -58,9 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Score policies of SpaceManipulator-v0 on the reference task and held-out random tasks; "
                     "write results.json/.csv/scoreboard.txt, then the paper's figures and a GIF.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
-                        help="pinv | dme | dme-gradient | rns | optimal[:CACHE] | ppo[:PATH]; repeatable; "
-                             f"{BASELINE} is added as the ratio baseline if missing (default: "
-                             f"{', '.join(DEFAULT_POLICIES)}; ppo skipped while not shipped)")
+                        help=f"{spec_forms()}; repeatable; {BASELINE} is added as the ratio baseline if "
+                             f"missing (default: {', '.join(DEFAULT_POLICIES)}; ppo and ppo-checked skipped "
+                             "while no agent is shipped)")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",
                         help="task set(s) to score")
     parser.add_argument("--episodes", type=_non_negative, default=None,
@@ -83,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="policy of the GIF, scored or not; implies --gif (default: dme if scored, "
                              "else the first policy)")
     parser.add_argument("--solve-missing", action="store_true",
-                        help="let 'optimal' solve tasks missing from its cache (minutes per task); "
+                        help="let 'optimal' solve tasks missing from its caches on the twin (seconds per "
+                             "task after the first compile) into the user cache, "
+                             "~/.cache/space-manipulator/optimal_cache.json (never the shipped one); "
                              "otherwise they are skipped")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
@@ -151,6 +153,10 @@ def resolve_policies(specs: Sequence[str], solve_missing: bool
     Raises:
         PolicySpecError: unknown name, missing or corrupt model.
     """
+    from evaluate.rollout import load_policy
+    from evaluate.scoreboard import PolicyEntry, portable_path
+    from policies import LearnedPolicy, OptimalControl
+
     entries: list[PolicyEntry] = []
     meta: list[dict[str, Any]] = []
     built: dict[str, Policy] = {}
@@ -177,7 +183,7 @@ def resolve_policies(specs: Sequence[str], solve_missing: bool
 
 
 def _git_commit() -> str | None:
-    root = scoreboard.REPO_ROOT
+    from evaluate.scoreboard import REPO_ROOT as root
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
@@ -201,6 +207,8 @@ def _versions() -> dict[str, str | None]:
 
 def _env_settings(task: str) -> dict[str, Any]:
     """The scored env's settings (``EnvSettings``, the ones that change a rollout) and the MJCF's time step."""
+    from evaluate.rollout import make_env
+
     env = make_env(task)
     base = env.unwrapped
     settings = {"id": env.spec.id if env.spec else None, "kwargs": {"task": task}, **base.settings.rollout_dict(),
@@ -228,14 +236,16 @@ def _figure_task(text: str) -> tuple[str, int | None]:
     try:
         seed = int(text)
     except ValueError:
-        raise PolicySpecError(f"--figure-task must be 'reference' or an integer seed, got {text!r}") from None
+        raise ValueError(f"--figure-task must be 'reference' or an integer seed, got {text!r}") from None
     if seed < 0:
-        raise PolicySpecError(f"--figure-task {seed}: seeds are non-negative")
+        raise ValueError(f"--figure-task {seed}: seeds are non-negative")
     return "random", seed
 
 
 def _figure_rollouts(policies: dict[str, Policy], task: str, seed: int | None) -> dict[str, Any]:
     """Recorded episodes {label: EpisodeResult} on the figure task (optimal skipped if not cached)."""
+    from evaluate.rollout import make_env, run_episode
+
     env = make_env(task)
     results = {}
     try:
@@ -264,16 +274,21 @@ def _media(built: dict[str, Policy], figures: bool, gif_policy: tuple[str, Polic
     """Draw the figures and the GIF; a failure of either is one warning line, not a lost run."""
     written: dict[str, Any] = {"figures": {}, "gif": None}
     if figures:
+        started = time.perf_counter()
+        print(f"drawing the figures: {len(built)} recorded episodes on the figure task …", flush=True)
         try:
             from evaluate.figures import make_figures  # matplotlib only when drawing
 
             recorded = _figure_rollouts(built, *figure_task)
             written["figures"] = {k: os.path.basename(p) for k, p in make_figures(recorded, out).items()}
+            print(f"drew {len(written['figures'])} figures ({time.perf_counter() - started:.1f} s)", flush=True)
         except Exception as err:  # noqa: BLE001 (the results are written; report and go on)
             _warn(f"figures skipped: {type(err).__name__}: {_first_line(err)}")
     if gif_policy is not None:
         label, policy = gif_policy
         path = os.path.join(out, f"episode_{_safe_name(label)}.gif")
+        started = time.perf_counter()
+        print(f"rendering the GIF of {label} …", flush=True)
         try:
             from evaluate.animation import write_gif
 
@@ -282,6 +297,7 @@ def _media(built: dict[str, Policy], figures: bool, gif_policy: tuple[str, Polic
                 write_gif(policy, path, task=figure_task[0], seed=figure_task[1])
             written["gif"] = {"file": os.path.basename(path), "policy": label, "task": figure_task[0],
                               "seed": figure_task[1]}
+            print(f"rendered {os.path.basename(path)} ({time.perf_counter() - started:.1f} s)", flush=True)
         except KeyError as err:
             _warn(f"gif skipped: {_first_line(err)}")
         except Exception as err:  # noqa: BLE001 (MuJoCo/OpenGL raise many types when there is no display)
@@ -311,12 +327,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail("--gif-policy asks for a GIF and --no-gif for none; drop one")
 
     specs = list(args.policy or DEFAULT_POLICIES)
-    if args.policy is None and not os.path.isfile(os.path.join(DEFAULT_MODEL_DIR, MODEL_FILE)):
-        _warn(f"no shipped PPO model at {portable_path(DEFAULT_MODEL_DIR)}; scoring without ppo")
-        specs.remove("ppo")
-    try:
+    try:  # cheap checks first: a refusal costs no MuJoCo, numba or torch
         figure_task = _figure_task(args.figure_task)
-        names = [s.partition(":")[0].strip().lower() for s in specs]
+        names = [check_spec(s)[0] for s in specs + ([args.gif_policy] if args.gif_policy else [])][:len(specs)]
+    except ValueError as err:
+        return _fail(str(err))
+    from evaluate import scoreboard
+    from evaluate.rollout import PolicySpecError, load_policy
+
+    if args.policy is None and not os.path.isfile(SHIPPED_MODEL):
+        _warn(f"no shipped agent at {scoreboard.portable_path(SHIPPED_MODEL)}; scoring without ppo and ppo-checked")
+        specs = [s for s in specs if s not in ("ppo", "ppo-checked")]
+        names = [check_spec(s)[0] for s in specs]
+    try:
         add_baseline = BASELINE not in names
         entries, policy_meta, built = resolve_policies([BASELINE] * add_baseline + specs, args.solve_missing)
         gif_policy = None
@@ -355,9 +378,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     table = scoreboard.format_scoreboard(aggregates, task_sets)
     print(table)
     for label, t in decision_ms.items():
-        print(f"{label}: first decision {t['first_median_ms']:.0f} ms (median of {t['episodes']} episodes; max "
-              f"{t['first_max_ms']:.0f}), later decisions {t['later_median_ms']:.1f} ms (p99 {t['later_p99_ms']:.1f}, "
-              f"max {t['later_max_ms']:.1f}), per episode {t['episode_median_ms']:.0f} ms; one core per worker")
+        later = (f"later decisions {t['later_median_ms']:.1f} ms (p99 {t['later_p99_ms']:.1f}, max "
+                 f"{t['later_max_ms']:.1f}), " if "later_median_ms" in t else "")
+        print(f"{label}: first decision {t['first_median_ms']:.1f} ms (median of {t['episodes']} episodes; max "
+              f"{t['first_max_ms']:.0f}), {later}per episode {t['episode_median_ms']:.1f} ms; one core per worker")
     eval_seconds = time.perf_counter() - started
 
     # The results first, in files that depend only on the tree: a rerun rewrites the same bytes.

@@ -50,7 +50,7 @@ import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
 from envs import dme, kernel  # noqa: E402
 from envs.settings import DEFAULT_XML  # noqa: E402
 from envs.space_manipulator import SpaceManipulatorEnv  # noqa: E402
-from envs.tasks import EVALUATION_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
+from envs.seeds import EVALUATION_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
 
 #: The goals, each stated once (the table's last column says whether it is met).
@@ -244,12 +244,14 @@ def ppo_steps_per_second(n_envs: int, total_steps: int) -> float:
     """SB3 PPO environment steps per wall second (DummyVecEnv for 1, SubprocVecEnv above)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     vec_cls = DummyVecEnv if n_envs == 1 else SubprocVecEnv
     venv = make_vec_env("envs:SpaceManipulator-v0", n_envs=n_envs, seed=0, vec_env_cls=vec_cls)
     n_steps = 128
     model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, n_epochs=2, device="cpu", seed=0, verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes an SB3-* folder in /tmp
     model.learn(total_timesteps=n_envs * n_steps)  # warm-up: workers started, torch kernels loaded
     start = time.perf_counter()
     model.learn(total_timesteps=total_steps, reset_num_timesteps=False)
@@ -451,12 +453,14 @@ def ppo_twin_steps_per_second(total_steps: int, num_envs: int = 256) -> float:
     """SB3 PPO environment steps per wall second on the twin vector env (``vec_env: twin``): the update's
     cost against the env's, with a 64×64 MLP and one epoch per 256×16 rollout."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     from policies.action_modes import ActionSpec
     from train.twin_vec_env import TwinVecEnv
 
     venv = TwinVecEnv(num_envs, ActionSpec(action_mode="null_speed"), task="random")
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=1024, n_epochs=1, device="cpu", seed=0, verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=num_envs * 16)  # warm-up
     start = time.perf_counter()
     model.learn(total_timesteps=total_steps, reset_num_timesteps=False)

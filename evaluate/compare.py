@@ -4,7 +4,7 @@ For every policy and every baseline, the median over random tasks of Ï„_policy/Ï
 (tasks where both succeed), plus the reference task's ratio; with several ``ppo:*`` rows
 (training seeds) also their median and spread::
 
-    python -m evaluate.compare results/ppo_seeds/results.json --baseline pinv dme optimal
+    python -m evaluate.compare results/learning/results.json --baseline pinv rns optimal
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
-from envs.tasks import SCOREBOARD_SEEDS, parse_seeds
+from envs.seeds import SCOREBOARD_SEEDS, parse_seeds
 
 PROG = "python -m evaluate.mpc_budget"
 DEFAULT_BUDGETS = (1.0, 3.0, 10.0, 30.0)

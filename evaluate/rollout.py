@@ -22,7 +22,8 @@ import numpy as np
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
 from envs import dme
 from envs.space_manipulator import SpaceManipulatorEnv
-from policies import POLICY_NAMES, ModelLoadError, Policy, make_policy, unwrap
+from policies import Policy, make_policy, unwrap
+from policies.registry import check_spec
 
 #: Final-info keys copied into a scoreboard row (units as in the env's info).
 SUMMARY_KEYS = ("episode_torque", "episode_torque_l2", "success", "final_hand_error", "max_hand_error",
@@ -227,17 +228,13 @@ class PolicySpecError(ValueError):
 
 def load_policy(spec: str, **kwargs: Any) -> Policy:
     """``policies.make_policy(spec, **kwargs)`` with every failure as a one-line :class:`PolicySpecError`."""
-    name = str(spec).partition(":")[0].strip().lower()
-    if name not in POLICY_NAMES:
-        raise PolicySpecError(f"unknown policy {spec!r}; choose from {', '.join(POLICY_NAMES)} "
-                              f"(a trained model as ppo:PATH)")
+    try:
+        check_spec(spec)
+    except ValueError as err:
+        raise PolicySpecError(str(err)) from None
     try:
         return make_policy(spec, **kwargs)
-    except FileNotFoundError as err:
-        raise PolicySpecError(f"policy {spec!r}: {err}") from None
-    except ModelLoadError as err:
-        raise PolicySpecError(f"policy {spec!r}: {err}") from None
-    except ValueError as err:
+    except (FileNotFoundError, ValueError) as err:  # ModelLoadError is a ValueError
         raise PolicySpecError(f"policy {spec!r}: {err}") from None
 
 

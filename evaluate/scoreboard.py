@@ -22,11 +22,11 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from envs.tasks import EVALUATION_SEEDS
+from envs.seeds import EVALUATION_SEEDS, VALIDATION_SEEDS
 from evaluate.rollout import load_policy, make_env, run_episode
 from policies import OptimalControl, Policy
+from policies.registry import BASELINE
 
-BASELINE = "pinv"
 TASK_SETS = ("reference", "random")
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -137,8 +137,8 @@ DECISION_MS = "decision_ms"  # key of a planner's decision times [ms] in an epis
 
 def decision_times(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Pop the decision times out of ``rows``: {policy: {first_median_ms, first_max_ms (the episodes'
-    first decisions), later_median_ms, later_p99_ms, later_max_ms (every decision after the first),
-    episode_median_ms, episode_max_ms (all of an episode's decisions), episodes}}, on one core each."""
+    first decisions), later_median_ms, later_p99_ms, later_max_ms (every decision after the first; absent
+    where there is none), episode_median_ms, episode_max_ms (all of an episode's decisions), episodes}}, on one core each."""
     times: dict[str, list[list[float]]] = {}
     for row in rows:
         if DECISION_MS in row:
@@ -146,13 +146,14 @@ def decision_times(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]
     out = {}
     for label, episodes in times.items():
         first = [e[0] for e in episodes]
-        later = [d for e in episodes for d in e[1:]] or [0.0]
+        later = [d for e in episodes for d in e[1:]]
         total = [sum(e) for e in episodes]
         out[label] = {"first_median_ms": round(float(np.median(first)), 1), "first_max_ms": round(max(first), 1),
-                      "later_median_ms": round(float(np.median(later)), 2),
-                      "later_p99_ms": round(float(np.percentile(later, 99)), 2), "later_max_ms": round(max(later), 2),
                       "episode_median_ms": round(float(np.median(total)), 1), "episode_max_ms": round(max(total), 1),
                       "episodes": len(episodes)}
+        if later:  # a policy that decides once per episode has none
+            out[label].update(later_median_ms=round(float(np.median(later)), 2),
+                              later_p99_ms=round(float(np.percentile(later, 99)), 2), later_max_ms=round(max(later), 2))
     return out
 
 
@@ -321,9 +322,14 @@ def format_scoreboard(aggregates: dict[str, dict[str, dict[str, Any]]], task_set
     if "random" in aggregates:
         seeds = [s for s in task_sets.get("random", []) if s is not None]
         span = f"seeds {min(seeds)}–{max(seeds)}" if seeds else "no seeds"
-        held_out = bool(seeds) and all(s in EVALUATION_SEEDS for s in seeds)
-        title = "Random held-out tasks" if held_out else "Random tasks, not all held out (evaluation seeds)"
-        parts.append(format_table(f"{title} ({len(seeds)} tasks, {span})", aggregates["random"]))
+        if bool(seeds) and all(s in EVALUATION_SEEDS for s in seeds):
+            title = "Random held-out tasks"
+        elif all(s in VALIDATION_SEEDS for s in seeds):
+            title = "Random validation tasks (seeds for tuning, not held out)"
+        else:
+            title = "Random tasks, not all held out (some are not evaluation seeds)"
+        count = f"{len(seeds)} task" + ("" if len(seeds) == 1 else "s")
+        parts.append(format_table(f"{title} ({count}, {span})", aggregates["random"]))
     parts.append(TABLE_NOTE)
     return "\n\n".join(parts)
 

@@ -1,6 +1,6 @@
 """Policies for ``SpaceManipulator-v0``, all behind one SB3-style ``predict`` interface.
 
-``make_policy(spec)`` builds one from a name:
+``make_policy(spec)`` builds one from a name (``policies.registry.POLICIES``):
 
 | spec            | policy                                                        |
 |-----------------|---------------------------------------------------------------|
@@ -11,54 +11,72 @@
 | `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
 | `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
+| `ppo-checked[:PATH]` | :class:`CheckedNetwork`: the model, checked on the twin against pinv and rns at the start |
 | `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
+
+The classes load on first use (``from policies import DMEExpert`` imports MuJoCo and the kernel;
+``import policies`` alone does not).
 """
 
 from __future__ import annotations
 
+import importlib
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from policies.base import Policy, unwrap
-from policies.dme_expert import DMEExpert, DMEGradient, DMEHold
-from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy, ModelLoadError
-from policies.optimal import OptimalControl
-from policies.pinv import PseudoInverse
-from policies.reaction_null_space import ReactionNullSpace
+from policies.registry import POLICY_NAMES, check_spec
 
-POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "mpc")
+if TYPE_CHECKING:
+    from policies.base import Policy
+
+#: Public name → its module (loaded on first use).
+_LAZY = {"Policy": "policies.base", "unwrap": "policies.base", "DEFAULT_MODEL_DIR": "policies.learned", "DMEExpert": "policies.dme_expert",
+         "DMEGradient": "policies.dme_expert", "DMEHold": "policies.dme_expert", "LearnedPolicy": "policies.learned",
+         "ModelLoadError": "policies.learned", "OptimalControl": "policies.optimal",
+         "PseudoInverse": "policies.pinv", "ReactionNullSpace": "policies.reaction_null_space",
+         "CheckedNetwork": "policies.checked", "MPC": "policies.mpc"}
+#: Policy name → (module, class) of the policies that take no options.
+_PLAIN = {"pinv": ("policies.pinv", "PseudoInverse"), "dme": ("policies.dme_expert", "DMEExpert"),
+          "dme-hold": ("policies.dme_expert", "DMEHold"), "dme-gradient": ("policies.dme_expert", "DMEGradient"),
+          "rns": ("policies.reaction_null_space", "ReactionNullSpace"), "optimal": ("policies.optimal", "OptimalControl")}
 
 
-def make_policy(spec: str, **kwargs: Any) -> Policy:
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'policies' has no attribute {name!r}")
+
+
+def make_policy(spec: str, **kwargs: Any) -> "Policy":
     """Build a policy from ``spec`` (see the module table); kwargs go to its constructor.
 
     Raises:
-        ValueError: for an unknown name.
+        ValueError: for an unknown name or bad options.
         FileNotFoundError / ModelLoadError: for a missing or corrupt model path.
     """
-    name, _, path = str(spec).partition(":")
-    name = name.strip().lower()
+    name, path = check_spec(spec)
     if name == "ppo":
+        from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy
+
         return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
+    if name == "ppo-checked":
+        from policies.checked import CheckedNetwork
+        from policies.learned import DEFAULT_MODEL_DIR
+
+        return CheckedNetwork(path or DEFAULT_MODEL_DIR, **kwargs)
     if name == "mpc":
-        from policies.mpc import (  # the twin and the solver only when asked for
-            MPC,
-            MPCConfig,
-        )
+        from policies.mpc import MPC, MPCConfig
 
         return MPC(MPCConfig.parse(path), **kwargs)
+    module, cls = _PLAIN[name]
+    policy_class = getattr(importlib.import_module(module), cls)
     if name == "optimal" and path:
         if not os.path.isfile(os.path.expanduser(path)):
             raise FileNotFoundError(f"optimal-control cache not found: {path}")
-        return OptimalControl(cache_path=os.path.expanduser(path), **kwargs)
-    if path:
-        raise ValueError(f"policy {name!r} takes no path (got {spec!r})")
-    classes = {"pinv": PseudoInverse, "dme": DMEExpert, "dme-hold": DMEHold, "dme-gradient": DMEGradient,
-               "rns": ReactionNullSpace, "optimal": OptimalControl}
-    if name not in classes:
-        raise ValueError(f"unknown policy {spec!r}; expected one of {', '.join(POLICY_NAMES)} (ppo as ppo[:PATH], optimal as optimal[:CACHE], mpc as mpc[:key=value,...])")
-    return classes[name](**kwargs)
+        return policy_class(cache_path=os.path.expanduser(path), **kwargs)
+    return policy_class(**kwargs)
 
 
-__all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "DMEHold", "LearnedPolicy", "ModelLoadError", "OptimalControl",
-           "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy", "unwrap"]
+__all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "DMEHold", "CheckedNetwork", "LearnedPolicy", "MPC",
+           "ModelLoadError", "OptimalControl", "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy",
+           "unwrap"]

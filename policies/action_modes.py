@@ -98,12 +98,14 @@ TASK_FEATURES = 8
 def task_features(q_start: Array, displacement: Array) -> Array:
     """The task as the agent sees it with ``task_features``: cos and sin of the start joint
     angles q(0) [..., 3] and the hand's displacement target − start [..., 2, m] / 2 m → [..., 8]."""
+    from envs.rules import DISPLACEMENT_SCALE
+
     if _is_torch(q_start):
         import torch
 
-        return torch.cat([torch.cos(q_start), torch.sin(q_start), displacement / 2.0], dim=-1)
+        return torch.cat([torch.cos(q_start), torch.sin(q_start), displacement / DISPLACEMENT_SCALE], dim=-1)
     q_start = np.asarray(q_start, dtype=np.float64)
-    return np.concatenate([np.cos(q_start), np.sin(q_start), np.asarray(displacement, dtype=np.float64) / 2.0],
+    return np.concatenate([np.cos(q_start), np.sin(q_start), np.asarray(displacement, dtype=np.float64) / DISPLACEMENT_SCALE],
                           axis=-1)
 
 

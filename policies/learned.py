@@ -25,14 +25,14 @@ import numpy as np
 
 from policies.action_modes import ActionDecoder, ActionSpec
 from policies.base import Policy
+from policies.registry import MODEL_FILE, SHIPPED_MODEL_DIR
 
 if TYPE_CHECKING:
     from policies.twin_rollout import ObservationNormalizer
 
-MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
 META_FILE = "policy.json"
-DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(__file__), "pretrained", "ppo")
+DEFAULT_MODEL_DIR = SHIPPED_MODEL_DIR
 
 
 class ModelLoadError(ValueError):

@@ -136,6 +136,7 @@ class MPC(Policy):
             except ValueError as err:
                 raise ValueError(f"mpc cannot plan with {self.agent.path}: {err}") from None
         self.decision_seconds: list[float] = []
+        self.evaluations: list[int] = []  # each re-plan's objective-and-gradient evaluations
         self.speeds = np.zeros(1)
         self.first_kind = ""
         self._key: Any = None
@@ -188,6 +189,7 @@ class MPC(Policy):
         x0 = np.zeros((1, basis.shape[1]))
         f0, g0, _ = twin.objective(task, basis, x0, weights, state, offsets=self.speeds)
         if not np.isfinite(f0[0]):  # no correction can help a plan the twin says diverges from here
+            self.evaluations.append(0)
             self.decision_seconds.append(time.perf_counter() - started)
             return
         opt = BatchedLBFGS(x0, f0, g0, memory=self._solver.config.memory, bound=self._solver.config.bound)
@@ -199,6 +201,7 @@ class MPC(Policy):
             evaluations += 1
         if evaluations and opt.f[0] < f0[0]:
             self.speeds = self.speeds + basis @ opt.x[0]
+        self.evaluations.append(evaluations)
         self.decision_seconds.append(time.perf_counter() - started)
 
     def _action(self, observation: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from policies.optimal.cache import CachedProfile
-from policies.optimal.solver import RESTART_KINDS
+from policies.optimal.config import RESTART_KINDS
 
 META_FILE = "meta.json"
 FIELDS = ("seed", "coefficients", "episode_torque", "pinv_torque", "success", "restart", "twin_torque",

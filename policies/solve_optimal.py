@@ -40,20 +40,15 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, single_threaded
-from envs.tasks import (
-    EVALUATION_SEEDS,
-    SCOREBOARD_SEEDS,
-    TRAINING_SEED_START,
-    VALIDATION_SEEDS,
-    parse_seeds,
-)
+from envs.seeds import (EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS,
+                        parse_seeds)
 from policies.optimal.cache import (
     DEFAULT_CACHE,
     CachedProfile,
     load_cache,
     store_results,
 )
-from policies.optimal.solver import RESTART_KINDS, SolverConfig
+from policies.optimal.config import RESTART_KINDS, SolverConfig
 
 PROG = "python -m policies.solve_optimal"
 Job = list  # one chunk: task seeds (None = the reference task)

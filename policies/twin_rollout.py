@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from envs import kernel
+from envs.rules import OBS_NULL, OBS_SIZE
 from envs.twin import Twin
 from policies.action_modes import ActionSpec, task_features
 
@@ -94,12 +96,85 @@ def require_twin_spec(spec: ActionSpec) -> None:
         raise ValueError("twin rollouts support one env step per agent action (not null_knots)")
 
 
+@dataclass(frozen=True)
+class CompiledActor:
+    """An SB3 actor's deterministic action as arrays for ``envs.kernel.rollout_actors``: the whole twin
+    episode, network included, in one compiled call (float64; the torch actor runs float32).
+
+    ``weights`` / ``biases``: the layers [out × in] / [out], the action head last; ``keep`` [31] 0 where
+    the agent drops an observation; ``mean``, ``std`` [agent observation] and ``clip``: VecNormalize's.
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    activation: int
+    squash: bool
+    keep: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    clip: float
+    use_task: bool
+
+    @staticmethod
+    def unsupported(policy: Any, spec: ActionSpec) -> str | None:
+        """Why :meth:`from_policy` cannot compile ``policy`` with ``spec`` (None: it can)."""
+        if spec.action_mode != "null_speed" or spec.residual or spec.observes_speed:
+            return "the compiled rollout runs the non-residual 'null_speed' mode"
+        if hasattr(policy, "action_net"):
+            if type(policy.features_extractor).__name__ != "FlattenExtractor" or policy.squash_output:
+                return "a PPO policy with a flatten extractor and no squashed output"
+            layers = list(policy.mlp_extractor.policy_net)
+        elif hasattr(policy, "actor") and hasattr(policy.actor, "latent_pi"):
+            if getattr(policy.actor, "use_sde", False):
+                return "a SAC actor without gSDE"
+            layers = list(policy.actor.latent_pi)
+        else:
+            return f"an MLP actor of PPO or SAC, not {type(policy).__name__}"
+        kinds = {type(layer) for layer in layers if not isinstance(layer, torch.nn.Linear)}
+        if len(kinds) > 1 or not kinds <= {torch.nn.Tanh, torch.nn.ReLU}:
+            return "an MLP with one activation, Tanh or ReLU"
+        return None
+
+    @classmethod
+    def from_policy(cls, policy: Any, spec: ActionSpec, normalizer: ObservationNormalizer) -> "CompiledActor":
+        """From a PPO ``ActorCriticPolicy`` or a SAC policy (raises ``ValueError`` for others)."""
+        reason = cls.unsupported(policy, spec)
+        if reason:
+            raise ValueError(reason)
+        if hasattr(policy, "action_net"):
+            layers, head, squash = list(policy.mlp_extractor.policy_net), policy.action_net, False
+        else:
+            layers, head, squash = list(policy.actor.latent_pi), policy.actor.mu, True
+        linear = [layer for layer in layers if isinstance(layer, torch.nn.Linear)] + [head]
+        activation = (kernel.ACTIVATION_RELU if any(isinstance(layer, torch.nn.ReLU) for layer in layers)
+                      else kernel.ACTIVATION_TANH)
+        weights = tuple(np.ascontiguousarray(layer.weight.detach().double().numpy()) for layer in linear)
+        biases = tuple(np.ascontiguousarray(layer.bias.detach().double().numpy()) for layer in linear)
+        keep = np.ones(OBS_SIZE)
+        keep[list(spec.drop_observations)] = 0.0
+        return cls(weights, biases, activation, squash, keep, normalizer.mean.astype(np.float64),
+                   normalizer.std.astype(np.float64), float(normalizer.clip), bool(spec.task_features))
+
+    def rollout(self, twin: Twin, tasks: np.ndarray, states: np.ndarray | None = None) -> tuple[Any, np.ndarray]:
+        """(``twin.outcome``, the null speeds [B × n_steps] rad/s) of the rows run to their ends."""
+        states = twin.reset(tasks) if states is None else states
+        speeds = np.zeros((len(tasks), twin.n_steps))
+        kernel.rollout_actors(twin.chain, twin.loop, tasks, states, self.weights, self.biases, self.activation,
+                              self.squash, self.keep, self.mean, self.std, self.clip, self.use_task, speeds)
+        return twin.outcome(states), speeds
+
+
 def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormalizer, twin: Twin, tasks: np.ndarray,
                    states: np.ndarray | None = None, keep_observations: bool = False) -> PolicyOutcome:
     """Roll the actor's mean out on ``twin`` over ``tasks`` [B] (from their starts, or ``states``,
-    advanced in place) to the episodes' ends."""
+    advanced in place) to the episodes' ends: in one compiled call where :class:`CompiledActor` runs
+    the actor and no observations are kept, else a Python loop of batched torch calls."""
     require_twin_spec(spec)
     states = twin.reset(tasks) if states is None else states
+    if not keep_observations and CompiledActor.unsupported(policy, spec) is None:
+        out, speeds = CompiledActor.from_policy(policy, spec, normalizer).rollout(twin, tasks, states)
+        return PolicyOutcome(torque=out.torque, smooth_torque=out.smooth_torque, final_error=out.final_error,
+                             max_error=out.max_error, success=out.success, speeds=speeds)
     task = task_features(tasks["q_start"], tasks["delta"]) if spec.task_features else None
     B, nu_max = len(tasks), twin.settings.nu_max
     speed = np.zeros(B)
@@ -111,7 +186,7 @@ def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormali
         if keep_observations:
             kept.append(obs)
         mean = actor_actions(policy, normalizer(spec.observe(obs.astype(np.float32), speed, task)))
-        n = obs[:, 23:26]
+        n = obs[:, OBS_NULL:OBS_NULL + 3]
         action, speed = spec.mode_step(mean, speed, n)
         action = np.asarray(action, dtype=np.float32).astype(np.float64)  # the env's action dtype, as in MuJoCo
         k = np.minimum(states["step"], twin.n_steps - 1)

@@ -2,7 +2,7 @@
 
 Run each from the repository root as ``python -m studies.<name>``; each writes its
 outputs under ``results/`` and prints what it measured. Studies tune only on validation
-seeds (``envs.tasks.VALIDATION_SEEDS``); they may *report* on evaluation seeds.
+seeds (``envs.seeds.VALIDATION_SEEDS``); they may *report* on evaluation seeds.
 
 | module                 | what it does                                                          |
 |------------------------|-----------------------------------------------------------------------|

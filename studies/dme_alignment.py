@@ -35,7 +35,8 @@ from scipy import stats  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
-from envs.tasks import SCOREBOARD_SEEDS, parse_seeds, planar_forward_kinematics  # noqa: E402
+from envs.tasks import planar_forward_kinematics  # noqa: E402
+from envs.seeds import SCOREBOARD_SEEDS, parse_seeds  # noqa: E402
 from policies import DMEExpert, DMEHold, PseudoInverse, unwrap  # noqa: E402
 from studies.dme_sweep import EpisodeStats, run_task  # noqa: E402
 

@@ -60,7 +60,7 @@ from tqdm import tqdm  # noqa: E402
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
 from envs import dme  # noqa: E402
 from envs.cli import OneLineParser  # noqa: E402
-from envs.tasks import VALIDATION_SEEDS, parse_seeds  # noqa: E402
+from envs.seeds import VALIDATION_SEEDS, parse_seeds  # noqa: E402
 from policies import DMEExpert, DMEHold, Policy, PseudoInverse, unwrap  # noqa: E402
 from policies.base import rollout  # noqa: E402
 

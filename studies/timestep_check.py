@@ -24,7 +24,7 @@ import numpy as np
 
 from envs.settings import DEFAULT_XML
 from envs.space_manipulator import SpaceManipulatorEnv
-from envs.tasks import parse_seeds, require_not_evaluation
+from envs.seeds import parse_seeds, require_not_evaluation
 from policies import Policy, make_policy
 
 

@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401
-from envs.tasks import VALIDATION_SEEDS, parse_seeds
+from envs.seeds import VALIDATION_SEEDS, parse_seeds
 from policies import DMEGradient, Policy, PseudoInverse, ReactionNullSpace
 from policies.base import rollout
 

@@ -8,13 +8,56 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_name, "1")  # as every command line of the project (envs.cli.single_threaded)
 
+import tempfile
+
 import gymnasium as gym
+import hypothesis
 import mujoco
 import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
 from envs.space_manipulator import SpaceManipulatorEnv
+
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+hypothesis.settings.register_profile("project", database=None)  # no .hypothesis/ folder in the clone
+hypothesis.settings.load_profile("project")
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    session.config.stash[_LEFT_BEHIND] = (set(os.listdir(REPO)), set(os.listdir(tempfile.gettempdir())))
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Fail the run if it left a file in the clone's root or outside pytest's own folders in the
+    system temp folder (run with TMPDIR set to a folder of its own where other jobs share /tmp)."""
+    if _LEFT_BEHIND not in session.config.stash:
+        return
+    repo, temp = session.config.stash[_LEFT_BEHIND]
+    new = sorted(set(os.listdir(REPO)) - repo) + sorted(
+        os.path.join(tempfile.gettempdir(), name) for name in set(os.listdir(tempfile.gettempdir())) - temp
+        if not name.startswith(("pytest-of-", "pymp-")))  # multiprocessing removes its pymp-* folders at exit
+    if new:
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        if reporter is not None:
+            reporter.write_line(f"the tests left behind: {', '.join(new)}", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+_LEFT_BEHIND = pytest.StashKey[tuple]()
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _logs_in_pytest_temp(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Nothing outside pytest's temp folder: MuJoCo's warning log (MUJOCO_LOG.TXT, else written to the
+    working directory by the divergence tests), SB3's logger folders (else ``SB3-*`` in the system
+    temp folder for a model that learns without a tensorboard folder) and torch's inductor cache."""
+    config = mujoco.MjLogConfig.get()
+    config.logfile = str(tmp_path_factory.mktemp("mujoco") / "MUJOCO_LOG.TXT")
+    config.set()
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3"))
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(tmp_path_factory.mktemp("torchinductor"))  # torch.load makes it
 
 
 @pytest.fixture

@@ -159,7 +159,7 @@ def test_aggregate_counts_torque_only_on_successes():
 @pytest.mark.parametrize("spec, message", [
     ("no-such-policy", "unknown policy 'no-such-policy'"),
     ("ppo:/definitely/missing/model", "model path not found"),
-    ("pinv:extra", "takes no path"),
+    ("pinv:extra", "takes no options"),
     ("optimal:/definitely/missing/cache.json", "optimal-control cache not found"),
 ])
 def test_bad_policy_exits_2_with_one_line(spec, message, tmp_path):
@@ -344,7 +344,7 @@ def test_seed_lists_and_the_help_shows_every_default(tmp_path):
     code, stdout, stderr = _run_main(["--policy", "pinv", "--task", "random", "--seeds", "3,5", "--no-figures",
                                       "--out", str(tmp_path), "--quiet"])
     assert code == 0, stderr
-    assert "Random tasks, not all held out (evaluation seeds) (2 tasks, seeds 3–5)" in stdout
+    assert "Random validation tasks (seeds for tuning, not held out) (2 tasks, seeds 3–5)" in stdout
     with open(tmp_path / "results.json") as f:
         assert json.load(f)["metadata"]["seeds"] == {"random": [3, 5]}
     code, help_text, _ = _run_main(["--help"])
@@ -368,3 +368,45 @@ def test_planning_times_leave_the_rows_for_run_metadata_only():
                              "later_p99_ms": 5.95, "later_max_ms": 6.0, "episode_median_ms": 211.0,
                              "episode_max_ms": 307.0, "episodes": 3}}
     assert all(DECISION_MS not in row for row in rows)
+
+
+def test_help_names_every_policy_of_the_registry(capsys):
+    from evaluate.__main__ import build_parser
+    from policies.registry import POLICIES
+
+    text = " ".join(build_parser().format_help().split())
+    for name, (options, _) in POLICIES.items():
+        assert (f"{name}[:{options}]" if options else name) in text
+
+
+def test_a_bad_policy_is_refused_before_mujoco_numba_or_torch_load():
+    """The refusal is one line, and the process never imports the heavy packages (what makes it cheap)."""
+    code = ("import sys; from evaluate.__main__ import main; rc = main(['--policy', 'nonsense']); "
+            "print(rc, sorted(m for m in ('mujoco', 'numba', 'torch', 'stable_baselines3') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert out.stdout.split() == ["2", "[]"], out.stdout + out.stderr
+    assert out.stderr.count("\n") == 1 and "unknown policy 'nonsense'" in out.stderr
+
+
+
+def test_solve_missing_writes_the_user_cache_and_nothing_in_the_tree(tmp_path):
+    """``--solve-missing`` on a task in no cache: solved, scored, stored in the user cache
+    ($XDG_CACHE_HOME/space-manipulator/optimal_cache.json); ``git status`` of the tree unchanged."""
+    from envs import compiled
+
+    def status() -> str:
+        return subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=REPO,
+                              capture_output=True, text=True, timeout=60).stdout
+
+    before = status()
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "home-cache"), "NUMBA_CACHE_DIR": compiled.cache_dir()}
+    out = subprocess.run([sys.executable, "-m", "evaluate", "--policy", "optimal", "--seeds", "9999", "--task",
+                          "random", "--solve-missing", "--no-figures", "--quiet", "--workers", "1", "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, timeout=600, cwd=REPO, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "optimal: phase 1:" in out.stderr and "optimal: solved:" in out.stderr  # progress while it solves
+    user_cache = json.loads((tmp_path / "home-cache" / "space-manipulator" / "optimal_cache.json").read_text())
+    assert len(user_cache) == 1
+    rows = json.loads((tmp_path / "out" / "results.json").read_text())["episodes"]
+    assert [r["status"] for r in rows if r["policy"] == "optimal"] == ["ok"]
+    assert status() == before

@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from envs.tasks import VALIDATION_SEEDS
+from envs.seeds import VALIDATION_SEEDS
 from envs.twin import Twin
 from evaluate.rollout import run_episode
 from policies import make_policy
@@ -93,14 +93,17 @@ def test_options_are_parsed_and_bad_ones_refused_with_one_line():
         make_policy("mpc:network=/nonexistent/model")
 
 
-def test_a_budget_bounds_each_decisions_time():
-    """budget_ms instead of K: each re-plan iterates until its wall-time budget (one evaluation over it at most)."""
-    env = _env()
-    mpc = MPC(budget_ms=4.0, network="")
-    info = run_episode(mpc, env, seed=VALIDATION_SEEDS[30]).info
-    assert info["success"]
-    later = np.array(mpc.decision_seconds[1:])
-    assert np.median(later) < 4e-3 + 5e-3 and np.median(later) > 2e-3  # it used the budget, not K
+def test_a_budget_sets_how_many_evaluations_each_decision_makes():
+    """budget_ms instead of K: each re-plan iterates until its wall-time budget, so ten times the budget
+    buys more evaluations (no wall time asserted: that is the benchmark's job)."""
+    counts = {}
+    for budget in (2.0, 20.0):
+        env = _env()
+        mpc = MPC(budget_ms=budget, network="", iterations=0)
+        info = run_episode(mpc, env, seed=VALIDATION_SEEDS[30]).info
+        assert info["success"] and len(mpc.evaluations) == len(mpc.decision_seconds) - 1
+        counts[budget] = np.median(mpc.evaluations)
+    assert counts[20.0] > counts[2.0]
 
 
 def test_budget_curve_command_writes_its_table_and_figure(tmp_path, capsys):

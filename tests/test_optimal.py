@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from envs.settings import EnvSettings
-from envs.tasks import SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS
+from envs.seeds import SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS
 from envs.twin import Twin
 from policies import profile_set
 from policies.base import rollout
@@ -329,14 +329,15 @@ def test_a_dataset_folder_refuses_other_settings(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- Ray
-def test_ray_runs_give_the_in_process_results(tmp_path, capsys):
+def test_ray_runs_give_the_in_process_results(tmp_path, tmp_path_factory, capsys):
     """Issue 10: the same command on a local Ray cluster of 2 CPUs (``--ray-address``, chunks
     run by ``run_jobs`` as Ray tasks) writes the in-process run's training set exactly."""
     ray = pytest.importorskip("ray")
     seeds = ["--seeds", f"{T0 + 20}-{T0 + 22}", "--chunk", "2", *TINY]
     in_process = str(tmp_path / "in_process")
     assert _main(["--dataset", in_process, *seeds], capsys)[0] == 0
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=80 * 2**20, log_to_driver=False)
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=80 * 2**20, log_to_driver=False,
+             _temp_dir=str(tmp_path_factory.mktemp("ray")))  # a short path (Ray's sockets), in pytest's temp
     try:
         @ray.remote
         def where() -> str:

@@ -86,7 +86,7 @@ def test_optimal_control_solves_a_missing_task_once_and_caches_it(tmp_path):
     """An uncached task is solved on the twin (a 1 s episode), measured in MuJoCo, stored in the user
     cache (never in the cache it reads first, e.g. the shipped one), and then read back: the caller's
     env keeps its episode."""
-    from envs.tasks import TRAINING_SEED_START
+    from envs.seeds import TRAINING_SEED_START
     from policies.optimal import SolverConfig
 
     shipped, cache = tmp_path / "shipped.json", tmp_path / "user" / "cache.json"

@@ -19,7 +19,7 @@ from policies import DEFAULT_MODEL_DIR, ModelLoadError, PseudoInverse, make_poli
 from policies.action_modes import ActionSpec
 from policies.base import rollout
 from train.__main__ import main as train_main
-from envs.tasks import TRAINING_SEED_START
+from envs.seeds import TRAINING_SEED_START
 from train.config import ExpertConfig, RunConfig
 from train.wrappers import ActionModeWrapper, RelativeTorqueReward
 
@@ -380,7 +380,7 @@ def test_knot_mode_model_replays_identically_through_the_loader(tiny_run):
 
 
 def test_imitation_only_run_clones_the_optimal_profile_of_a_training_task(tmp_path):
-    from envs.tasks import TRAINING_SEED_START
+    from envs.seeds import TRAINING_SEED_START
     from envs.twin import Twin
     from policies.optimal import ProfileSolver, SolverConfig, measure, store_results
 
@@ -516,3 +516,15 @@ def test_a_run_shorter_than_eval_freq_still_evaluates_its_start_and_saves_best(t
     assert PPO.load(folder / "best" / "model.zip").num_timesteps == 0
     assert PPO.load(folder / "model.zip").num_timesteps == 32
     assert (folder / "best" / "vecnormalize.pkl").is_file() and (folder / "best" / "policy.json").is_file()
+
+
+def test_minus_n_states_the_steps_it_trains_in_its_output_and_metadata(tmp_path, capsys):
+    """-n 100 on the PPO-only config (2 envs × n_steps 1000 per rollout): one line says the run trains
+    2,000 env steps, and metadata.json and the model agree."""
+    argv = ["--config", MUJOCO_CONFIG, "-n", "100", "--eval-freq", "0", "--save-freq", "0", "--no-progress-bar",
+            "-v", "0", "-f", str(tmp_path), "--name", "n100", "--env-kwargs", "duration:1.0"]
+    assert train_main(argv) == 0
+    out = capsys.readouterr().out
+    assert "-n 100: PPO collects 2,000 env steps at a time (n_steps × n_envs), so this run trains 2,000 env steps" in out
+    meta = json.load(open(tmp_path / "ppo" / "n100" / "metadata.json"))
+    assert meta["requested_timesteps"] == 100 and meta["planned_timesteps"] == meta["num_timesteps"] == 2000

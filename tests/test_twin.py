@@ -14,7 +14,7 @@ import pytest
 from envs.rules import SINGULAR_SIGMA
 from envs.settings import EnvSettings
 from envs.space_manipulator import SpaceManipulatorEnv
-from envs.tasks import VALIDATION_SEEDS
+from envs.seeds import VALIDATION_SEEDS
 from envs.twin import Twin
 from policies.optimal import (
     NullProfilePolicy,

@@ -17,7 +17,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 from envs.space_manipulator import SpaceManipulatorEnv
-from envs.tasks import VALIDATION_SEEDS
+from envs.seeds import VALIDATION_SEEDS
 from envs.twin import Twin
 from envs.twin_vector import TwinVectorEnv
 

@@ -15,6 +15,8 @@ from train.config import (
     DEFAULT_ENV,
     DEFAULT_LOG_FOLDER,
     build_parser,
+    find_run_folder,
+    next_run_folder,
     resolve,
 )
 
@@ -29,16 +31,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     try:
-        from train.run_folder import find_run_folder, next_run_folder
-
         if args.resume:
             folder = find_run_folder(args.resume)
             cfg = resolve(args, run_folder=folder)
         else:
             cfg = resolve(args)
             log_folder = args.log_folder or DEFAULT_LOG_FOLDER
-            folder = (os.path.join(log_folder, "ppo", args.name) if args.name
-                      else next_run_folder(log_folder, args.env or DEFAULT_ENV))
+            folder = (os.path.join(log_folder, cfg.algo.name, args.name) if args.name
+                      else next_run_folder(log_folder, cfg.algo.name, args.env or DEFAULT_ENV))
             if os.path.isfile(os.path.join(folder, CONFIG_FILE)):
                 raise ValueError(f"run folder {folder} already holds a run; continue it with --resume {folder} "
                                  f"or pick another --name")

@@ -25,20 +25,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import glob
 import inspect
 import os
+import re
 import types
 import typing
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from typing import Any
 
 import yaml
 
 from envs.cli import KeyValueAction, parse_value  # noqa: F401  (parse_value: re-exported for tests)
-from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds, require_not_evaluation
+from envs.seeds import TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds, require_not_evaluation
 from policies import POLICY_NAMES
 from policies.action_modes import ActionSpec
-from train.dagger import DaggerConfig
+from policies.optimal.config import SolverConfig
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 DEFAULT_ENV = "SpaceManipulator-v0"
@@ -144,6 +146,30 @@ class CloneConfig:
 
 
 @dataclass
+class DaggerConfig:
+    """Settings of the DAgger stage (``train.stages``) and of ``train.dagger.dagger_labels``.
+
+    Args:
+        rounds: DAgger rounds (0: no DAgger stage).
+        tasks: training tasks per round.
+        epochs: epochs of each round's refit on all labels so far.
+        learning_rate: the refit's learning rate (a third of the first cloning's, which fits from scratch).
+        checkpoints: agent steps at which the solver re-plans.
+        span: learner steps labelled by each re-plan.
+        solver: the re-planning solver's settings (fewer restarts than the training set's: one
+            start is the task's optimum).
+    """
+
+    rounds: int = 0
+    tasks: int = 256
+    epochs: int = 10
+    learning_rate: float = 1e-3 / 3
+    checkpoints: tuple[int, ...] = (10, 30, 50, 70)
+    span: int = 20
+    solver: SolverConfig = SolverConfig(restarts=4, coarse_evals=30, fine_evals=4, keep=1)
+
+
+@dataclass
 class AlgoConfig:
     """The RL algorithm (SB3): its name, steps, the critic's warm-up, and its own keyword arguments.
 
@@ -221,8 +247,11 @@ class RunConfig:
     dagger: DaggerConfig = field(default_factory=DaggerConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     run: RunSettings = field(default_factory=RunSettings)
+    #: Check the algorithm's kwargs against its signature (imports SB3; off for a base config that
+    #: flags still override, so that a bad flag is refused before the import).
+    check_algo: InitVar[bool] = True
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, check_algo: bool = True) -> None:
         for name, kind in SECTIONS.items():
             section = getattr(self, name)
             if not isinstance(section, kind):
@@ -272,7 +301,8 @@ class RunConfig:
         if not run.eval_seeds or any(s not in VALIDATION_SEEDS for s in run.eval_seeds):
             raise ValueError(f"run.eval_seeds must be validation seeds "
                              f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {run.eval_seeds}")
-        check_algo_keys(algo.name, algo.kwargs)
+        if check_algo:
+            check_algo_keys(algo.name, algo.kwargs)
 
     def action_spec(self) -> ActionSpec:
         """What the agent's action means (stored in the model's ``policy.json``)."""
@@ -285,7 +315,8 @@ class RunConfig:
 
     # ------------------------------------------------------------------ files
     @classmethod
-    def from_block(cls, block: dict[str, Any], env: str = DEFAULT_ENV, source: str | None = None) -> RunConfig:
+    def from_block(cls, block: dict[str, Any], env: str = DEFAULT_ENV, source: str | None = None,
+                   check_algo: bool = True) -> RunConfig:
         """A config from one block: section mappings, or the flat layout's names, or algorithm kwargs.
 
         Raises:
@@ -298,18 +329,19 @@ class RunConfig:
         try:
             sections = nested(block, source or "settings")
             sections.setdefault("env", {})["id"] = env
-            return cls(**{name: build_section(name, values) for name, values in sections.items()})
+            return cls(**{name: build_section(name, values) for name, values in sections.items()},
+                       check_algo=check_algo)
         except (TypeError, ValueError) as err:
             raise ValueError(f"{prefix}{err}") from None
 
     @classmethod
-    def from_file(cls, path: str, env: str = DEFAULT_ENV) -> RunConfig:
+    def from_file(cls, path: str, env: str = DEFAULT_ENV, check_algo: bool = True) -> RunConfig:
         """The ``env`` block (or a 'default' block) of a YAML config file."""
         data = _read_yaml(path)
         block = data.get(env, data.get("default"))
         if block is None:
             raise ValueError(f"config {path} has no block for {env!r} (and no 'default')")
-        return cls.from_block(block, env, source=path)
+        return cls.from_block(block, env, source=path, check_algo=check_algo)
 
     @classmethod
     def from_run_folder(cls, folder: str) -> RunConfig:
@@ -386,8 +418,6 @@ def build_section(name: str, values: dict[str, Any]) -> Any:
         overrides = dict(values.pop("kwargs", {}) or {})
         values["kwargs"] = {**{k: values.pop(k) for k in list(values) if k not in known}, **overrides}
     if name == "dagger" and isinstance(values.get("solver"), dict):
-        from policies.optimal.solver import SolverConfig
-
         solver = dict(values["solver"])
         if "random_scales" in solver:
             solver["random_scales"] = tuple(solver["random_scales"])
@@ -561,7 +591,7 @@ def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfi
                              f"{', '.join(given)} cannot change it (start a new run instead)")
         return RunConfig.from_run_folder(run_folder).replace(**overrides)
     env = args.env or DEFAULT_ENV
-    base = RunConfig.from_file(args.config or DEFAULT_CONFIG, env)
+    base = RunConfig.from_file(args.config or DEFAULT_CONFIG, env, check_algo=False)  # checked once, below
     if args.task is not None:
         overrides["env.task"] = args.task
     if args.algo is not None:
@@ -579,3 +609,29 @@ def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfi
         nested(args.hyperparams, "--hyperparams")  # unknown keys, named as given
         block.update(args.hyperparams)
     return RunConfig.from_block(block, env)
+
+
+# ------------------------------------------------------------------------------- run folders
+def next_run_folder(log_folder: str, algo: str, env_id: str) -> str:
+    """``LOG_FOLDER/ALGO/ENV_N`` with N one more than the largest existing (rl-zoo3's layout)."""
+    root = os.path.join(log_folder, algo)
+    existing = [int(m.group(1)) for p in glob.glob(os.path.join(root, f"{env_id}_*"))
+                if (m := re.search(r"_(\d+)$", p))]
+    return os.path.join(root, f"{env_id}_{max(existing, default=0) + 1}")
+
+
+def find_run_folder(path: str) -> str:
+    """The run folder of ``path``: a run folder, or a model, ``best/`` or checkpoint inside one.
+
+    Raises:
+        FileNotFoundError: if ``path`` is missing or no folder above it holds a ``config.yml``.
+    """
+    path = os.path.abspath(os.path.expanduser(path))
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"--resume path not found: {path}")
+    folder = path if os.path.isdir(path) else os.path.dirname(path)
+    for candidate in (folder, os.path.dirname(folder), os.path.dirname(os.path.dirname(folder))):
+        if os.path.isfile(os.path.join(candidate, CONFIG_FILE)):
+            return candidate
+    raise FileNotFoundError(f"--resume: no {CONFIG_FILE} in or above {path}; resume needs a run folder "
+                            f"written by python -m train")

@@ -12,42 +12,20 @@ short span). The labels join the behaviour-cloning data, and the actor is refitt
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from envs.rules import OBS_NULL
 from envs.twin import Twin
 from policies.action_modes import ActionSpec, task_features
-from policies.optimal import ProfileSolver, SolverConfig, agent_step_basis
+from policies.optimal import ProfileSolver, agent_step_basis
 from policies.twin_rollout import actor_actions
 
-if TYPE_CHECKING:  # annotations only: train.config reads this module's defaults without SB3
+if TYPE_CHECKING:
     from stable_baselines3 import PPO
 
-
-@dataclass
-class DaggerConfig:
-    """Settings of the DAgger stage (``train.stages``) and of :func:`dagger_labels`.
-
-    Args:
-        rounds: DAgger rounds (0: no DAgger stage).
-        tasks: training tasks per round.
-        epochs: epochs of each round's refit on all labels so far.
-        learning_rate: the refit's learning rate (a third of the first cloning's, which fits from scratch).
-        checkpoints: agent steps at which the solver re-plans.
-        span: learner steps labelled by each re-plan.
-        solver: the re-planning solver's settings (fewer restarts than the training set's: one
-            start is the task's optimum).
-    """
-
-    rounds: int = 0
-    tasks: int = 256
-    epochs: int = 10
-    learning_rate: float = 1e-3 / 3
-    checkpoints: tuple[int, ...] = (10, 30, 50, 70)
-    span: int = 20
-    solver: SolverConfig = SolverConfig(restarts=4, coarse_evals=30, fine_evals=4, keep=1)
+    from train.config import DaggerConfig
 
 
 def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients: np.ndarray, config: DaggerConfig,
@@ -74,7 +52,7 @@ def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients:
         obs, _ = twin.observe(state, tasks)
         observations.append(obs)
         mean = actor_actions(model.policy, normalizer(spec.observe(obs.astype(np.float32), None, task)))
-        action, _ = spec.mode_step(mean, None, obs[:, 23:26])
+        action, _ = spec.mode_step(mean, None, obs[:, OBS_NULL:OBS_NULL + 3])
         twin.step(state, tasks, np.asarray(action, dtype=np.float32), ~twin.done(state))
     basis = agent_step_basis(solver.config.n_coef, twin.settings)
     obs_out, label_out = [], []

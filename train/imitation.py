@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from envs.tasks import require_not_evaluation
+from envs.seeds import require_not_evaluation
 from policies import make_policy
 from policies.twin_rollout import ObservationNormalizer, actor_mean, actor_parameters
 from train.config import RunConfig

@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import glob
 import json
 import os
 import platform
@@ -30,35 +29,10 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from policies.learned import META_FILE, MODEL_FILE, NORMALIZE_FILE
-from train.config import CONFIG_FILE, RunConfig
+from train.config import RunConfig
 
 METADATA_FILE = "metadata.json"
 EVALUATIONS_FILE = "evaluations.npz"
-
-
-def next_run_folder(log_folder: str, env_id: str) -> str:
-    """``LOG_FOLDER/ppo/ENV_N`` with N one more than the largest existing."""
-    root = os.path.join(log_folder, "ppo")
-    existing = [int(m.group(1)) for p in glob.glob(os.path.join(root, f"{env_id}_*"))
-                if (m := re.search(r"_(\d+)$", p))]
-    return os.path.join(root, f"{env_id}_{max(existing, default=0) + 1}")
-
-
-def find_run_folder(path: str) -> str:
-    """The run folder of ``path``: a run folder, or a model, ``best/`` or checkpoint inside one.
-
-    Raises:
-        FileNotFoundError: if ``path`` is missing or no folder above it holds a ``config.yml``.
-    """
-    path = os.path.abspath(os.path.expanduser(path))
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"--resume path not found: {path}")
-    folder = path if os.path.isdir(path) else os.path.dirname(path)
-    for candidate in (folder, os.path.dirname(folder), os.path.dirname(os.path.dirname(folder))):
-        if os.path.isfile(os.path.join(candidate, CONFIG_FILE)):
-            return candidate
-    raise FileNotFoundError(f"--resume: no {CONFIG_FILE} in or above {path}; resume needs a run folder "
-                            f"written by python -m train")
 
 
 def resume_files(path: str) -> tuple[str, str | None]:

@@ -28,7 +28,7 @@ import torch
 from stable_baselines3 import PPO
 
 from envs.settings import EnvSettings
-from envs.tasks import TRAINING_SEED_START, VALIDATION_SEEDS
+from envs.seeds import TRAINING_SEED_START, VALIDATION_SEEDS
 from envs.twin import Twin
 from policies import profile_set
 from policies.action_modes import task_features

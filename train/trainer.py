@@ -224,7 +224,7 @@ def learn(model: BaseAlgorithm, cfg: RunConfig, callbacks: list[BaseCallback], r
               f"(n_steps × n_envs), so this run trains {steps:,} env steps", flush=True)
     with GracefulInterrupt() as interrupt:
         try:
-            model.learn(total_timesteps=requested,
+            model.learn(total_timesteps=steps,  # what SB3 would train anyway: its progress bar then ends at 100 %
                         callback=CallbackList([StopOnInterrupt(interrupt), *callbacks]),
                         reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar,
                         tb_log_name=cfg.algo.name.upper())

@@ -2,34 +2,33 @@
 
 * :mod:`~policies.optimal.basis`: the B-spline profile family (whole episodes and the rest of one);
 * :mod:`~policies.optimal.lbfgs`: a batched L-BFGS, one line search per row;
+* :mod:`~policies.optimal.config`: the solver's settings;
 * :mod:`~policies.optimal.solver`: the multi-start solver on the twin;
 * :mod:`~policies.optimal.cache`: MuJoCo replays, task keys and the JSON caches;
 * :mod:`~policies.optimal.policy`: the cached optimum as a policy (``optimal``).
+
+Names load from their modules on first use, so ``policies.optimal.config`` imports without the twin.
 """
 
-from policies.optimal.basis import agent_step_basis, horizon_basis, spline_basis
-from policies.optimal.cache import (
-                                    DEFAULT_CACHE,
-                                    CachedProfile,
-                                    load_cache,
-                                    measure,
-                                    replay,
-                                    store_results,
-                                    task_key,
-                                    task_key_for,
-                                    user_cache_path,
-)
-from policies.optimal.lbfgs import BatchedLBFGS
-from policies.optimal.policy import NullProfilePolicy, OptimalControl
-from policies.optimal.solver import (
-                                    RESTART_KINDS,
-                                    ProfileSolver,
-                                    Solution,
-                                    SolverConfig,
-                                    objective_weights,
-)
+import importlib
+from typing import Any
 
-__all__ = ["DEFAULT_CACHE", "RESTART_KINDS", "BatchedLBFGS", "CachedProfile", "NullProfilePolicy", "OptimalControl",
-           "ProfileSolver", "Solution", "SolverConfig", "agent_step_basis", "horizon_basis", "load_cache", "measure",
-           "objective_weights", "replay", "spline_basis", "store_results", "task_key", "task_key_for",
-           "user_cache_path"]
+_MODULES = {
+    "basis": ("agent_step_basis", "horizon_basis", "spline_basis"),
+    "cache": ("DEFAULT_CACHE", "CachedProfile", "load_cache", "measure", "replay", "store_results", "task_key",
+              "task_key_for", "user_cache_path"),
+    "config": ("RESTART_KINDS", "SolverConfig"),
+    "lbfgs": ("BatchedLBFGS",),
+    "policy": ("NullProfilePolicy", "OptimalControl"),
+    "solver": ("ProfileSolver", "Solution", "objective_weights"),
+}
+_LAZY = {name: f"policies.optimal.{module}" for module, names in _MODULES.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'policies.optimal' has no attribute {name!r}")
+
+
+__all__ = sorted(_LAZY)

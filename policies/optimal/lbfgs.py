@@ -102,8 +102,9 @@ class BatchedLBFGS:
         self.gtd = np.where(ok, gtd_new, self.gtd)
         # rejected rows: backtrack (quadratic interpolation, kept within [0.1, 0.5] of the step)
         f_safe = np.where(finite, f, self.f + 1.0)
-        denom = 2.0 * (f_safe - self.f - self.alpha * self.gtd)
-        quad = -self.gtd * self.alpha**2 / np.maximum(denom, 1e-300)
+        with np.errstate(invalid="ignore"):  # rows whose start diverged (f = +inf): the NaN is replaced below
+            denom = 2.0 * (f_safe - self.f - self.alpha * self.gtd)
+            quad = -self.gtd * self.alpha**2 / np.maximum(denom, 1e-300)
         shrunk = np.clip(quad, 0.1 * self.alpha, 0.5 * self.alpha)
         shrunk = np.where(finite, shrunk, 0.1 * self.alpha)
         self.alpha = np.where(ok, 1.0, shrunk)

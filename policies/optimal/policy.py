@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -87,14 +88,21 @@ class OptimalControl(NullProfilePolicy):
         """Solve the env's task on its twin and measure it on a private copy of the env, so that the
         caller's env keeps its state and episode; the result goes to the user cache."""
         base = unwrap(env)
-        print(f"optimal: solving a task missing from the cache ({self.config.restarts} restarts; stored in "
-              f"{self.user_cache})", file=sys.stderr, flush=True)
+
+        def say(line: str) -> None:
+            print(f"optimal: {line}", file=sys.stderr, flush=True)
+
+        started = time.perf_counter()
+        say(f"solving a task missing from the caches on the twin ({self.config.restarts} starts; a first run "
+            f"compiles first, once)")
         scratch = type(base)(**{**base.constructor_kwargs, "render_mode": None})
         scratch.reset(options={"q0": base.task.q0, "target": base.task.target})
         solver = ProfileSolver(Twin.from_env(scratch), self.config)
-        solution = solver.solve(solver.fine.tasks(base.task.q0[None], base.task.target[None]))[0]
+        solution = solver.solve(solver.fine.tasks(base.task.q0[None], base.task.target[None]), log=say)[0]
         result = measure(scratch, solution, seed=None)
         scratch.close()
         os.makedirs(os.path.dirname(os.path.abspath(self.user_cache)), exist_ok=True)
         store_results(self.user_cache, [result])
+        say(f"solved: {result.episode_torque:.1f} N·m·s in MuJoCo, {result.episode_torque / result.pinv_torque:.3f} "
+            f"× pinv ({time.perf_counter() - started:.1f} s); stored in {self.user_cache}")
         return result

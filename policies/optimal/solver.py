@@ -24,55 +24,16 @@ What a cache or a training set stores is the MuJoCo replay's torque (``policies.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
 from envs.twin import Outcome, Twin
 from policies.optimal.basis import agent_step_basis
+from policies.optimal.config import SolverConfig
 from policies.optimal.lbfgs import BatchedLBFGS
-
-RESTART_KINDS = ("zero", "rns", "initial", "random")
-
-
-@dataclass(frozen=True)
-class SolverConfig:
-    """Settings of :class:`ProfileSolver` (see the module docstring).
-
-    Args:
-        n_coef: B-spline coefficients of the null-speed profile (≥ 4).
-        restarts: starts per task (≥ 2): zero, rns, the caller's guess if any, then random.
-        random_scales: half-widths [rad/s] of the uniform random starts, cycled.
-        coarse_control_dt: control tick [s] of phase 1's twin.
-        coarse_evals: batched evaluations in phase 1.
-        keep: restarts per task refined in phase 2.
-        fine_evals: batched evaluations in phase 2, on the exact twin.
-        error_weight: penalty [N·m·s per cm²] on hand errors past 80 % of the success limits.
-        memory: L-BFGS pairs per row.
-        bound: |coefficient| bound [rad/s] (so |s(t)| ≤ bound).
-        seed: seed of the random starts.
-    """
-
-    n_coef: int = 12
-    restarts: int = 8
-    random_scales: tuple[float, ...] = (0.15, 0.3, 0.5)
-    coarse_control_dt: float = 0.05
-    coarse_evals: int = 50
-    keep: int = 2
-    fine_evals: int = 12
-    error_weight: float = 1e3
-    memory: int = 8
-    bound: float = 1.0
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.n_coef < 4:
-            raise ValueError(f"n_coef must be at least 4 for a cubic B-spline, got {self.n_coef}")
-        if self.restarts < 2 or not 1 <= self.keep <= self.restarts:
-            raise ValueError(f"need restarts ≥ 2 and 1 ≤ keep ≤ restarts, got {self.restarts}, {self.keep}")
-        if self.coarse_evals < 1 or self.fine_evals < 0:
-            raise ValueError("coarse_evals must be ≥ 1 and fine_evals ≥ 0")
-
 
 #: The fraction of the env's success limits past which the objective's error penalty starts.
 ERROR_ALLOWANCE = 0.8
@@ -190,7 +151,8 @@ class ProfileSolver:
 
     # ------------------------------------------------------------------------ solve
     def solve(self, tasks: np.ndarray, initial: np.ndarray | None = None, states: np.ndarray | None = None,
-              task_seeds: list[int | None] | None = None) -> list[Solution]:
+              task_seeds: list[int | None] | None = None, log: Callable[[str], None] | None = None
+              ) -> list[Solution]:
         """The best profile of each task (from its start, or from ``states`` mid-episode).
 
         Args:
@@ -199,13 +161,18 @@ class ProfileSolver:
             states: optional mid-episode twin states [B] (e.g. ``Twin.state_from_env``); the profile's
                 steps before each row's step are then unused.
             task_seeds: the tasks' seeds, which seed their random starts (default: 0 … B − 1).
+            log: called with one line as each phase ends (None: silent).
         """
         c = self.config
         B, R, K = len(tasks), c.restarts, c.keep
+        started = time.perf_counter()
         x0, kinds = self.starts(tasks, initial, states, task_seeds)
         rows = np.repeat(np.arange(B), R)
         rep_states = None if states is None else states[rows]
         coarse = self.minimize(self.coarse, tasks[rows], x0.reshape(B * R, -1), c.coarse_evals, rep_states)
+        if log is not None:
+            log(f"phase 1: {R} starts × {B} task(s) on the {1e3 * self.coarse.settings.control_dt:g} ms twin, "
+                f"{c.coarse_evals} evaluations ({time.perf_counter() - started:.1f} s)")
         f_coarse = coarse.f.reshape(B, R)
         best = np.argsort(f_coarse, axis=1, kind="stable")[:, :K]  # [B×K] restart indices
         pick = (np.arange(B)[:, None] * R + best).reshape(-1)
@@ -215,6 +182,9 @@ class ProfileSolver:
         if c.fine_evals > 0:
             x1 = self.minimize(self.fine, tasks[rows_k], x1, c.fine_evals, fine_states).x
         out = self.replay(self.fine, tasks[rows_k], x1, fine_states)
+        if log is not None:
+            log(f"phase 2: the best {K} of each refined on the exact {1e3 * self.fine.settings.control_dt:g} ms twin, "
+                f"{c.fine_evals} evaluations ({time.perf_counter() - started:.1f} s in all)")
         torque = out.torque.reshape(B, K)
         success = out.success.reshape(B, K)
         solutions = []

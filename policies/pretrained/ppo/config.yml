@@ -39,7 +39,7 @@ SpaceManipulator-v0:
   bc_epochs: 30
   bc_learning_rate: 0.001
   dataset: train/data/optimal_profiles
-  dataset_tasks: 0
+  dataset_tasks: 5120
   validation_dataset: train/data/validation_profiles
   clone_epochs: 40
   clone_batch: 1024

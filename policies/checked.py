@@ -1,0 +1,141 @@
+"""``ppo-checked``: the learned agent, checked on the twin before the arm moves.
+
+At the episode's start, from the measured MuJoCo state (``Twin.state_from_env``), candidates run
+the whole episode on the twin, forward only, and the one the exact twin scores lowest among those
+it scores successful drives the env for the whole episode (``pinv`` where none succeeds):
+
+* the network itself, closed loop (one compiled call, ``policies.twin_rollout.CompiledActor``);
+* ``pinv`` (the zero profile) and ``rns`` (its law's profile on the twin);
+* with plan heads (``policies.plan_heads``), their K whole-episode plans: ranked on the 50 ms twin
+  (about 0.04 ms each), the best ``exact_heads`` of them scored on the exact twin.
+
+No solver iterations: a few forward rollouts, a few ms in all (``decision_seconds``). The network
+and the analytic laws act closed loop as ``ppo``, ``pinv`` and ``rns`` do; a head's plan is
+replayed as ``optimal`` replays the optimum (s_k n(q_k)/ν_max).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from envs.twin import Twin
+from policies.base import Policy, unwrap
+from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy
+from policies.optimal import NullProfilePolicy, agent_step_basis
+from policies.pinv import PseudoInverse
+from policies.plan_heads import DEFAULT_HEADS, PlanHeads
+from policies.reaction_null_space import ReactionNullSpace
+
+#: The candidates besides the heads, in the order that breaks a tie (the network first).
+CANDIDATES = ("network", "pinv", "rns")
+#: The tick [s] the heads' plans are ranked on.
+RANKING_DT = 0.05
+
+
+class CheckedNetwork(Policy):
+    """A learned agent with a start-of-episode check on the twin (see the module docstring).
+
+    Args:
+        path: the learned agent's model folder (default: the shipped ``ppo``).
+        heads: plan heads (an ``.npz`` of ``python -m train.plan_heads``; default: the shipped ones if
+            present; "" for none).
+        exact_heads: how many of the heads' plans, best first on the 50 ms twin, the exact twin scores.
+
+    Attributes:
+        choice: the candidate driving the current episode ("network", "pinv", "rns" or "head<i>").
+        twin_torque: each exactly scored candidate's twin torque [N·m·s] this episode (+inf where the
+            twin scores it unsuccessful).
+        decision_seconds: the check's wall time, one entry per episode [s].
+    """
+
+    name = "ppo-checked"
+
+    def __init__(self, path: str = DEFAULT_MODEL_DIR, heads: str | None = None, exact_heads: int = 2) -> None:
+        super().__init__()
+        from policies.twin_rollout import CompiledActor, require_twin_spec
+
+        self.network = LearnedPolicy(path)
+        try:
+            require_twin_spec(self.network.spec)
+            self.actor = CompiledActor.from_policy(self.network.model.policy, self.network.spec,
+                                                   self.network.twin_normalizer())
+        except ValueError as err:
+            raise ValueError(f"ppo-checked cannot check {self.network.path} on the twin: {err}") from None
+        if heads is None:
+            heads = DEFAULT_HEADS if os.path.isfile(DEFAULT_HEADS) else ""
+        self.heads = PlanHeads.load(heads) if heads else None
+        if isinstance(exact_heads, bool) or not isinstance(exact_heads, int) or exact_heads < 1:
+            raise ValueError(f"exact_heads must be a positive integer, got {exact_heads!r}")
+        self.exact_heads = exact_heads
+        self.fallbacks: dict[str, Policy] = {"pinv": PseudoInverse(), "rns": ReactionNullSpace()}
+        self.choice = ""
+        self.twin_torque: dict[str, float] = {}
+        self.decision_seconds: list[float] = []
+        self._plans: dict[str, np.ndarray] = {}
+        self._active: Policy | None = None
+        self._key: Any = None
+        self._twins: tuple[Twin, Twin] | None = None
+
+    def _bind_twins(self, env: Any) -> tuple[Twin, Twin]:
+        """The exact twin of the env's settings and controller model, and its 50 ms-tick copy."""
+        key = (env.settings, env.controller_model.tobytes())
+        if key != self._key:
+            twin = Twin.from_env(env)
+            self._key, self._twins = key, (twin, twin.with_tick(RANKING_DT))
+        return self._twins
+
+    def check(self, env: Any) -> dict[str, float]:
+        """Each exactly scored candidate's twin torque [N·m·s] (+inf if unsuccessful) from the env's
+        current state; the profiles of the ones that are plans go to ``self._plans``."""
+        twin, coarse = self._bind_twins(env)
+        state, task = twin.state_from_env(env)
+        network, _ = self.actor.rollout(twin, task, state.copy())
+        rns = self.fallbacks["rns"]
+        plans = {"pinv": np.zeros(twin.n_steps),
+                 "rns": twin.reaction_null_space_speeds(task, rns.gain, rns.damping, rns.max_speed, state)[0]}
+        if self.heads is not None:
+            coefficients = self.heads.coefficients(task["q_start"], task["delta"])[0]  # [K × n_coef]
+            profiles = coefficients @ agent_step_basis(self.heads.n_coef, twin.settings).T
+            ranked = coarse.rollout(np.repeat(task, len(profiles)), profiles, np.repeat(state, len(profiles)))
+            order = np.argsort(np.where(ranked.success, ranked.torque, np.inf), kind="stable")
+            plans.update({f"head{i}": profiles[i] for i in order[:self.exact_heads]})
+        names = list(plans)
+        exact = twin.rollout(np.repeat(task, len(names)), np.stack([plans[n] for n in names]),
+                             np.repeat(state, len(names)))
+        self._plans = plans
+        torque = {"network": float(network.torque[0]) if network.success[0] else float("inf")}
+        torque.update({n: float(t) if ok else float("inf") for n, t, ok in zip(names, exact.torque, exact.success)})
+        return torque
+
+    def reset(self, env: gym.Env) -> None:
+        super().reset(env)
+        base = unwrap(env)
+        if base.step_count != 0:
+            raise RuntimeError("ppo-checked checks at the episode's start; reset the env first")
+        started = time.perf_counter()
+        self.twin_torque = self.check(base)
+        best = min(self.twin_torque, key=lambda name: self.twin_torque[name])  # dict order breaks ties
+        self.choice = best if np.isfinite(self.twin_torque[best]) else "pinv"
+        if self.choice == "network":
+            self._active = self.network
+        elif self.choice in self.fallbacks:
+            self._active = self.fallbacks[self.choice]
+        else:
+            self._active = NullProfilePolicy(self._plans[self.choice])
+        self._active.reset(env)
+        self.decision_seconds.append(time.perf_counter() - started)
+
+    def _action(self, observation: np.ndarray) -> np.ndarray:
+        if self._active is None:
+            raise RuntimeError(f"{self.name}: call reset(env) before predict()")
+        return self._active._action(observation)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state.update(_key=None, _twins=None)  # rebuilt in the worker
+        return state
