@@ -112,6 +112,40 @@ def _task_seed(task: Any) -> int:
     return int.from_bytes(hashlib.sha256(payload).digest()[:4], "little")
 
 
+def correct_plans(twin: Twin, tasks: np.ndarray, states: np.ndarray, plans: np.ndarray, basis: np.ndarray,
+                  weights: np.ndarray, iterations: int, memory: int, bound: float, deadline: float | None = None
+                  ) -> tuple[np.ndarray, int]:
+    """Re-plans of B rows from ``states``: L-BFGS on corrections s = plan + basis @ x, from x = 0.
+
+    Args:
+        tasks, states: [B] twin tasks and (mid-episode) states; not changed.
+        plans: [B × n_steps] the plans to correct (rad/s).
+        basis: [n_steps × P] the corrections' family (``horizon_basis`` over the steps left).
+        weights: the solver objective's weights (``ProfileSolver.weights``).
+        iterations: objective-and-gradient evaluations (K), unless ``deadline`` is given.
+        memory, bound: the L-BFGS's memory and coefficient bound.
+        deadline: a ``time.perf_counter()`` time to iterate until instead of K.
+
+    Returns:
+        (the corrected plans [B × n_steps], each row changed only where the twin scores it lower;
+        the evaluations made).
+    """
+    x0 = np.zeros((len(tasks), basis.shape[1]))
+    f0, g0, _ = twin.objective(tasks, basis, x0, weights, states, offsets=plans)
+    if not np.isfinite(f0).any():  # no correction can help plans the twin says diverge from here
+        return plans, 0
+    opt = BatchedLBFGS(x0, f0, g0, memory=memory, bound=bound)
+    evaluations = 0
+    while (time.perf_counter() < deadline) if deadline is not None else evaluations < iterations:
+        f, g, _ = twin.objective(tasks, basis, opt.ask(), weights, states, offsets=plans)
+        opt.tell(f, g)
+        evaluations += 1
+    better = opt.f < f0
+    if not evaluations or not better.any():
+        return plans, evaluations
+    return np.where(better[:, None], plans + opt.x @ basis.T, plans), evaluations
+
+
 class MPC(Policy):
     """Receding-horizon control on the twin (see the module docstring).
 
@@ -183,24 +217,12 @@ class MPC(Policy):
         env, cfg = self._bound_env(), self.config
         twin = self._planner
         state, task = twin.state_from_env(env)
-        k = env.step_count
-        basis = horizon_basis(cfg.n_coef, twin.settings, k)
-        weights = self._solver.weights
-        x0 = np.zeros((1, basis.shape[1]))
-        f0, g0, _ = twin.objective(task, basis, x0, weights, state, offsets=self.speeds)
-        if not np.isfinite(f0[0]):  # no correction can help a plan the twin says diverges from here
-            self.evaluations.append(0)
-            self.decision_seconds.append(time.perf_counter() - started)
-            return
-        opt = BatchedLBFGS(x0, f0, g0, memory=self._solver.config.memory, bound=self._solver.config.bound)
-        budget = cfg.budget_ms / 1e3
-        evaluations = 0
-        while (budget > 0 and time.perf_counter() - started < budget) or (budget <= 0 and evaluations < cfg.iterations):
-            f, g, _ = twin.objective(task, basis, opt.ask(), weights, state, offsets=self.speeds)
-            opt.tell(f, g)
-            evaluations += 1
-        if evaluations and opt.f[0] < f0[0]:
-            self.speeds = self.speeds + basis @ opt.x[0]
+        basis = horizon_basis(cfg.n_coef, twin.settings, env.step_count)
+        config = self._solver.config
+        plans, evaluations = correct_plans(twin, task, state, self.speeds[None], basis, self._solver.weights,
+                                           cfg.iterations, config.memory, config.bound,
+                                           deadline=started + cfg.budget_ms / 1e3 if cfg.budget_ms > 0 else None)
+        self.speeds = plans[0]
         self.evaluations.append(evaluations)
         self.decision_seconds.append(time.perf_counter() - started)
 

@@ -118,3 +118,24 @@ def test_budget_curve_command_writes_its_table_and_figure(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "no").exists()
+
+
+def test_correct_plans_never_raises_a_rows_objective():
+    """The batched correction (``mpc``'s re-plan and DAgger's mpc expert): per row, the twin's objective of
+    the returned plan is at most the given plan's, from a mid-episode state."""
+    from policies.mpc import correct_plans
+    from policies.optimal import ProfileSolver
+
+    twin = Twin.from_env(_env().unwrapped)
+    tasks = twin.tasks_from_seeds([VALIDATION_SEEDS[i] for i in (2, 5, 9)])
+    states = twin.reset(tasks)
+    twin.step(states, tasks, np.zeros((3, 3)))  # one agent step in
+    solver = ProfileSolver(twin)
+    plans = np.random.default_rng(0).normal(0.0, 0.1, (3, twin.n_steps))
+    basis = horizon_basis(6, twin.settings, 1)
+    new, evaluations = correct_plans(twin, tasks, states, plans, basis, solver.weights, 8, 8, 1.0)
+    zero = np.zeros((3, basis.shape[1]))
+    before = twin.objective(tasks, basis, zero, solver.weights, states, gradient=False, offsets=plans)[0]
+    after = twin.objective(tasks, basis, zero, solver.weights, states, gradient=False, offsets=new)[0]
+    assert evaluations == 8 and (after <= before).all() and (after < before).any()
+    np.testing.assert_array_equal(new[:, :1], plans[:, :1])  # the past is not re-planned

@@ -50,6 +50,8 @@ CONFIG_FILE = "config.yml"
 VEC_ENVS = ("mujoco", "twin")
 #: The SB3 algorithms ``python -m train`` trains (``AlgoConfig.name``).
 ALGOS = ("ppo", "sac")
+#: Who labels DAgger's states (``DaggerConfig.expert``).
+DAGGER_EXPERTS = ("solver", "mpc")
 #: Algorithm arguments that ``python -m train`` sets itself (from the run settings and flags).
 ALGO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
@@ -158,6 +160,11 @@ class DaggerConfig:
         span: learner steps labelled by each re-plan.
         solver: the re-planning solver's settings (fewer restarts than the training set's: one
             start is the task's optimum).
+        expert: who labels the learner's states: "solver" (the batched solver re-plans the rest of
+            the episode, warm-started from the task's optimum) or "mpc" (``mpc``'s correction of the
+            learner's own plan from the state, ``mpc_iterations`` L-BFGS evaluations on a spline over
+            the steps left).
+        mpc_iterations, mpc_coef: the "mpc" expert's K and its correction spline's coefficients.
     """
 
     rounds: int = 0
@@ -167,6 +174,9 @@ class DaggerConfig:
     checkpoints: tuple[int, ...] = (10, 30, 50, 70)
     span: int = 20
     solver: SolverConfig = SolverConfig(restarts=4, coarse_evals=30, fine_evals=4, keep=1)
+    expert: str = "solver"
+    mpc_iterations: int = 30
+    mpc_coef: int = 8
 
 
 @dataclass
@@ -276,8 +286,13 @@ class RunConfig:
         if clone.dataset and not clone.validation_dataset:
             raise ValueError("a clone.dataset needs a clone.validation_dataset (validation seeds 0–999) to score "
                              "its stages")
+        if dagger.expert not in DAGGER_EXPERTS:
+            raise ValueError(f"dagger.expert must be one of {', '.join(DAGGER_EXPERTS)}, got {dagger.expert!r}")
+        if dagger.mpc_coef < 4:
+            raise ValueError(f"dagger.mpc_coef must be at least 4 (a cubic B-spline), got {dagger.mpc_coef}")
         for label, value in (("clone.tasks", clone.tasks), ("clone.epochs", clone.epochs),
                              ("dagger.rounds", dagger.rounds), ("dagger.epochs", dagger.epochs),
+                             ("dagger.mpc_iterations", dagger.mpc_iterations),
                              ("expert.samples", expert.samples), ("algo.critic_warmup", algo.critic_warmup)):
             if value < 0:
                 raise ValueError(f"{label} must be non-negative, got {value}")

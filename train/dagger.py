@@ -7,6 +7,11 @@ the task's stored optimum; the learner's own observations at steps k … k + spa
 labelled with that plan's null speed (the plan's action at step k is exact; the later ones
 are the plan's, applied to the learner's states, which stay close to the plan's over a
 short span). The labels join the behaviour-cloning data, and the actor is refitted.
+
+With ``expert: mpc`` the label at a checkpoint is ``mpc``'s decision there instead: the learner's
+own plan from its state (its twin rollout), corrected by K L-BFGS evaluations on a spline over the
+steps left (``policies.mpc.correct_plans``), so the labels say how to improve what the learner
+does rather than what the optimum of another branch would do.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import numpy as np
 from envs.rules import OBS_NULL
 from envs.twin import Twin
 from policies.action_modes import ActionSpec, task_features
-from policies.optimal import ProfileSolver, agent_step_basis
+from policies.mpc import correct_plans
+from policies.optimal import ProfileSolver, agent_step_basis, horizon_basis
 from policies.twin_rollout import actor_actions
 
 if TYPE_CHECKING:
@@ -55,14 +61,25 @@ def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients:
         action, _ = spec.mode_step(mean, None, obs[:, OBS_NULL:OBS_NULL + 3])
         twin.step(state, tasks, np.asarray(action, dtype=np.float32), ~twin.done(state))
     basis = agent_step_basis(solver.config.n_coef, twin.settings)
+    actor = None
+    if config.expert == "mpc":
+        from policies.twin_rollout import CompiledActor
+
+        actor = CompiledActor.from_policy(model.policy, spec, normalizer)
     obs_out, label_out = [], []
     for k, st in states.items():
-        plans = solver.solve(tasks, initial=np.asarray(coefficients), states=st,
-                             task_seeds=[int(s) + 7919 * k for s in seeds])
-        plan_speeds = np.stack([basis @ p.coefficients for p in plans]) / twin.settings.nu_max  # [N×T]
+        if actor is None:  # the solver re-plans the rest, warm-started from the task's optimum
+            plans = solver.solve(tasks, initial=np.asarray(coefficients), states=st,
+                                 task_seeds=[int(s) + 7919 * k for s in seeds])
+            plan_speeds = np.stack([basis @ p.coefficients for p in plans])  # [N×T] rad/s
+        else:  # mpc corrects the learner's own plan from its state
+            _, own = actor.rollout(twin, tasks, st.copy())
+            plan_speeds, _ = correct_plans(twin, tasks, st, own, horizon_basis(config.mpc_coef, twin.settings, k),
+                                           solver.weights, config.mpc_iterations, solver.config.memory,
+                                           solver.config.bound)
         for j in range(k, min(k + config.span, basis.shape[0])):
             obs_out.append(observations[j])
-            label_out.append(plan_speeds[:, j])
-    log(f"DAgger: {len(seeds)} tasks × {len(states)} re-plans, {sum(len(x) for x in label_out)} labels, "
+            label_out.append(plan_speeds[:, j] / twin.settings.nu_max)
+    log(f"DAgger ({config.expert}): {len(seeds)} tasks × {len(states)} re-plans, {sum(len(x) for x in label_out)} labels, "
         f"{time.perf_counter() - started:.0f} s")
     return np.concatenate(obs_out).astype(np.float32), np.concatenate(label_out).astype(np.float32)

@@ -58,7 +58,7 @@ def fit(seeds: np.ndarray, coefficients: np.ndarray, heads: int, epochs: int, hi
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
         schedule.step()
         if log and (epoch + 1) % max(1, epochs // 5) == 0:
             log(f"epoch {epoch + 1}/{epochs}: loss {total / len(X):.4f} ({time.perf_counter() - started:.0f} s)")
