@@ -5,9 +5,11 @@ the whole episode on the twin, forward only, and the one the exact twin scores l
 it scores successful drives the env for the whole episode (``pinv`` where none succeeds):
 
 * the network itself, closed loop (one compiled call, ``policies.twin_rollout.CompiledActor``);
-* ``pinv`` (the zero profile) and ``rns`` (its law's profile on the twin);
-* with plan heads (``policies.plan_heads``), their K whole-episode plans: ranked on the 50 ms twin
-  (about 0.04 ms each), the best ``exact_heads`` of them scored on the exact twin.
+* ``pinv`` (the zero profile) and ``rns`` (its law's profile on the twin), both scored exactly
+  without plan heads;
+* with plan heads (``policies.plan_heads``), their K whole-episode plans: these, pinv's and rns's
+  profiles are ranked on the 50 ms twin (about 0.04 ms each, 0.2 % from the exact torque), and the
+  best ``exact_heads`` of them are scored on the exact twin beside the network.
 
 No solver iterations: a few forward rollouts, a few ms in all (``decision_seconds``). The network
 and the analytic laws act closed loop as ``ppo``, ``pinv`` and ``rns`` do; a head's plan is
@@ -44,7 +46,8 @@ class CheckedNetwork(Policy):
         path: the learned agent's model folder (default: the shipped ``ppo``).
         heads: plan heads (an ``.npz`` of ``python -m train.plan_heads``; default: the shipped ones if
             present; "" for none).
-        exact_heads: how many of the heads' plans, best first on the 50 ms twin, the exact twin scores.
+        exact_heads: with heads, how many of the plans (pinv's, rns's and the heads'), best first on the
+            50 ms twin, the exact twin scores.
 
     Attributes:
         choice: the candidate driving the current episode ("network", "pinv", "rns" or "head<i>").
@@ -80,6 +83,7 @@ class CheckedNetwork(Policy):
         self._active: Policy | None = None
         self._key: Any = None
         self._twins: tuple[Twin, Twin] | None = None
+        self._basis = np.zeros((0, 0))
 
     def _bind_twins(self, env: Any) -> tuple[Twin, Twin]:
         """The exact twin of the env's settings and controller model, and its 50 ms-tick copy."""
@@ -87,6 +91,8 @@ class CheckedNetwork(Policy):
         if key != self._key:
             twin = Twin.from_env(env)
             self._key, self._twins = key, (twin, twin.with_tick(RANKING_DT))
+            if self.heads is not None:
+                self._basis = agent_step_basis(self.heads.n_coef, twin.settings)
         return self._twins
 
     def check(self, env: Any) -> dict[str, float]:
@@ -98,12 +104,13 @@ class CheckedNetwork(Policy):
         rns = self.fallbacks["rns"]
         plans = {"pinv": np.zeros(twin.n_steps),
                  "rns": twin.reaction_null_space_speeds(task, rns.gain, rns.damping, rns.max_speed, state)[0]}
-        if self.heads is not None:
+        if self.heads is not None:  # the plans ranked on the 50 ms twin, the best exact_heads kept
             coefficients = self.heads.coefficients(task["q_start"], task["delta"])[0]  # [K × n_coef]
-            profiles = coefficients @ agent_step_basis(self.heads.n_coef, twin.settings).T
+            profiles = np.vstack([plans["pinv"], plans["rns"], coefficients @ self._basis.T])
             ranked = coarse.rollout(np.repeat(task, len(profiles)), profiles, np.repeat(state, len(profiles)))
-            order = np.argsort(np.where(ranked.success, ranked.torque, np.inf), kind="stable")
-            plans.update({f"head{i}": profiles[i] for i in order[:self.exact_heads]})
+            order = np.argsort(np.where(ranked.success, ranked.torque, np.inf), kind="stable")[:self.exact_heads]
+            names = [CANDIDATES[1 + i] if i < 2 else f"head{i - 2}" for i in order]
+            plans = {name: profiles[i] for name, i in zip(names, order)}
         names = list(plans)
         exact = twin.rollout(np.repeat(task, len(names)), np.stack([plans[n] for n in names]),
                              np.repeat(state, len(names)))
@@ -137,5 +144,5 @@ class CheckedNetwork(Policy):
 
     def __getstate__(self) -> dict[str, Any]:
         state = super().__getstate__()
-        state.update(_key=None, _twins=None)  # rebuilt in the worker
+        state.update(_key=None, _twins=None, _basis=np.zeros((0, 0)))  # rebuilt in the worker
         return state

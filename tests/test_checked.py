@@ -73,7 +73,7 @@ def test_the_check_never_picks_a_candidate_the_twin_scores_worse(seed, shipped):
     """The candidates' twin torques, recomputed independently (the torch loop, the zero profile, the rns
     law's profile), and the choice is their minimum; the MuJoCo episode is the chosen policy's own."""
     env = gym.make("SpaceManipulator-v0", task="random")
-    checked = CheckedNetwork()
+    checked = CheckedNetwork(heads="")  # the network, pinv and rns only (tests/test_plan_heads.py: with heads)
     env.reset(seed=seed)
     checked.reset(env)
     twin = Twin.from_env(env.unwrapped)

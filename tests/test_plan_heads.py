@@ -92,16 +92,32 @@ def test_the_command_writes_heads_and_a_report_and_refuses_bad_input(tmp_path, c
 
 
 @pytest.mark.parametrize("seed", [VALIDATION_SEEDS[i] for i in (4, 19)])
-def test_checked_with_heads_picks_the_lowest_exact_twin_torque_and_replays_a_head(seed, heads_file):
+def test_checked_with_heads_scores_the_best_ranked_plans_exactly_and_picks_the_lowest(seed, heads_file):
+    """The plans (pinv's, rns's, the heads') ranked on the 50 ms twin, the best two scored exactly beside
+    the network, the lowest chosen; a chosen head's plan is replayed as the optimum is."""
+    from envs.twin import Twin
+    from policies import make_policy
+    from policies.optimal import agent_step_basis
+
     env = gym.make("SpaceManipulator-v0", task="random")
     checked = CheckedNetwork(heads=heads_file, exact_heads=2)
     env.reset(seed=seed)
     checked.reset(env)
+    twin = Twin.from_env(env.unwrapped)
+    state, task = twin.state_from_env(env.unwrapped)
+    rns = make_policy("rns")
+    heads = PlanHeads.load(heads_file)
+    profiles = np.vstack([np.zeros(twin.n_steps),
+                          twin.reaction_null_space_speeds(task, rns.gain, rns.damping, rns.max_speed, state)[0],
+                          heads.coefficients(task["q_start"], task["delta"])[0] @ agent_step_basis(12, twin.settings).T])
+    coarse = twin.with_tick(0.05).rollout(np.repeat(task, len(profiles)), profiles, np.repeat(state, len(profiles)))
+    order = np.argsort(np.where(coarse.success, coarse.torque, np.inf), kind="stable")[:2]
+    names = {["pinv", "rns"][i] if i < 2 else f"head{i - 2}" for i in order}
     scored = checked.twin_torque
-    assert {"network", "pinv", "rns"} <= set(scored) and sum(k.startswith("head") for k in scored) == 2
+    assert set(scored) == {"network"} | names
     assert scored[checked.choice] == min(scored.values())
     info = run_episode(checked, env, seed=seed).info
-    if checked.choice.startswith("head"):  # a head's plan is replayed as the optimum is
+    if checked.choice.startswith("head"):
         replay = run_episode(NullProfilePolicy(checked._plans[checked.choice]), env, seed=seed).info
         assert info["episode_torque"] == replay["episode_torque"]
     assert info["success"]
