@@ -237,26 +237,32 @@ def terms(m, q1: float, q2: float, q3: float, w1: float, w2: float, w3: float, o
         out[T_DCDW + 3 * j + 2] = dCs0 * F3 + dCs3
 
 
+#: Offsets in the chain's constants of B (hand about the base's CoM) and C (system CoM about it).
+_B0, _C0 = MODEL_FIELDS.index("B0"), MODEL_FIELDS.index("C0")
+
+
 @njit(cache=True)
-def hand_from_base(m, x: float, y: float, q0: float, q1: float, q2: float, q3: float) -> tuple[float, float]:
-    """The hand [m], inertial frame, from the base's CoM (x, y) [m], its attitude q0 and the joints."""
+def _from_base(m, first: int, x: float, y: float, q0: float, q1: float, q2: float, q3: float) -> tuple[float, float]:
+    """(x, y) + Σ_k m[first + k] u_k, the unit vectors u_k of the bodies' absolute angles: a point of
+    the chain [m], inertial frame, from the base's CoM (x, y), its attitude q0 and the joints."""
     t1 = q0 + q1
     t2 = t1 + q2
     t3 = t2 + q3
-    B0, B1, B2, B3 = m[18], m[19], m[20], m[21]
-    return (x + B0 * math.cos(q0) + B1 * math.cos(t1) + B2 * math.cos(t2) + B3 * math.cos(t3),
-            y + B0 * math.sin(q0) + B1 * math.sin(t1) + B2 * math.sin(t2) + B3 * math.sin(t3))
+    L0, L1, L2, L3 = m[first], m[first + 1], m[first + 2], m[first + 3]
+    return (x + L0 * math.cos(q0) + L1 * math.cos(t1) + L2 * math.cos(t2) + L3 * math.cos(t3),
+            y + L0 * math.sin(q0) + L1 * math.sin(t1) + L2 * math.sin(t2) + L3 * math.sin(t3))
+
+
+@njit(cache=True)
+def hand_from_base(m, x: float, y: float, q0: float, q1: float, q2: float, q3: float) -> tuple[float, float]:
+    """The hand [m], inertial frame, from the base's CoM (x, y) [m], its attitude q0 and the joints."""
+    return _from_base(m, _B0, x, y, q0, q1, q2, q3)
 
 
 @njit(cache=True)
 def com_from_base(m, x: float, y: float, q0: float, q1: float, q2: float, q3: float) -> tuple[float, float]:
     """The system's centre of mass [m], inertial frame (as :func:`hand_from_base`, lengths C)."""
-    t1 = q0 + q1
-    t2 = t1 + q2
-    t3 = t2 + q3
-    C0, C1, C2, C3 = m[22], m[23], m[24], m[25]
-    return (x + C0 * math.cos(q0) + C1 * math.cos(t1) + C2 * math.cos(t2) + C3 * math.cos(t3),
-            y + C0 * math.sin(q0) + C1 * math.sin(t1) + C2 * math.sin(t2) + C3 * math.sin(t3))
+    return _from_base(m, _C0, x, y, q0, q1, q2, q3)
 
 
 @njit(cache=True)
