@@ -52,6 +52,7 @@ from envs.settings import DEFAULT_XML  # noqa: E402
 from envs.space_manipulator import SpaceManipulatorEnv  # noqa: E402
 from envs.seeds import EVALUATION_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
+from policies.mpc import MPCConfig  # noqa: E402
 
 #: The goals, each stated once (the table's last column says whether it is met).
 ENV_GOAL_OF_RAW = 0.75  # the env's agent steps/s as a fraction of raw mj_step's
@@ -68,6 +69,7 @@ MPC_FIRST_GOAL_MS = 1000.0  # mpc's first decision, without compiling
 MPC_LATER_GOAL_MS = 20.0  # every later decision: median
 MPC_LATER_P99_GOAL_MS = 100.0  # and p99
 MPC_EPISODE_GOAL_S = 3.0  # a whole 10 s episode's computation (real-time factor above 3)
+CHECK_GOAL_MS = 5.0  # ppo-checked's forward twin rollouts at the episode's start, in all
 
 
 @dataclass
@@ -399,6 +401,26 @@ def mpc_decision_times(seeds: list[int]) -> dict[str, float]:
             "episode_max_ms": float(np.max(totals)), "median_to_pinv": float(np.median(ratios)), "episodes": len(seeds)}
 
 
+def checked_decision_times(seeds: list[int]) -> dict[str, float]:
+    """``ppo-checked``'s check (its defaults) at the start of episodes on ``seeds``: ms per check."""
+    from policies import make_policy
+
+    env = gym.make("SpaceManipulator-v0", task="random")
+    checked = make_policy("ppo-checked")
+    env.reset(seed=seeds[0])
+    checked.reset(env)  # loads the compiled code
+    times = []
+    for seed in seeds:
+        env.reset(seed=seed)
+        checked.reset(env)
+        times.append(1e3 * checked.decision_seconds[-1])
+    env.close()
+    heads = checked.heads.heads if checked.heads is not None else 0
+    return {"median_ms": float(np.median(times)), "p90_ms": float(np.percentile(times, 90)),
+            "max_ms": float(np.max(times)), "episodes": len(seeds), "ranked": heads + 2 if heads else 0,
+            "exact": checked.exact_heads if heads else 2}
+
+
 def mpc_fresh_process(cold: bool) -> float:
     """Wall time [s] of a fresh process that builds ``mpc`` and runs one episode (imports included), with
     numba's compile cache as it is, or (``cold``) empty: the compile cost of a machine's first run."""
@@ -579,19 +601,29 @@ def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = 
                           "ms", "goal", MPC_FIRST_GOAL_MS, mpc["first_median_ms"] / MPC_FIRST_GOAL_MS, "of goal",
                           f"≤ {MPC_FIRST_GOAL_MS:g} ms", mpc["first_max_ms"] <= MPC_FIRST_GOAL_MS,
                           notes=f"median of {mpc['episodes']} validation tasks, max {mpc['first_max_ms']:.0f} ms; "
-                                f"9 candidates (the network's plan, zero, rns, 6 random), coarse then exact twin"))
+                                f"{MPCConfig().first_restarts + 1} candidates (the network's plan, zero, rns, "
+                                f"{MPCConfig().first_restarts - 2} random), coarse then exact twin"))
     figures.append(Figure("mpc, every later decision", mpc["later_median_ms"], "ms", "goal", MPC_LATER_GOAL_MS,
                           mpc["later_median_ms"] / MPC_LATER_GOAL_MS, "of goal",
                           f"median ≤ {MPC_LATER_GOAL_MS:g} ms, p99 ≤ {MPC_LATER_P99_GOAL_MS:g} ms",
                           mpc["later_median_ms"] <= MPC_LATER_GOAL_MS and mpc["later_p99_ms"] <= MPC_LATER_P99_GOAL_MS,
                           notes=f"p99 {mpc['later_p99_ms']:.1f} ms, max {mpc['later_max_ms']:.1f} ms; one re-plan per "
-                                f"0.1 s agent step, K = 10 iterations on the exact twin"))
+                                f"0.1 s agent step, K = {MPCConfig().iterations} iterations on the exact twin"))
     rtf = 10.0 / (mpc["episode_median_ms"] / 1e3)
     figures.append(Figure("mpc, computation per 10 s episode", mpc["episode_median_ms"] / 1e3, "s", "goal",
                           MPC_EPISODE_GOAL_S, mpc["episode_median_ms"] / 1e3 / MPC_EPISODE_GOAL_S, "of goal",
                           f"≤ {MPC_EPISODE_GOAL_S:g} s", mpc["episode_max_ms"] / 1e3 <= MPC_EPISODE_GOAL_S,
                           notes=f"real-time factor {rtf:.1f} (median), max {mpc['episode_max_ms'] / 1e3:.2f} s; median "
                                 f"torque {mpc['median_to_pinv']:.3f} × pinv on these tasks"))
+
+    log("ppo-checked's check ...")
+    checked = checked_decision_times(list(VALIDATION_SEEDS[100:103 if quick else 130]))
+    figures.append(Figure("ppo-checked, the check at the episode's start", checked["median_ms"], "ms", "goal",
+                          CHECK_GOAL_MS, checked["median_ms"] / CHECK_GOAL_MS, "of goal", f"≤ {CHECK_GOAL_MS:g} ms",
+                          checked["median_ms"] <= CHECK_GOAL_MS,
+                          notes=f"median of {checked['episodes']} validation tasks, p90 {checked['p90_ms']:.1f} ms, "
+                                f"max {checked['max_ms']:.1f} ms; the network's rollout, rns's profile, "
+                                f"{checked['ranked']} plans ranked on the 50 ms twin, {checked['exact']} scored exactly"))
 
     log("PPO training throughput ...")
     if start_cores:

@@ -9,7 +9,7 @@ of :class:`RunConfig`::
       reward: {relative: 10.0}                                   # RewardConfig
       expert: {samples: 0}                                       # ExpertConfig: cloning an analytic expert
       clone:  {dataset: train/data/optimal_profiles, ...}        # CloneConfig: cloning solved tasks
-      dagger: {rounds: 2}                                        # train.dagger.DaggerConfig
+      dagger: {rounds: 2}                                        # DaggerConfig: DAgger (train.dagger)
       algo:   {name: ppo, n_timesteps: 204800, learning_rate: 1.0e-5, ...}   # AlgoConfig + SB3 kwargs
       run:    {seed: 0, eval_seeds: 900-949}                     # RunSettings
 
