@@ -12,6 +12,7 @@ import tempfile
 
 import gymnasium as gym
 import hypothesis
+import hypothesis.configuration
 import mujoco
 import numpy as np
 import pytest
@@ -21,11 +22,14 @@ from envs.space_manipulator import SpaceManipulatorEnv
 
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-hypothesis.settings.register_profile("project", database=None)  # no .hypothesis/ folder in the clone
+hypothesis.settings.register_profile("project", database=None)  # no example database
 hypothesis.settings.load_profile("project")
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
+    # Hypothesis's home (its constants cache, written while the test modules are collected) in pytest's
+    # temp folder, not ``.hypothesis/`` in the working directory
+    hypothesis.configuration.set_hypothesis_home_dir(session.config._tmp_path_factory.mktemp("hypothesis"))
     session.config.stash[_LEFT_BEHIND] = (set(os.listdir(REPO)), set(os.listdir(tempfile.gettempdir())))
 
 
@@ -52,7 +56,7 @@ _LEFT_BEHIND = pytest.StashKey[tuple]()
 def _logs_in_pytest_temp(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Nothing outside pytest's temp folder: MuJoCo's warning log (MUJOCO_LOG.TXT, else written to the
     working directory by the divergence tests), SB3's logger folders (else ``SB3-*`` in the system
-    temp folder for a model that learns without a tensorboard folder) and torch's inductor cache."""
+    temp folder for a model that learns without a tensorboard folder), and torch's inductor cache."""
     config = mujoco.MjLogConfig.get()
     config.logfile = str(tmp_path_factory.mktemp("mujoco") / "MUJOCO_LOG.TXT")
     config.set()
