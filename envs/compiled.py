@@ -18,7 +18,7 @@ import os
 import sys
 
 #: The modules of ``envs`` with compiled code; their sources make the cache's digest.
-SOURCES = ("rules.py", "dme.py", "kernel.py")
+SOURCES = ("rules.py", "dme.py", "kernel.py", "estimator.py")
 _HERE = os.path.dirname(os.path.abspath(__file__))
 
 

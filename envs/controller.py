@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from envs import estimator as payload_estimator
 from envs import kernel
 
 
@@ -73,12 +74,16 @@ class ComputedTorqueController:
         compiled: run the step's ticks and MuJoCo's steps in one compiled call
             (``envs.kernel.run_control_step``, MuJoCo's own C ``mj_step``); False, or where MuJoCo's
             library or its objects' addresses cannot be found: a Python loop of the same calls.
+        estimator: an ``envs.estimator.PayloadEstimator`` that measures MuJoCo's state at the end of
+            every tick (``envs.estimator.run_estimating_step``), or None.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, chain: np.ndarray, loop: np.ndarray,
-                 n_substeps: int, compiled: bool = True) -> None:
+                 n_substeps: int, compiled: bool = True,
+                 estimator: payload_estimator.PayloadEstimator | None = None) -> None:
         self.model, self.data = model, data
         self.chain, self.loop = chain, loop
+        self.estimator = estimator
         self.n_substeps = int(n_substeps)
         self.n_ticks = int(loop[kernel.LOOP_FIELDS.index("n_ticks")])
         self.state = np.zeros(1, dtype=kernel.CONTROL_DTYPE)
@@ -108,8 +113,16 @@ class ComputedTorqueController:
     def run_step(self, step: int, nu: np.ndarray) -> StepOutcome:
         """One agent step: ν ramps from the previous step's to ``nu`` [3, rad/s] over the ticks."""
         qpos, qvel, ctrl, force, warnings = self._arrays
-        chain, loop, state, scratch = self.chain, self.loop, self.state, self._scratch
-        if self._addresses is not None:
+        chain, loop, state, scratch, est = self.chain, self.loop, self.state, self._scratch, self.estimator
+        if est is not None:
+            noise = est.noise(self.n_ticks)
+            if self._addresses is not None:
+                ok = payload_estimator.run_estimating_step(chain, loop, state, qpos, qvel, ctrl, force, warnings,
+                                                           scratch, *self._addresses, self.n_substeps, step, nu,
+                                                           est.nominal, est.state, noise, est.sigma)
+            else:
+                ok = self._python_step(step, nu, noise)
+        elif self._addresses is not None:
             ok = kernel.run_control_step(chain, loop, state, qpos, qvel, ctrl, force, warnings, scratch,
                                          *self._addresses, self.n_substeps, step, nu)
         else:
@@ -118,8 +131,9 @@ class ComputedTorqueController:
         return StepOutcome(float(c["torque"]), float(c["torque_l2"]), float(c["max_error"]), float(c["error"]),
                            not ok)
 
-    def _python_step(self, step: int, nu: np.ndarray) -> bool:
-        """:meth:`run_step`'s ticks as a Python loop of ``kernel.control_tick`` and ``mujoco.mj_step``."""
+    def _python_step(self, step: int, nu: np.ndarray, noise: np.ndarray | None = None) -> bool:
+        """:meth:`run_step`'s ticks as a Python loop of ``kernel.control_tick`` and ``mujoco.mj_step`` (and the
+        estimator's tick, with its ``noise`` [n_ticks × 6])."""
         qpos, qvel, ctrl, force, warnings = self._arrays
         tick, chain, loop, state, scratch = kernel.control_tick, self.chain, self.loop, self.state, self._scratch
         mj_step, model, data, n_sub, n_ticks = mujoco.mj_step, self.model, self.data, self.n_substeps, self.n_ticks
@@ -127,6 +141,8 @@ class ComputedTorqueController:
         for i in range(n_ticks + 1):
             if not tick(chain, loop, state, i, qpos, qvel, ctrl, force, warnings, scratch):
                 return False
+            if i > 0 and noise is not None:
+                self.estimator.observe(qpos, qvel, noise[i - 1], payload_estimator.reference_velocity(loop, state, i))
             if i < n_ticks:
                 mj_step(model, data, n_sub)
         return True

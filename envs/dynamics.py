@@ -20,6 +20,7 @@ Jacobian and bias forces.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -28,6 +29,8 @@ BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 ARM_JOINTS = ("q1", "q2", "q3")
 ROBOT_BODIES = ("base", "link1", "link2", "link3")
 HAND_SITE = "hand"
+#: The body that carries a captured object: a point mass welded at the hand (optional in an MJCF).
+PAYLOAD_BODY = "payload"
 N_ARM = 3
 
 
@@ -86,9 +89,30 @@ def validate_model(model: mujoco.MjModel) -> None:
         _require(model.actuator_trnid[i, 0] == 3 + i, f"actuator {i} must drive joint {jname!r}")
         _require(not model.actuator_ctrllimited[i] and not model.actuator_forcelimited[i],
                  f"actuator {i} must not clip the controller")
-    _require(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, HAND_SITE) >= 0, "site 'hand' missing")
+    hand = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, HAND_SITE)
+    _require(hand >= 0, "site 'hand' missing")
     for name in ROBOT_BODIES:
         _require(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) >= 0, f"body {name!r} missing")
+    payload = payload_body(model)
+    if payload >= 0:
+        link3 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_BODIES[-1])
+        _require(model.body_parentid[payload] == link3 and model.body_jntnum[payload] == 0,
+                 f"body {PAYLOAD_BODY!r} must be welded to {ROBOT_BODIES[-1]!r} (a child without joints)")
+        _require(model.site_bodyid[hand] == link3 and np.allclose(model.body_pos[payload], model.site_pos[hand]),
+                 f"body {PAYLOAD_BODY!r} must sit at the hand site")
+        _require(np.allclose(model.body_ipos[payload], 0.0) and np.allclose(model.body_inertia[payload], 0.0),
+                 f"body {PAYLOAD_BODY!r} must be a point mass (centre of mass at its origin, no inertia)")
+
+
+def payload_body(model: mujoco.MjModel) -> int:
+    """The id of the ``payload`` body (a point mass at the hand), or −1 if the MJCF has none."""
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
+
+
+def payload_mass(model: mujoco.MjModel) -> float:
+    """The mass [kg] the model's ``payload`` body carries now (0 without one)."""
+    body = payload_body(model)
+    return float(model.body_mass[body]) if body >= 0 else 0.0
 
 
 def robot_parameters(model: mujoco.MjModel) -> RobotParameters:
@@ -133,6 +157,77 @@ def chain_constants(model: mujoco.MjModel, payload_mass: float = 0.0) -> np.ndar
 
 
 @dataclass(frozen=True)
+class PlantError:
+    """One episode's plant against the MJCF's robot (what MuJoCo carries and integrates).
+
+    Attributes:
+        payload_mass: kg, the point mass at the hand (the ``payload`` body).
+        mass_ratios: [4] the robot bodies' masses over the MJCF's (base, links 1–3).
+        inertia_ratios: [4] their inertias over the MJCF's (every principal axis).
+    """
+
+    payload_mass: float = 0.0
+    mass_ratios: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    inertia_ratios: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+
+    @property
+    def is_nominal(self) -> bool:
+        """The MJCF's robot, unloaded."""
+        return self == PlantError()
+
+    def as_options(self) -> dict[str, Any]:
+        """The ``reset`` options that give this plant again (``payload_mass``, ``mass_ratios``, ``inertia_ratios``)."""
+        return {"payload_mass": self.payload_mass, "mass_ratios": list(self.mass_ratios),
+                "inertia_ratios": list(self.inertia_ratios)}
+
+
+class Plant:
+    """The mass properties of a compiled model, set per episode; the MJCF's are kept aside.
+
+    ``apply`` writes a :class:`PlantError` into the model (``body_mass``, ``body_inertia`` of the
+    robot's bodies and the payload's mass) and recomputes MuJoCo's derived constants
+    (``mj_setConst``: the subtree masses its centre of mass uses); it touches the model only when the
+    plant changes, so an unloaded, unperturbed episode runs on the model exactly as compiled.
+
+    Args:
+        model: the compiled MJCF (its masses and inertias are the nominal robot's).
+    """
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        validate_model(model)
+        self.model = model
+        self.bodies = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ROBOT_BODIES])
+        self.payload = payload_body(model)
+        self._masses = model.body_mass[self.bodies].copy()
+        self._inertias = model.body_inertia[self.bodies].copy()
+        self.error = PlantError(payload_mass=payload_mass(model))
+        self.params = robot_parameters(model)
+
+    def apply(self, error: PlantError, data: mujoco.MjData) -> None:
+        """Make the model this plant (``data`` is MuJoCo's scratch for ``mj_setConst``; reset it after).
+
+        Raises:
+            ValueError: for a payload on an MJCF without a ``payload`` body.
+        """
+        if error == self.error:
+            return
+        if error.payload_mass > 0.0 and self.payload < 0:
+            raise ValueError(f"this MJCF has no {PAYLOAD_BODY!r} body (a point mass welded at the hand) to carry "
+                             f"a payload of {error.payload_mass} kg")
+        self.model.body_mass[self.bodies] = self._masses * np.asarray(error.mass_ratios)
+        self.model.body_inertia[self.bodies] = self._inertias * np.asarray(error.inertia_ratios)[:, None]
+        if self.payload >= 0:
+            self.model.body_mass[self.payload] = error.payload_mass
+        mujoco.mj_setConst(self.model, data)
+        self.error = error
+        self.params = robot_parameters(self.model)
+
+    def chain(self) -> np.ndarray:
+        """The kernel's constants of the plant as it is now (``chain_constants``, its payload included)."""
+        return chain_constants(self.model, self.error.payload_mass)
+
+
+@dataclass(frozen=True)
 class FreeFloatingTerms:
     """The reduced free-floating quantities at one state (module docstring), inertial frame.
 
@@ -167,8 +262,8 @@ def momentum(model: mujoco.MjModel, data: mujoco.MjData,
     Returns:
         P: [2] linear momentum [kg·m/s].
         L: angular momentum about the inertial origin, z [kg·m²/s].
-        scale: Σ_b (m_b‖v_b‖ + I_b|ω_b|), the gross momentum of the moving bodies; the
-            denominator of a relative drift.
+        scale: Σ_b (m_b‖v_b‖ + I_b|ω_b|), the gross momentum of the moving bodies (the payload's
+            m_p‖v_hand‖ included); the denominator of a relative drift.
     """
     root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_BODIES[0])
     mujoco.mj_subtreeVel(model, data)
@@ -183,5 +278,9 @@ def momentum(model: mujoco.MjModel, data: mujoco.MjData,
         mujoco.mj_jacBodyCom(model, data, jacp, None, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name))
         omega = data.qvel[2:3 + i].sum()  # planar: body i turns with every hinge up to its own
         scale += params.masses[i] * np.linalg.norm(jacp[:2] @ data.qvel) + params.inertias_zz[i] * abs(omega)
+    payload = payload_body(model)
+    if payload >= 0 and model.body_mass[payload] > 0.0:  # a point mass: no inertia of its own
+        mujoco.mj_jacBodyCom(model, data, jacp, None, payload)
+        scale += model.body_mass[payload] * np.linalg.norm(jacp[:2] @ data.qvel)
     return P, L, float(scale)
 

@@ -23,6 +23,8 @@ from typing import Any, Callable
 
 DEFAULT_XML = os.path.join(os.path.dirname(__file__), "assets", "space_manipulator.xml")
 TASKS = ("reference", "random")
+#: What the computed-torque controller's model of the robot is (``controller_model``).
+CONTROLLER_MODELS = ("exact", "nominal", "estimated")
 
 # Checks, one per kind of value (each returns an error message or None).
 Check = Callable[[str, Any], "str | None"]
@@ -48,17 +50,32 @@ def _path(name: str, value: Any) -> str | None:
     return None if isinstance(value, (str, os.PathLike)) else f"{name} must be a path, got {value!r}"
 
 
+def _controller_model(name: str, value: Any) -> str | None:
+    return None if value in CONTROLLER_MODELS else f"unknown {name} {value!r}; expected one of {CONTROLLER_MODELS}"
+
+
+def _ratio_range(name: str, value: Any) -> str | None:
+    if (not isinstance(value, (tuple, list)) or len(value) != 2 or not all(_real(v) and math.isfinite(v) and v > 0
+                                                                            for v in value) or value[0] > value[1]):
+        return f"{name} must be two positive finite numbers (low, high) with low ≤ high, got {value!r}"
+    return None
+
+
 def _real(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def setting(default: Any, unit: str, doc: str, check: Check, rollout: bool = True) -> Any:
+def setting(default: Any, unit: str, doc: str, check: Check, rollout: bool = True, model_error: bool = False) -> Any:
     """A field of :class:`EnvSettings`: its default, unit, one-line description and check.
 
     ``rollout`` says whether the value changes what a fixed profile of actions does to the
     robot (the solver's task key covers those); the reward weights, for instance, do not.
+    ``model_error`` marks what makes the plant or the controller's model differ from the MJCF's
+    robot (:meth:`EnvSettings.nominal` resets them); at their defaults (none) they are left out of
+    :meth:`EnvSettings.rollout_dict`, so the keys of the nominal robot's tasks stay as they were.
     """
-    return field(default=default, metadata={"unit": unit, "doc": doc, "check": check, "rollout": rollout})
+    return field(default=default, metadata={"unit": unit, "doc": doc, "check": check, "rollout": rollout,
+                                            "model_error": model_error})
 
 
 @dataclass(frozen=True)
@@ -83,6 +100,21 @@ class EnvSettings:
     tracking_weight: float = setting(0.1, "", "reward weight of (hand error / 5 cm)²", _non_negative, rollout=False)
     failure_penalty: float = setting(20.0, "", "reward once, when an episode ends unsuccessfully", _non_negative,
                                      rollout=False)
+    payload_mass: float = setting(0.0, "kg", "a point mass at the hand that MuJoCo carries (a captured object); "
+                                  "``reset(options={'payload_mass': m})`` sets one episode's", _non_negative,
+                                  model_error=True)
+    controller_model: str = setting("exact", "", '"exact" (the controller\'s chain is the plant\'s, payload and '
+                                    'perturbations included), "nominal" (the MJCF\'s robot) or "estimated" (the '
+                                    "MJCF's robot with the payload estimated on-line, ``envs.estimator``)",
+                                    _controller_model, model_error=True)
+    mass_ratio_range: tuple[float, float] = setting((1.0, 1.0), "", "each robot body's mass × U(low, high), drawn "
+                                                    "at reset (robosuite's DomainRandomizationWrapper style)",
+                                                    _ratio_range, model_error=True)
+    inertia_ratio_range: tuple[float, float] = setting((1.0, 1.0), "", "each robot body's inertia × U(low, high), "
+                                                       "drawn at reset", _ratio_range, model_error=True)
+    velocity_noise: float = setting(0.0, "", "relative std of the Gaussian noise on each base and joint velocity "
+                                    "the payload estimator measures (seeded by reset)", _non_negative,
+                                    model_error=True)
     xml_file: str = setting(DEFAULT_XML, "", "the MJCF of the robot (every physical parameter)", _path)
 
     def __post_init__(self) -> None:
@@ -90,6 +122,10 @@ class EnvSettings:
             message = f.metadata["check"](f.name, getattr(self, f.name))
             if message:
                 raise ValueError(message)
+            if f.metadata["model_error"] and isinstance(f.default, (float, tuple)):  # 100 and 100.0 key alike;
+                value = getattr(self, f.name)  # a list (command line, JSON) is a tuple: hashable, as the default
+                object.__setattr__(self, f.name, float(value) if isinstance(f.default, float) else
+                                   tuple(float(v) for v in value))
         _multiple("agent_dt", self.agent_dt, "control_dt", self.control_dt)
         _multiple("duration", self.duration, "agent_dt", self.agent_dt)
 
@@ -134,10 +170,16 @@ class EnvSettings:
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.names()}
 
+    def nominal(self) -> "EnvSettings":
+        """These settings without model error: the MJCF's robot, unloaded, and a controller that knows it."""
+        return self.replace(**{f.name: f.default for f in dataclasses.fields(self) if f.metadata["model_error"]})
+
     def rollout_dict(self) -> dict[str, Any]:
-        """The settings that change a rollout (``rollout=True``), for keys and metadata; the MJCF as its
-        path relative to the package when it is the bundled one."""
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.metadata["rollout"]}
+        """The settings that change a rollout (``rollout=True``), for keys and metadata, the model-error
+        ones only where they are not at their defaults; the MJCF as its path relative to the package when
+        it is the bundled one."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.metadata["rollout"]
+               and not (f.metadata["model_error"] and getattr(self, f.name) == f.default)}
         out["xml_file"] = "bundled" if os.path.abspath(self.xml_file) == DEFAULT_XML else os.path.abspath(
             os.path.expanduser(str(self.xml_file)))
         return out

@@ -16,15 +16,22 @@ from envs.controller import ComputedTorqueController
 from envs.dynamics import (
     N_ARM,
     FreeFloatingTerms,
+    Plant,
+    PlantError,
     chain_constants,
     momentum,
     robot_parameters,
 )
+from envs.estimator import PayloadEstimator
 from envs.settings import EnvSettings
 from envs.tasks import MinimumJerkProfile, Task, draw_task, line_is_reachable
 
 OBS_SIZE = rules.OBS_SIZE
 OBS_BOUND = rules.OBS_BOUND
+#: ``reset`` options: the task's, then the episode's plant (``envs.dynamics.PlantError``).
+RESET_OPTIONS = ("q0", "target", "displacement", "payload_mass", "mass_ratios", "inertia_ratios")
+#: Mixed with a reset seed into the seed of the plant's draws and the sensor noise (apart from the task's).
+MODEL_ERROR_STREAM = 0x9A710AD
 
 
 def _observation_table() -> str:
@@ -112,6 +119,31 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     ``self.np_random``. ``reset(options={"q0": [3], "target": [2]})`` (or
     ``"displacement"`` [2]) overrides either; unreachable targets raise ``ValueError``.
 
+    ## Model error and payloads
+    The plant MuJoCo integrates and the controller's model of it are separate objects:
+    the MJCF's robot (``params``, ``nominal_chain``), the episode's plant (``plant``, its
+    constants ``plant_chain``) and the controller's chain (``controller_model``).
+
+    * ``payload_mass`` [kg]: a point mass at the hand, the MJCF's ``payload`` body, that
+      MuJoCo carries (a captured object).
+    * ``mass_ratio_range``, ``inertia_ratio_range``: every robot body's mass and inertia
+      times a ratio drawn from U(low, high) at reset (default (1, 1): none).
+    * ``controller_model``: ``"exact"``, the chain of the plant (payload and ratios
+      included); ``"nominal"``, the MJCF's robot; ``"estimated"``, the MJCF's robot with
+      the payload ``envs.estimator`` estimates from the momentum it measures every tick,
+      rebuilt after every agent step (0 kg until the hand moves; its standard error
+      ``payload_estimate_std``).
+    * ``velocity_noise``: relative std of the noise on the velocities the estimator
+      measures.
+
+    Per episode, ``reset(options={"payload_mass": kg, "mass_ratios": [4],
+    "inertia_ratios": [4]})`` overrides the setting and the draws (base, links 1–3). The
+    draws and the sensor noise come from their own generator, seeded by ``reset(seed=s)``,
+    so a seed's task is the nominal env's. ``info`` reports ``payload_mass`` (what MuJoCo
+    carries) and ``payload_estimate`` (what the controller's model carries: the true mass,
+    0 or the estimate) at every step, and the ratios at reset; ``replay_options()`` gives
+    the options that repeat the episode's task and plant.
+
     ## Episode End
     * Truncation at t = T (``duration``).
     * Termination with ``info["diverged"] = True`` if the state becomes non-finite, MuJoCo
@@ -132,7 +164,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     ``null_vector()``, ``desired_hand_velocity()``, ``axis_sensitivity()``,
     ``motion_direction()``, ``hand_position()``, ``hand_error()``, ``momentum()``, and for
     compiled policies ``controller_model`` (the kernel's constants), ``data.qpos`` and
-    ``kernel_terms()``. Whoever writes ``data.qpos``/``qvel`` directly uses
+    ``kernel_terms()``. ``plant_chain`` is the plant's truth, for oracles and tests: a controller
+    that does not know the plant does not read it. Whoever writes ``data.qpos``/``qvel`` directly uses
     ``set_state(qpos, qvel)``, or calls ``invalidate_caches()`` after its own ``mj_forward``.
 
     ## Arguments
@@ -166,9 +199,21 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
                            observation_space=obs_space, render_mode=render_mode, width=width, height=height,
                            camera_name="top", **kwargs)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(N_ARM,), dtype=np.float32)
+        #: The MJCF's robot, unloaded: its parameters and its chain (``envs.kernel.chain_model`` constants).
         self.params = robot_parameters(self.model)
-        #: The controller's model of the robot (``envs.kernel.chain_model`` constants): the plant's own.
-        self.controller_model = chain_constants(self.model)
+        self.nominal_chain = chain_constants(self.model)
+        self.nominal_chain.flags.writeable = False
+        #: The plant MuJoCo integrates: the MJCF's robot with the episode's payload and ratios.
+        self.plant = Plant(self.model)
+        self.plant.apply(PlantError(payload_mass=s.payload_mass), self.data)  # the ratios are drawn at reset
+        self._plant_chain = self.plant.chain()
+        self._plant_chain.flags.writeable = False
+        self._error_rng = np.random.default_rng()  # the plant's draws and the sensor noise; seeded by reset
+        self.estimator = (PayloadEstimator(self.nominal_chain, s.velocity_noise)
+                          if s.controller_model == "estimated" else None)
+        #: The controller's model of the robot (``envs.kernel.chain_model`` constants), updated in place:
+        #: the plant's (``controller_model="exact"``), the MJCF's robot, or it with the estimated payload.
+        self.controller_model = self._controller_chain().copy()
         self.loop = kernel.loop_vector(s)
         self.n_steps, self.n_ticks = s.n_steps, s.n_ticks
         self.hand_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "hand")
@@ -184,8 +229,57 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self._obs = np.zeros(OBS_SIZE, dtype=np.float32)
         self._nu, self._clipped = np.zeros(N_ARM), np.zeros(N_ARM)
         self.controller = ComputedTorqueController(self.model, self.data, self.controller_model, self.loop,
-                                                   self.n_substeps)
+                                                   self.n_substeps, estimator=self.estimator)
         self._reset_episode_state()
+
+    # ------------------------------------------------------------------ plant and model
+    @property
+    def plant_chain(self) -> np.ndarray:
+        """The plant's constants [MODEL_SIZE] this episode (payload and ratios included), read-only: the truth."""
+        return self._plant_chain
+
+    @property
+    def payload_estimate(self) -> float:
+        """The payload [kg] the controller's model carries: the plant's (exact), 0 (nominal) or the estimate."""
+        if self.estimator is not None:
+            return self.estimator.estimate
+        return self.plant.error.payload_mass if self.settings.controller_model == "exact" else 0.0
+
+    @property
+    def payload_estimate_std(self) -> float:
+        """The standard error [kg] of :attr:`payload_estimate` (0 for a model that does not estimate)."""
+        return self.estimator.std if self.estimator is not None else 0.0
+
+    def _controller_chain(self) -> np.ndarray:
+        """The chain ``controller_model`` should hold now (``controller_model`` setting)."""
+        if self.settings.controller_model == "exact":
+            return self._plant_chain
+        if self.settings.controller_model == "nominal":
+            return self.nominal_chain
+        p = self.params  # the MJCF's robot with the estimated point mass at the hand
+        return kernel.chain_model(p.masses, p.inertias_zz, p.link_lengths, p.com_offsets, p.mount_offset,
+                                  self.payload_estimate)
+
+    def _draw_plant(self, options: dict[str, Any]) -> PlantError:
+        """The episode's plant: the options' values, else the setting's payload and ratios drawn from
+        the model-error generator (drawn either way, so that the stream does not depend on the options)."""
+        s, rng = self.settings, self._error_rng
+        masses, inertias = rng.uniform(*s.mass_ratio_range, 4), rng.uniform(*s.inertia_ratio_range, 4)
+        payload = options.get("payload_mass", s.payload_mass)
+        if isinstance(payload, bool) or not isinstance(payload, (int, float, np.floating, np.integer)) or not (
+                math.isfinite(payload) and payload >= 0):
+            raise ValueError(f"payload_mass must be a non-negative finite number of kg, got {payload!r}")
+        ratios = []
+        for name, drawn in (("mass_ratios", masses), ("inertia_ratios", inertias)):
+            value = _vector(options[name], 4, name) if name in options else drawn
+            if not np.all(value > 0):
+                raise ValueError(f"{name} must be positive, got {value.tolist()}")
+            ratios.append(tuple(float(v) for v in value))
+        return PlantError(payload_mass=float(payload), mass_ratios=ratios[0], inertia_ratios=ratios[1])
+
+    def replay_options(self) -> dict[str, Any]:
+        """``reset`` options that repeat the current episode's task and plant (not its sensor noise)."""
+        return {"q0": self.task.q0.copy(), "target": self.task.target.copy(), **self.plant.error.as_options()}
 
     # ----------------------------------------------------------------------- reset
     def _reset_episode_state(self) -> None:
@@ -204,14 +298,22 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super(MujocoEnv, self).reset(seed=seed)  # gym.Env.reset seeds self.np_random
         options = dict(options or {})
-        unknown = set(options) - {"q0", "target", "displacement"}
+        unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected 'q0', 'target' or 'displacement'")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected one of {', '.join(RESET_OPTIONS)}")
         if "target" in options and "displacement" in options:
             raise ValueError("pass either 'target' or 'displacement', not both")
         s = self.settings
         base_task = draw_task(s.task, self.np_random, self._mount, self.params.link_lengths, s.reach_margin)
         q0 = base_task.q0 if "q0" not in options else _vector(options["q0"], 3, "q0")
+        if seed is not None:
+            self._error_rng = np.random.default_rng([int(seed), MODEL_ERROR_STREAM])
+        self.plant.apply(self._draw_plant(options), self.data)
+        self._plant_chain = self.plant.chain()
+        self._plant_chain.flags.writeable = False
+        if self.estimator is not None:
+            self.estimator.reset(self._error_rng)
+        np.copyto(self.controller_model, self._controller_chain())
 
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[3:] = q0
@@ -257,8 +359,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         return self._get_obs()
 
     def _get_reset_info(self) -> dict[str, Any]:
+        error = self.plant.error
         return {"task_start": self.task.start.copy(), "task_target": self.task.target.copy(),
-                "q0": self.task.q0.copy()}
+                "q0": self.task.q0.copy(), "payload_mass": error.payload_mass,
+                "mass_ratios": np.array(error.mass_ratios), "inertia_ratios": np.array(error.inertia_ratios),
+                "payload_estimate": self.payload_estimate}
 
     # ------------------------------------------------------------------ state access
     def hand_position(self) -> np.ndarray:
@@ -362,6 +467,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     def step(self, action: np.ndarray):
         nu_new, clipped, action_clipped = self._checked_action(action)
         outcome = self.controller.run_step(self._step_count, nu_new)
+        if self.estimator is not None:  # the controller's model follows the estimate, step by step
+            np.copyto(self.controller_model, self._controller_chain())
         mujoco.mj_forward(self.model, self.data)  # data consistent for policies, rendering and momentum
         self.invalidate_caches()
         self.last_tau = self.data.actuator_force.copy()
@@ -398,6 +505,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             "action_clipped": action_clipped,
             "diverged": diverged,
             "t": self.t,
+            "payload_mass": self.plant.error.payload_mass,
+            "payload_estimate": self.payload_estimate,
             **reward_info,
         }
         if terminated or truncated:
@@ -469,7 +578,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     def momentum(self) -> tuple[np.ndarray, float, float]:
         """(P [2], L, gross scale) of the system; see :func:`envs.dynamics.momentum`."""
-        return momentum(self.model, self.data, self.params)
+        return momentum(self.model, self.data, self.plant.params)
 
 
 SpaceManipulatorEnv.__doc__ = SpaceManipulatorEnv.__doc__.replace("{observation_table}", _observation_table()).replace(

@@ -67,7 +67,9 @@ class Twin:
 
     Args:
         settings: the env settings (default: the env's defaults); the MJCF is ``settings.xml_file``.
-        chain: the robot's constants (``envs.kernel.chain_model``); default: the MJCF's.
+        chain: the robot's constants (``envs.kernel.chain_model``), copied; default: the MJCF's with
+            ``settings.payload_mass`` at the hand (the twin tracks ideally, so it has no controller model of its
+            own, and no per-episode mass ratios: pass their chain).
         model: the compiled MJCF, if already at hand (else compiled from ``settings.xml_file``).
     """
 
@@ -80,7 +82,7 @@ class Twin:
             model = compile_plant(self.settings.xml_file)
         self.model = model
         self.params = robot_parameters(model)
-        self.chain = chain_constants(model) if chain is None else np.asarray(chain, dtype=float)
+        self.chain = chain_constants(model, self.settings.payload_mass) if chain is None else np.array(chain, float)
         self.loop = kernel.loop_vector(self.settings)
         self.mount = np.array(model.body_pos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "link1"), :2])
 
@@ -93,6 +95,10 @@ class Twin:
     def with_tick(self, control_dt: float) -> "Twin":
         """The same twin with a control tick of about ``control_dt`` [s] (``EnvSettings.with_tick``)."""
         return Twin(self.settings.with_tick(control_dt), self.chain, self.model)
+
+    def with_chain(self, chain: np.ndarray) -> "Twin":
+        """The same twin with another model of the robot (e.g. a new payload estimate), [MODEL_SIZE]."""
+        return Twin(self.settings, chain, self.model)
 
     @property
     def n_steps(self) -> int:
@@ -129,11 +135,16 @@ class Twin:
         """The twin of a MuJoCo env's current closed loop, mid-episode too: (state [1], task [1]).
 
         Takes the controller's q_d, q̇_d and previous ν, MuJoCo's base attitude and the system's
-        centre of mass, and the episode's torque and largest error so far.
+        centre of mass, and the episode's torque and largest error so far. The centre of mass is
+        MuJoCo's when this twin's chain is the plant's; otherwise the chain's own at the measured base
+        pose and joints, so that the twin's hand is the measured one (a controller knows no more).
         """
         base = getattr(env, "unwrapped", env)
         task = base.task_record()
-        task["com"] = base.data.subtree_com[base.base_body, :2]
+        if np.array_equal(self.chain, base.plant_chain):
+            task["com"] = base.data.subtree_com[base.base_body, :2]
+        else:
+            task["com"] = kernel.com_from_base(self.chain, *base.data.qpos[:6].tolist())
         state = np.zeros(1, dtype=kernel.STATE_DTYPE)
         state["q"], state["qd"] = base.controller.q_d, base.controller.qdot_d
         state["q0"], state["nu"], state["step"] = base.data.qpos[2], base.nu_prev, base.step_count

@@ -75,7 +75,9 @@ class TwinVectorEnv(VectorEnv):
     | `num_envs`       | 1           | sub-envs (rows of the twin)                                 |
     | `autoreset_mode` | NEXT_STEP   | ``gymnasium.vector.AutoresetMode`` (or its value)           |
 
-    ``k_p`` and ``k_v`` change nothing here: the twin tracks ideally. ``render_mode`` must be None.
+    ``k_p`` and ``k_v`` change nothing here: the twin tracks ideally; so do ``controller_model``,
+    ``velocity_noise`` and the mass and inertia ratio ranges (the twin's plant is its chain, the MJCF's
+    robot with ``payload_mass`` at the hand). ``render_mode`` must be None.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}

@@ -1,4 +1,4 @@
-"""The scoreboard: many policies × tasks, in parallel if asked, aggregated into one table.
+"""The scoreboard: many policies × tasks (× env settings), in parallel if asked, aggregated into one table.
 
 Episodes are independent (each resets its env with its own seed), so the numbers do not
 depend on ``workers`` or on the order the pool finishes them. Each worker process builds
@@ -63,21 +63,25 @@ class PolicyEntry:
 
 @dataclass(frozen=True)
 class Job:
-    """One episode to run: policy ``label`` on task set ``task`` with reset seed ``seed``."""
+    """One episode to run: policy ``label`` on task set ``task`` with reset seed ``seed``, in the env of
+    settings variant ``variant`` ("": the default env)."""
 
     index: int
     label: str
     task: str
     seed: int | None
+    variant: str = ""
 
 
-def make_jobs(labels: Sequence[str], task_sets: dict[str, list[int | None]]) -> list[Job]:
-    """All (policy, task, seed) episodes, task-major so a pool spreads policies evenly."""
+def make_jobs(labels: Sequence[str], task_sets: dict[str, list[int | None]],
+              variants: Sequence[str] = ("",)) -> list[Job]:
+    """All (variant, policy, task, seed) episodes, task-major so a pool spreads policies evenly."""
     jobs = []
-    for task, seeds in task_sets.items():
-        for seed in seeds:
-            for label in labels:
-                jobs.append(Job(len(jobs), label, task, seed))
+    for variant in variants:
+        for task, seeds in task_sets.items():
+            for seed in seeds:
+                for label in labels:
+                    jobs.append(Job(len(jobs), label, task, seed, variant))
     return jobs
 
 
@@ -85,14 +89,18 @@ def make_jobs(labels: Sequence[str], task_sets: dict[str, list[int | None]]) -> 
 # Per-process caches: a worker builds each env and policy once and reuses it.
 _ENTRIES: dict[str, PolicyEntry] = {}
 _POLICIES: dict[str, Policy] = {}
-_ENVS: dict[str, Any] = {}
+_ENVS: dict[tuple[str, str], Any] = {}
+_VARIANTS: dict[str, dict[str, Any]] = {"": {}}
 
 
-def _init_worker(entries: list[PolicyEntry], single_thread: bool) -> None:
+def _init_worker(entries: list[PolicyEntry], single_thread: bool,
+                 variants: dict[str, dict[str, Any]] | None = None) -> None:
     _ENTRIES.clear()
     _ENTRIES.update({e.label: e for e in entries})
     _POLICIES.clear()
     _ENVS.clear()
+    _VARIANTS.clear()
+    _VARIANTS.update(variants or {"": {}})
     if single_thread:
         # Several workers on few cores: one torch thread each avoids oversubscription.
         os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -110,10 +118,12 @@ def run_job(job: Job) -> dict[str, Any]:
     policy = _POLICIES.get(job.label)
     if policy is None:
         policy = _POLICIES[job.label] = entry.build()
-    env = _ENVS.get(job.task)
+    env = _ENVS.get((job.task, job.variant))
     if env is None:
-        env = _ENVS[job.task] = make_env(job.task)
+        env = _ENVS[job.task, job.variant] = make_env(job.task, **_VARIANTS[job.variant])
     row: dict[str, Any] = {"index": job.index, "policy": job.label, "spec": entry.spec}
+    if job.variant:
+        row["variant"] = job.variant
     decisions = getattr(policy, "decision_seconds", None)  # a planner's wall time per decision, the first first
     decided = len(decisions) if decisions is not None else 0
     try:
@@ -157,8 +167,9 @@ def decision_times(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]
 
 
 def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,
-             progress: bool = True, built: dict[str, Policy] | None = None) -> list[dict[str, Any]]:
-    """Run every policy on every task; rows in job order (independent of ``workers``).
+             progress: bool = True, built: dict[str, Policy] | None = None,
+             variants: dict[str, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """Run every policy on every task (in every env variant); rows in job order (independent of ``workers``).
 
     Args:
         entries: the policies.
@@ -167,13 +178,16 @@ def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | Non
         progress: show a tqdm bar over episodes.
         built: already-built policies by label, reused when ``workers`` is 1 (saves
             loading a model twice).
+        variants: named env settings, {name: env kwargs} (e.g. a payload and a controller model); every
+            episode runs in each, and its row says which (``row["variant"]``). Default: the default env.
     """
-    jobs = make_jobs([e.label for e in entries], task_sets)
+    variants = variants or {"": {}}
+    jobs = make_jobs([e.label for e in entries], task_sets, list(variants))
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress, dynamic_ncols=True)
     try:
         if workers <= 1:
-            _init_worker(list(entries), single_thread=False)
+            _init_worker(list(entries), single_thread=False, variants=variants)
             _POLICIES.update(built or {})
             for job in jobs:
                 rows[job.index] = run_job(job)
@@ -181,7 +195,7 @@ def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | Non
         else:
             # spawn: a clean interpreter per worker (no forked MuJoCo/torch/GL state).
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                     initializer=_init_worker, initargs=(list(entries), True)) as pool:
+                                     initializer=_init_worker, initargs=(list(entries), True, variants)) as pool:
                 futures = [pool.submit(run_job, job) for job in jobs]
                 for future in as_completed(futures):
                     row = future.result()
@@ -335,11 +349,11 @@ CSV_COLUMNS = ("policy", "spec", "task", "seed", "status", "success", "diverged"
                "clipped_actions", "q0_1", "q0_2", "q0_3", "q_end_1", "q_end_2", "q_end_3", "start_x", "start_y", "target_x", "target_y", "reason")
 
 
-def write_csv(path: str, rows: Sequence[dict[str, Any]]) -> None:
+def write_csv(path: str, rows: Sequence[dict[str, Any]], columns: Sequence[str] = CSV_COLUMNS) -> None:
     """One line per episode; empty cells for undefined values (radians, metres, N·m·s)."""
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=list(columns), extrasaction="ignore")
         writer.writeheader()
         for row in rows:
             writer.writerow({k: ("" if row.get(k) is None else repr(row[k]) if isinstance(row.get(k), float)
-                                 else row.get(k, "")) for k in CSV_COLUMNS})
+                                 else row.get(k, "")) for k in columns})

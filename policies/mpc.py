@@ -13,6 +13,13 @@ of every agent step left (the action is s_k n(q_k)/ν_max, as the off-line optim
   and ν): K L-BFGS iterations (or as many as a wall-time budget allows) on corrections
   s = plan + B_k x, with B_k a clamped cubic B-spline over the steps left, [t_k, T], started at
   x = 0 (the previous plan, shifted: the warm start). The horizon shrinks to the episode's end.
+  The re-planning twin's chain is the env's ``controller_model`` at that decision: with
+  ``controller_model="estimated"`` it carries the current payload estimate, so the plan follows
+  the mass the controller has measured. The first plan, before the hand moves, is made for what the
+  model carries then (nothing, for an estimate); once the estimate has moved by more than
+  ``resolve_kg`` and beyond its own noise, the next decision solves the plan afresh from the
+  measured state (the first plan's candidates and the current plan, on the twin of the new model)
+  instead of correcting it.
 
 **Why corrections on a spline over [t_k, T].** The basis follows the horizon as it shrinks, so the
 knots stay dense where there is still something to plan (at the end, every step has its own
@@ -58,6 +65,11 @@ class MPCConfig:
         network: the learned agent whose plan is a first-plan candidate ("" for none, "shipped" for
             the shipped one, or a model folder).
         first_restarts: the first plan's starts besides the network's (zero, rns, random).
+        resolve_kg: re-solve the whole plan from the measured state (the first plan's solver, with
+            the current plan among its starts) when the payload the controller's model carries
+            (``env.payload_estimate``) has moved by more than this [kg], and by more than
+            :data:`RESOLVE_SIGMAS` of its standard error, since the plan was solved (0: never); with a
+            fixed model it never moves.
     """
 
     iterations: int = 10
@@ -67,6 +79,7 @@ class MPCConfig:
     control_dt: float = 0.005
     network: str = "shipped"
     first_restarts: int = 8
+    resolve_kg: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("iterations", "every", "n_coef", "first_restarts"):
@@ -77,7 +90,7 @@ class MPCConfig:
             raise ValueError(f"mpc: n_coef must be at least 4 (a cubic B-spline), got {self.n_coef}")
         if self.first_restarts < 2:
             raise ValueError(f"mpc: first_restarts must be at least 2 (zero and rns), got {self.first_restarts}")
-        for name in ("budget_ms", "control_dt"):
+        for name in ("budget_ms", "control_dt", "resolve_kg"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"mpc: {name} must be a non-negative number, got {value!r}")
@@ -104,6 +117,10 @@ class MPCConfig:
             except ValueError:
                 raise ValueError(f"mpc: {key} must be {kind.__name__}, got {value.strip()!r}") from None
         return cls(**values)
+
+
+#: How many of the payload estimate's standard errors a change must exceed to re-solve the plan.
+RESOLVE_SIGMAS = 3.0
 
 
 def _task_seed(task: Any) -> int:
@@ -138,6 +155,7 @@ class MPC(Policy):
         self.decision_seconds: list[float] = []
         self.speeds = np.zeros(1)
         self.first_kind = ""
+        self.planned_payload = 0.0  # [kg] the payload of the model the plan was last solved for
         self._key: Any = None
         self._twin: Twin | None = None
         self._planner: Twin | None = None
@@ -145,7 +163,7 @@ class MPC(Policy):
 
     # ------------------------------------------------------------------ twins
     def _bind_twins(self, env: Any) -> None:
-        """The twins of the env's settings and controller model (built once per kind of env)."""
+        """The twins of the env's settings and controller model (built once per kind of env and model)."""
         key = (env.settings, env.controller_model.tobytes())
         if key != self._key:
             self._key = key
@@ -153,6 +171,7 @@ class MPC(Policy):
             self._planner = self._twin.with_tick(self.config.control_dt)
             config = SolverConfig(restarts=self.config.first_restarts + (self.agent is not None))
             self._solver = ProfileSolver(self._twin, config)
+        self.planned_payload = env.payload_estimate
 
     # ------------------------------------------------------------------ decisions
     def reset(self, env: gym.Env) -> None:
@@ -176,10 +195,31 @@ class MPC(Policy):
         self.speeds = solver.basis @ solution.coefficients
         self.decision_seconds.append(time.perf_counter() - started)
 
+    def resolve(self) -> None:
+        """Solve the plan afresh from the env's current state on the twin of the controller's current model:
+        the first plan's solver, the current plan (fitted to its family over the steps left) as a start."""
+        started = time.perf_counter()
+        env = self._bound_env()
+        self._bind_twins(env)
+        solver, twin = self._solver, self._twin
+        state, task = twin.state_from_env(env)
+        k = env.step_count
+        initial = np.linalg.lstsq(solver.basis[k:], self.speeds[k:], rcond=None)[0][None]
+        solution = solver.solve(task, initial=initial, states=state, task_seeds=[_task_seed(env.task)])[0]
+        self.speeds = solver.basis @ solution.coefficients
+        self.decision_seconds.append(time.perf_counter() - started)
+
     def replan(self) -> None:
-        """Correct the plan over the steps left from the env's current state (the module docstring)."""
+        """Correct the plan over the steps left from the env's current state (the module docstring), or
+        :meth:`resolve` it when the model's payload has moved by more than ``resolve_kg``."""
         started = time.perf_counter()
         env, cfg = self._bound_env(), self.config
+        moved = abs(env.payload_estimate - self.planned_payload)
+        if cfg.resolve_kg > 0 and moved > max(cfg.resolve_kg, RESOLVE_SIGMAS * env.payload_estimate_std):
+            self.resolve()
+            return
+        if not np.array_equal(self._planner.chain, env.controller_model):  # the controller's model moved on
+            self._planner = self._planner.with_chain(env.controller_model)  # (a payload estimate): plan with it
         twin = self._planner
         state, task = twin.state_from_env(env)
         k = env.step_count

@@ -10,6 +10,9 @@
     link1 : 50 kg, Izz 26 kg m^2, length 2.5 m
     link2 : 50 kg, Izz 26 kg m^2, length 2.5 m
     link3 : 50 kg, Izz 26 kg m^2, length 2.5 m
+  payload: a point mass at the hand (body "payload", at the hand site's
+           position on link3, no joint), 0 kg here; the env sets its mass per
+           episode (EnvSettings.payload_mass) and MuJoCo carries it.
   Mount offset: joint 1 sits at the base's tip, l0/2 = 1.75 m from the
   base's centre of mass along the base x axis (body "link1" pos). Change it
   there, and only there.
@@ -74,6 +77,11 @@
             <inertial pos="1.25 0 0" mass="50" diaginertia="0.1 26 26"/>
             <geom name="link3_geom" type="capsule" fromto="0 0 0 2.5 0 0" size="0.10" rgba="0.9 0.5 0.2 1"/>
             <site name="hand" pos="2.5 0 0" size="0.15" rgba="1 0.2 0.2 1"/>
+            <!-- A captured object: a point mass welded at the hand, empty here (the robot
+                 unloaded). The env writes its mass at reset (setting payload_mass). -->
+            <body name="payload" pos="2.5 0 0">
+              <inertial pos="0 0 0" mass="0" diaginertia="0 0 0"/>
+            </body>
           </body>
         </body>
       </body>

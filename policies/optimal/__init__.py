@@ -10,6 +10,7 @@
 from policies.optimal.basis import agent_step_basis, horizon_basis, spline_basis
 from policies.optimal.cache import (
                                     DEFAULT_CACHE,
+                                    PLANS,
                                     CachedProfile,
                                     load_cache,
                                     measure,
@@ -29,7 +30,7 @@ from policies.optimal.solver import (
                                     objective_weights,
 )
 
-__all__ = ["DEFAULT_CACHE", "RESTART_KINDS", "BatchedLBFGS", "CachedProfile", "NullProfilePolicy", "OptimalControl",
+__all__ = ["DEFAULT_CACHE", "PLANS", "RESTART_KINDS", "BatchedLBFGS", "CachedProfile", "NullProfilePolicy", "OptimalControl",
            "ProfileSolver", "Solution", "SolverConfig", "agent_step_basis", "horizon_basis", "load_cache", "measure",
            "objective_weights", "replay", "spline_basis", "store_results", "task_key", "task_key_for",
            "user_cache_path"]

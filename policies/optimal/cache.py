@@ -31,17 +31,33 @@ def user_cache_path() -> str:
     return os.path.join(root, "space-manipulator", "optimal_cache.json")
 
 
-def task_key(env: gym.Env) -> str:
-    """Hash of the task, every env setting that changes the rollout, and the plant's parameters."""
+#: Whose optimum a key names (:func:`task_key`): the env's as it is, the task on the MJCF's robot (unloaded,
+#: the shipped cache's), or the task on the episode's plant with a controller that knows it.
+PLANS = ("controller", "nominal", "plant")
+#: Settings the episode's plant stands for in a key (its payload and ratios, as drawn).
+_PLANT_SETTINGS = ("payload_mass", "mass_ratio_range", "inertia_ratio_range")
+
+
+def task_key(env: gym.Env, plan: str = "controller") -> str:
+    """Hash of the task, every env setting that changes the rollout, the MJCF robot's parameters and the
+    episode's plant (its payload and ratios, where it is not the MJCF's robot), for ``plan`` (:data:`PLANS`):
+    the env's own, or the same task under ``EnvSettings.nominal()`` on the MJCF's robot ("nominal") or on
+    the episode's plant ("plant"). On the MJCF's robot without model error all three are the keys of old."""
+    if plan not in PLANS:
+        raise ValueError(f"unknown plan {plan!r}; expected one of {PLANS}")
     base = unwrap(env)
-    settings = base.settings.rollout_dict()
+    settings = (base.settings if plan == "controller" else base.settings.nominal()).rollout_dict()
     settings.pop("xml_file")  # the plant enters through its parameters and time step, not its path
+    for name in _PLANT_SETTINGS:
+        settings.pop(name, None)
     payload = {
         "q0": np.round(base.task.q0, 12).tolist(), "target": np.round(base.task.target, 12).tolist(),
         "settings": settings, "timestep": float(base.model.opt.timestep),
         "params": [base.params.masses.tolist(), base.params.inertias_zz.tolist(), base.params.link_lengths.tolist(),
                    base.params.mount_offset],
     }
+    if plan != "nominal" and not base.plant.error.is_nominal:
+        payload["plant"] = base.plant.error.as_options()
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -63,12 +79,12 @@ def task_key_for(seed: int | None, **env_kwargs: Any) -> str:
 
 # ---------------------------------------------------------------------------- replay
 def replay(env: gym.Env, coefficients: np.ndarray) -> dict[str, Any]:
-    """The env's final info for the profile ``coefficients`` on the env's current task (MuJoCo)."""
+    """The env's final info for the profile ``coefficients`` on the env's current task and plant (MuJoCo)."""
     from policies.optimal.policy import NullProfilePolicy
 
     base = unwrap(env)
     speeds = agent_step_basis(len(coefficients), base.settings) @ np.asarray(coefficients, dtype=float)
-    return rollout(env, NullProfilePolicy(speeds), {"q0": base.task.q0.copy(), "target": base.task.target.copy()})
+    return rollout(env, NullProfilePolicy(speeds), base.replay_options())
 
 
 @dataclass
@@ -110,8 +126,7 @@ def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile
 
     base = unwrap(env)
     key = task_key(env)
-    options = {"q0": base.task.q0.copy(), "target": base.task.target.copy()}
-    pinv = rollout(env, PseudoInverse(), options)["episode_torque"]
+    pinv = rollout(env, PseudoInverse(), base.replay_options())["episode_torque"]
     candidates = solution.candidates or [(solution.coefficients, solution.twin_torque, solution.twin_success,
                                           solution.restart, solution.kind)]
     tried = []

@@ -13,6 +13,7 @@ from policies.base import Policy, unwrap
 from policies.optimal.basis import agent_step_basis
 from policies.optimal.cache import (
     DEFAULT_CACHE,
+    PLANS,
     CachedProfile,
     load_cache,
     measure,
@@ -41,26 +42,32 @@ class NullProfilePolicy(Policy):
 class OptimalControl(NullProfilePolicy):
     """The optimized profile for whatever task the bound env holds, from a cache.
 
-    On ``reset(env)`` it looks the task up (keyed by ``task_key``) in ``cache_path`` and then in the
-    user cache; if missing and ``solve_missing`` is set, it solves it on the twin (seconds) and
-    stores it in the user cache, never in the shipped one.
+    On ``reset(env)`` it looks the task up (keyed by ``task_key(env, plan)``) in ``cache_path`` and
+    then in the user cache; if missing and ``solve_missing`` is set, it solves it on the twin
+    (seconds) and stores it in the user cache, never in the shipped one.
 
     Args:
         cache_path: the cache to read first (default: the shipped one).
         solve_missing: solve tasks found in neither cache (else ``reset`` raises ``KeyError``).
         config: the solver's settings for missing tasks.
         user_cache: where solved tasks go (default: :func:`~policies.optimal.cache.user_cache_path`).
+        plan: whose optimum it replays (``policies.optimal.cache.PLANS``): "controller", the one for the
+            env as its controller models it; "nominal", the MJCF robot's (the shipped cache's, stale when
+            the plant carries a payload); "plant", the one for the episode's true plant (an oracle).
     """
 
     name = "optimal"
 
     def __init__(self, cache_path: str = DEFAULT_CACHE, solve_missing: bool = True,
-                 config: SolverConfig | None = None, user_cache: str | None = None) -> None:
+                 config: SolverConfig | None = None, user_cache: str | None = None, plan: str = "controller") -> None:
         super().__init__(np.zeros(1))
+        if plan not in PLANS:
+            raise ValueError(f"unknown plan {plan!r}; expected one of {PLANS}")
         self.cache_path = cache_path
         self.user_cache = user_cache or user_cache_path()
         self.solve_missing = solve_missing
         self.config = config or SolverConfig()
+        self.plan = plan
         self.last_result: CachedProfile | None = None
 
     def lookup(self, key: str) -> CachedProfile | None:
@@ -73,7 +80,7 @@ class OptimalControl(NullProfilePolicy):
 
     def reset(self, env: gym.Env) -> None:
         super().reset(env)
-        key = task_key(env)
+        key = task_key(env, self.plan)
         self.last_result = self.lookup(key)
         if self.last_result is None:
             if not self.solve_missing:
@@ -84,13 +91,19 @@ class OptimalControl(NullProfilePolicy):
             self.last_result.coefficients)
 
     def _solve(self, env: gym.Env) -> CachedProfile:
-        """Solve the env's task on its twin and measure it on a private copy of the env, so that the
-        caller's env keeps its state and episode; the result goes to the user cache."""
+        """Solve the env's task for ``plan`` on its twin and measure it on a private env of that plan, so
+        that the caller's env keeps its state and episode; the result goes to the user cache."""
         base = unwrap(env)
         print(f"optimal: solving a task missing from the cache ({self.config.restarts} restarts; stored in "
               f"{self.user_cache})", file=sys.stderr, flush=True)
-        scratch = type(base)(**{**base.constructor_kwargs, "render_mode": None})
-        scratch.reset(options={"q0": base.task.q0, "target": base.task.target})
+        kwargs = {**base.constructor_kwargs, "render_mode": None}
+        options = base.replay_options()
+        if self.plan != "controller":  # the plan's env: no model error in its settings, the plant's in options
+            kwargs.update(base.settings.nominal().as_dict())
+            if self.plan == "nominal":
+                options = {"q0": base.task.q0, "target": base.task.target}
+        scratch = type(base)(**kwargs)
+        scratch.reset(options=options)
         solver = ProfileSolver(Twin.from_env(scratch), self.config)
         solution = solver.solve(solver.fine.tasks(base.task.q0[None], base.task.target[None]))[0]
         result = measure(scratch, solution, seed=None)
