@@ -1,6 +1,6 @@
 """A payload at the hand and an imperfect model: the plant MuJoCo carries, the controller's model of it, the
-on-line estimator, seeded mass and inertia ratios, the twin with a payload, the optimum's keys and ``mpc``
-following the estimate."""
+on-line estimator, seeded mass and inertia ratios, the twin with a payload, the optimum's keys, ``mpc``
+following the estimate and the robustness board's command line."""
 
 from __future__ import annotations
 
@@ -301,3 +301,31 @@ def test_scoreboard_runs_env_variants_and_marks_their_rows():
     assert rows[1]["episode_torque"] > rows[0]["episode_torque"]
     assert "variant" not in evaluate([PolicyEntry("pinv", "pinv")], {"random": [VALIDATION_SEED]}, progress=False,
                                      variants=None)[0]
+
+
+# -------------------------------------------------------------------------- the board's command
+def test_robustness_command_writes_its_board_and_refuses_bad_input(tmp_path, capsys):
+    from evaluate.robustness import main
+
+    out = tmp_path / "board"
+    assert main(["--seeds", "1000", "--payloads", "0,50", "--policies", "pinv,rns", "--workers", "1", "--quiet",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "rns" in text and "50kg" in text and "payload estimate" in text
+    for name in ("board.json", "board.csv", "board.txt", "robustness.png", "estimator.png"):
+        assert (out / name).is_file()
+    board = json.loads((out / "board.json").read_text())
+    cells = {(r["policy"], r["payload_mass"], r["controller_model"]): r for r in board["table"]}
+    assert cells["pinv", 0.0, "nominal"]["torque_median"] == cells["pinv", 0.0, "exact"]["torque_median"]
+    assert cells["pinv", 50.0, "exact"]["successes"] == 1
+    assert board["estimator"][0]["payload_mass"] == 50.0
+    for argv, message in ((["--payloads", "-1"], "--payloads must be non-negative"),
+                          (["--models", "oracle"], "--models: unknown 'oracle'"),
+                          (["--policies", "sac"], "--policies: unknown 'sac'"),
+                          (["--seeds", "5"], "--seeds must be evaluation seeds"),
+                          (["--velocity-noise", "nan"], "--velocity-noise must be"),
+                          (["--workers", "0"], "--workers must be at least 1")):
+        assert main([*argv, "--out", str(tmp_path / "no")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "no").exists()
