@@ -53,6 +53,12 @@ DEFAULT_NOISE = 0.01
 #: Times [s] at which the estimator's error is reported.
 ESTIMATE_TIMES = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0)
 BASELINE = "pinv"
+#: What board.json's numbers are.
+DEFINITIONS = {"episode_torque": "∫Σ|τᵢ|dt [N·m·s], MuJoCo, successful episodes only",
+               "worst_hand_error_mm": "max over episodes of the largest tracking error [mm]",
+               "worst_feasible_hand_error_mm": "the same over the tasks some policy solves with the exact model",
+               "infeasible": "tasks no policy solves with the exact model",
+               "estimator": "|m̂/m − 1| [%] after t s of pinv's motion, over the tasks"}
 
 
 def variant_name(payload: float, model: str) -> str:
@@ -191,11 +197,26 @@ def paired_ratio(rows: list[dict[str, Any]], a: tuple[str, str], b: tuple[str, s
     return (float(np.median(ratios)) if ratios else None), len(ratios)
 
 
+def infeasible_tasks(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Sequence[float],
+                     seeds: Sequence[int]) -> dict[float, list[int]]:
+    """{payload: the tasks no policy solves with the exact model} (the payload made them infeasible for this
+    controller: the loaded hand's line reaches the generalized Jacobian's singularity)."""
+    return {payload: sorted(set(seeds) - {s for label in labels
+                                          for s in _torques(rows, variant_name(payload, "exact"), label)})
+            for payload in payloads}
+
+
+def _worst_mm(episodes: list[dict[str, Any]]) -> float | None:
+    """The largest tracking error [mm] over ``episodes`` (None if there are none)."""
+    errors = [r["max_hand_error"] for r in episodes if r["max_hand_error"] is not None]
+    return 1e3 * max(errors) if errors else None
+
+
 def board_table(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Sequence[float],
-                models: Sequence[str]) -> list[dict[str, Any]]:
+                models: Sequence[str], infeasible: dict[float, list[int]]) -> list[dict[str, Any]]:
     """One row per (policy, payload, model): episodes, successes, median torque [N·m·s], its median
-    per-task ratio to ``pinv`` under the same model, and the worst hand error over the episodes [mm]
-    (None for a diverged one)."""
+    per-task ratio to ``pinv`` under the same model, the diverged episodes, and the worst hand error [mm]
+    over every episode and over the feasible tasks (not in ``infeasible[payload]``)."""
     table = []
     for label in labels:
         for payload in payloads:
@@ -205,19 +226,19 @@ def board_table(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Seq
                 if not mine:
                     continue
                 torque = list(_torques(rows, variant, label).values())
-                errors = [r["max_hand_error"] for r in mine]
-                worst = None if any(e is None for e in errors) else 1e3 * max(errors)
                 ratio, _ = paired_ratio(rows, (variant, label), (variant, BASELINE))
+                excluded = set(infeasible.get(payload, ()))
                 table.append({"policy": label, "payload_mass": payload, "controller_model": model,
                               "episodes": len(mine), "successes": int(sum(bool(r["success"]) for r in mine)),
                               "torque_median": float(np.median(torque)) if torque else None,
-                              "median_ratio_to_pinv": ratio, "worst_hand_error_mm": worst,
-                              "diverged": int(sum(bool(r["diverged"]) for r in mine))})
+                              "median_ratio_to_pinv": ratio, "diverged": int(sum(bool(r["diverged"]) for r in mine)),
+                              "worst_hand_error_mm": _worst_mm(mine),
+                              "worst_feasible_hand_error_mm": _worst_mm([r for r in mine if r["seed"] not in excluded])})
     return table
 
 
 def comparisons(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Sequence[float],
-                models: Sequence[str], seeds: Sequence[int]) -> dict[str, Any]:
+                models: Sequence[str], seeds: Sequence[int], infeasible: dict[float, list[int]]) -> dict[str, Any]:
     """The issue's comparisons, per payload (where the board has the rows):
 
     * ``mpc_estimated_to_known``: median per-task τ(mpc, estimated)/τ(mpc, exact);
@@ -225,7 +246,8 @@ def comparisons(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Seq
     * ``mpc_estimated_to_stale_optimum``: median per-task τ(mpc, estimated)/τ(optimal, nominal), and the
       ratios of medians to pinv under the same model of both (``stale_optimum_to_pinv``,
       ``mpc_estimated_to_pinv``);
-    * ``infeasible``: tasks no policy solves with the exact model; ``pinv_exact_failures``.
+    * ``infeasible``: tasks no policy solves with the exact model (:func:`infeasible_tasks`);
+      ``pinv_exact_failures``.
     """
     out: dict[str, Any] = {}
     for payload in payloads:
@@ -246,9 +268,8 @@ def comparisons(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Seq
                 entry[key] = (float(np.median([mine[s] for s in shared]) / np.median([base[s] for s in shared]))
                               if shared else None)
         if "exact" in models:
-            solved = {s for label in labels for s in _torques(rows, v["exact"], label)}
-            entry["infeasible"] = sorted(s for s in seeds if s not in solved)
-            entry["pinv_exact_failures"] = sorted(s for s in seeds if s not in _torques(rows, v["exact"], BASELINE))
+            entry["infeasible"] = infeasible[payload]
+            entry["pinv_exact_failures"] = sorted(set(seeds) - set(_torques(rows, v["exact"], BASELINE)))
         out[f"{payload:g}"] = entry
     return out
 
@@ -258,7 +279,7 @@ def _cell(row: dict[str, Any] | None) -> str:
     if row is None:
         return "–"
     torque = "–" if row["torque_median"] is None else f"{row['torque_median']:.1f}"
-    worst = "div." if row["worst_hand_error_mm"] is None else f"{row['worst_hand_error_mm']:.1f}"
+    worst = "–" if row["worst_feasible_hand_error_mm"] is None else f"{row['worst_feasible_hand_error_mm']:.1f}"
     return f"{row['successes']:>3d}/{row['episodes']:<3d} {torque:>6s} {worst:>6s}"
 
 
@@ -271,8 +292,8 @@ def format_board(table: list[dict[str, Any]], comps: dict[str, Any], estimator: 
     span = f"{min(seeds)}–{max(seeds)}" if seeds else "none"
     lines = [f"Robustness board: a payload at the hand, {len(seeds)} tasks (seeds {span}); MuJoCo torque "
              f"∫Σ|τ|dt [N·m·s], successful episodes only", "",
-             "each cell: successes/episodes, median torque [N·m·s], worst hand error [mm] "
-             f"(estimated: velocity noise {noise:g})",
+             "each cell: successes/episodes, median torque [N·m·s], worst hand error [mm] on the feasible tasks "
+             f"(those some policy solves with the exact model); estimated: velocity noise {noise:g}",
              f"{'policy':14s} {'payload':>7s}  " + "  ".join(f"{m:^24s}" for m in models)]
     for label in labels:
         for payload in payloads:
@@ -402,7 +423,50 @@ def build_parser() -> OneLineParser:
                         help="relative noise on the estimator's velocities (controller_model=estimated)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--aggregate-only", action="store_true",
+                        help="rewrite the tables and figures from --out's board.json, running nothing")
     return parser
+
+
+def write_outputs(out: str, meta: dict[str, Any], rows: list[dict[str, Any]], estimator: list[dict[str, Any]]
+                  ) -> list[str]:
+    """Aggregate ``rows`` and write the board's files to ``out`` (printing its text); the files' names."""
+    from evaluate import scoreboard
+
+    meta = {**meta, "definitions": DEFINITIONS}
+    labels, payloads, models, seeds = meta["policies"], meta["payloads"], meta["models"], meta["seeds"]
+    infeasible = infeasible_tasks(rows, labels, payloads, seeds) if "exact" in models else {}
+    table = board_table(rows, labels, payloads, models, infeasible)
+    comps = comparisons(rows, labels, payloads, models, seeds, infeasible)
+    text = format_board(table, comps, estimator, models, seeds, meta["velocity_noise"])
+    print(text)
+    with open(os.path.join(out, "board.json"), "w") as f:
+        json.dump({"metadata": meta, "table": table, "comparisons": comps, "estimator": estimator, "episodes": rows},
+                  f, indent=1, allow_nan=False)
+        f.write("\n")
+    scoreboard.write_csv(os.path.join(out, "board.csv"), rows, ("variant",) + scoreboard.CSV_COLUMNS)
+    with open(os.path.join(out, "board.txt"), "w") as f:
+        f.write(text + "\n")
+    draw_board(table, models, os.path.join(out, "robustness.png"))
+    written = ["board.json", "board.csv", "board.txt", "robustness.png"]
+    if estimator:
+        draw_estimator(estimator, os.path.join(out, "estimator.png"))
+        written.append("estimator.png")
+    return written
+
+
+def aggregate_only(out: str) -> int:
+    """Rewrite the board's table, comparisons, text and figures from ``out``/board.json (no episodes run)."""
+    try:
+        with open(os.path.join(out, "board.json")) as f:
+            board = json.load(f)
+        meta, rows, estimator = board["metadata"], board["episodes"], board["estimator"]
+    except (OSError, ValueError, KeyError) as err:
+        return _fail(f"--aggregate-only needs a board.json in --out {out!r}: {err}")
+    meta["payloads"] = [float(p) for p in meta["payloads"]]
+    written = write_outputs(out, meta, rows, estimator)
+    print(f"\nrewrote {', '.join(written)} in {out} from its episodes")
+    return 0
 
 
 def _fail(message: str) -> int:
@@ -417,6 +481,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
+    if args.aggregate_only:
+        return aggregate_only(args.out)
     try:
         seeds = parse_seeds(args.seeds)
         payloads = _numbers(args.payloads, "--payloads")
@@ -449,34 +515,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     board_seconds = time.perf_counter() - started - solve_seconds
     noises = sorted({0.0, args.velocity_noise}) if "estimated" in models else []
     estimator = estimator_errors(payloads, noises, seeds, args.workers)
-    table = board_table(rows, labels, payloads, models)
-    comps = comparisons(rows, labels, payloads, models, seeds)
-    text = format_board(table, comps, estimator, models, seeds, args.velocity_noise)
-    print(text)
     meta = {"seeds": list(seeds), "payloads": payloads, "models": models, "policies": labels,
             "velocity_noise": args.velocity_noise, "variants": variants(payloads, models, args.velocity_noise),
-            "plant_cache": os.path.basename(plant_cache),
-            "definitions": {"episode_torque": "∫Σ|τᵢ|dt [N·m·s], MuJoCo, successful episodes only",
-                            "worst_hand_error_mm": "max over episodes of the largest tracking error [mm]",
-                            "estimator": "|m̂/m − 1| [%] after t s of pinv's motion"}}
-    with open(os.path.join(args.out, "board.json"), "w") as f:
-        json.dump({"metadata": meta, "table": table, "comparisons": comps, "estimator": estimator, "episodes": rows},
-                  f, indent=1, allow_nan=False)
-        f.write("\n")
-    scoreboard.write_csv(os.path.join(args.out, "board.csv"), rows, ("variant",) + scoreboard.CSV_COLUMNS)
-    with open(os.path.join(args.out, "board.txt"), "w") as f:
-        f.write(text + "\n")
-    draw_board(table, models, os.path.join(args.out, "robustness.png"))
-    if estimator:
-        draw_estimator(estimator, os.path.join(args.out, "estimator.png"))
+            "plant_cache": os.path.basename(plant_cache)}
+    written = write_outputs(args.out, meta, rows, estimator)
     with open(os.path.join(args.out, "run_metadata.json"), "w") as f:
         json.dump({"argv": list(sys.argv[1:] if argv is None else argv), "workers": args.workers,
                    "solved_optima": solved, "solve_seconds": round(solve_seconds, 1),
                    "board_seconds": round(board_seconds, 1), "total_seconds": round(time.perf_counter() - started, 1),
                    "decision_ms": decision_ms}, f, indent=1)
         f.write("\n")
-    print(f"\nwrote board.json, board.csv, board.txt, robustness.png{', estimator.png' if estimator else ''} and "
-          f"run_metadata.json to {args.out} ({time.perf_counter() - started:.0f} s)")
+    print(f"\nwrote {', '.join(written)} and run_metadata.json to {args.out} ({time.perf_counter() - started:.0f} s)")
     return 0
 
 

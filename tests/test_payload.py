@@ -318,8 +318,14 @@ def test_robustness_command_writes_its_board_and_refuses_bad_input(tmp_path, cap
     cells = {(r["policy"], r["payload_mass"], r["controller_model"]): r for r in board["table"]}
     assert cells["pinv", 0.0, "nominal"]["torque_median"] == cells["pinv", 0.0, "exact"]["torque_median"]
     assert cells["pinv", 50.0, "exact"]["successes"] == 1
+    assert board["comparisons"]["50"]["infeasible"] == []
     assert board["estimator"][0]["payload_mass"] == 50.0
-    for argv, message in ((["--payloads", "-1"], "--payloads must be non-negative"),
+    before = (out / "board.txt").read_text()
+    assert main(["--aggregate-only", "--out", str(out)]) == 0
+    assert (out / "board.txt").read_text() == before
+    capsys.readouterr()
+    for argv, message in ((["--aggregate-only"], "--aggregate-only needs a board.json"),
+                          (["--payloads", "-1"], "--payloads must be non-negative"),
                           (["--models", "oracle"], "--models: unknown 'oracle'"),
                           (["--policies", "sac"], "--policies: unknown 'sac'"),
                           (["--seeds", "5"], "--seeds must be evaluation seeds"),
