@@ -1,4 +1,5 @@
-"""What reads MuJoCo: the robot's parameters from the compiled MJCF, its checks, and the momentum.
+"""What reads MuJoCo: the robot's parameters from the compiled MJCF, its checks, the momentum, and the
+episode's plant (:class:`Plant`: a payload at the hand and mass ratios written into the model).
 
 Generalized coordinates follow the MJCF: ``q̃ = (x_b, y_b, q0, q1, q2, q3)`` where ``(x_b, y_b)`` is
 the base's centre of mass [m] and ``q0`` its attitude [rad], both in the inertial frame, and
@@ -29,7 +30,8 @@ BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 ARM_JOINTS = ("q1", "q2", "q3")
 ROBOT_BODIES = ("base", "link1", "link2", "link3")
 HAND_SITE = "hand"
-#: The body that carries a captured object: a point mass welded at the hand (optional in an MJCF).
+#: The body that carries a captured object: a point mass welded at the hand (optional in an MJCF; the env
+#: sets its mass, ``payload_mass``, whatever the MJCF gives it).
 PAYLOAD_BODY = "payload"
 N_ARM = 3
 
