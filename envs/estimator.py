@@ -37,7 +37,14 @@ tick's residual M_r δv_c + m̂_p δv_h at the current estimate: with v = v_b + 
 so that a tick of fast null-space motion and a slow hand (much noise, little signal) counts little;
 v_res (:data:`VELOCITY_RESOLUTION`) stops a tick at rest (velocities at rounding level) from
 outweighing the others. With these weights z_i·(residual) has variance about ‖z_i‖²/(2 w_i), so the
-estimate's standard error is about √(Σ w_i ‖z_i‖² / 2) / Σ w_i z_i·v_h,i (``PayloadEstimator.std``).
+ratio's standard error is about s = √(Σ w_i ‖z_i‖² / 2) / Σ w_i z_i·v_h,i (``PayloadEstimator.std``).
+
+**Before the hand has moved much** the ratio can be anything (a tick of fast null-space motion and
+a hand at rest gives a denominator near zero, and a controller built on a 10⁵ kg payload diverges).
+The estimate is therefore the ratio shrunk towards no payload by a Gaussian prior of standard
+deviation σ₀ (:data:`PRIOR_STD`): m̂_p = max(0, ratio · σ₀² / (σ₀² + s²)), the posterior mean, so
+the estimate moves only as fast as the measurements say something (s ≪ σ₀ within the first tenth
+of a second of pinv's motion, from where the shrinkage is below 10⁻⁴).
 
 With perturbed body masses (``mass_ratio_range``) the estimate is the point mass at the hand that
 best explains the momentum the nominal robot cannot: an effective payload, not the true one.
@@ -65,6 +72,9 @@ N_VELOCITIES = 6
 #: v_res [m/s]: the velocity scale below which a tick's weight stops growing (module docstring); a
 #: millionth of the hand's typical 0.1–1 m/s, chosen on validation seeds.
 VELOCITY_RESOLUTION = 1e-6
+#: σ₀ [kg]: the prior's standard deviation on the payload (module docstring), the scale of what the robot
+#: is meant to carry; chosen on validation seeds.
+PRIOR_STD = 100.0
 
 
 @njit(cache=True)
@@ -118,7 +128,8 @@ def observe_momentum(nominal, est, qpos, qvel, noise, sigma: float, zx: float, z
     e.zz += weight * (zx * zx + zy * zy)
     e.samples += 1
     if e.den > 0.0:
-        e.estimate = max(0.0, e.num / e.den)
+        s2 = 0.5 * e.zz / (e.den * e.den)  # the ratio's variance
+        e.estimate = max(0.0, e.num / e.den * PRIOR_STD * PRIOR_STD / (PRIOR_STD * PRIOR_STD + s2))
 
 
 @njit(cache=True)
@@ -175,7 +186,8 @@ class PayloadEstimator:
 
     @property
     def std(self) -> float:
-        """The estimate's standard error [kg] (the module docstring; inf before the hand has moved)."""
+        """The standard error [kg] of the measurements' ratio (the module docstring; inf before the hand has
+        moved)."""
         zz, den = float(self.state["zz"][0]), float(self.state["den"][0])
         return math.sqrt(0.5 * zz) / den if den > 0.0 else math.inf
 

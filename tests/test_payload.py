@@ -123,7 +123,7 @@ def test_the_controllers_model_is_the_plants_the_mjcfs_or_the_estimate():
     np.testing.assert_array_equal(chains["exact"], chain_constants(env.model, 80.0))
     np.testing.assert_array_equal(chains["nominal"], nominal)
     np.testing.assert_array_equal(chains["estimated"], nominal)  # nothing measured yet
-    np.testing.assert_allclose(chains["after one step"], chains["exact"], rtol=1e-9)
+    np.testing.assert_allclose(chains["after one step"], chains["exact"], rtol=1e-6)
 
 
 def test_mass_and_inertia_ratios_are_drawn_per_seed_and_reported():
@@ -152,7 +152,8 @@ def test_mass_and_inertia_ratios_are_drawn_per_seed_and_reported():
 # ------------------------------------------------------------------------------ the estimator
 def test_the_estimator_recovers_a_known_mass_at_the_first_tick_of_a_scripted_motion():
     """A loaded plant at a zero-momentum state (joint rates set, base rates from MuJoCo's reduction): one
-    tick's measurement gives the mass, exactly without noise, for any instrument along the hand's motion."""
+    tick's measurement gives the mass without noise (to 1e-7: the prior's shrinkage at the estimator's velocity
+    resolution), for any instrument along the hand's motion."""
     env = SpaceManipulatorEnv(payload_mass=73.0)
     env.reset()
     rng = np.random.default_rng(4)
@@ -164,7 +165,7 @@ def test_the_estimator_recovers_a_known_mass_at_the_first_tick_of_a_scripted_mot
         turned = np.array([[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]]) @ hand_velocity
         estimator = PayloadEstimator(env.nominal_chain)
         estimator.observe(env.data.qpos, env.data.qvel, np.zeros(6), tuple(rng.uniform(0.5, 2.0) * turned))
-        assert estimator.estimate == pytest.approx(73.0, rel=1e-9)
+        assert estimator.estimate == pytest.approx(73.0, rel=1e-7)
     assert PayloadEstimator(env.nominal_chain).estimate == 0.0 and PayloadEstimator(env.nominal_chain).std == np.inf
 
 
