@@ -15,7 +15,7 @@ from typing import Any
 
 _MODULES = {
     "basis": ("agent_step_basis", "horizon_basis", "spline_basis"),
-    "cache": ("DEFAULT_CACHE", "CachedProfile", "load_cache", "measure", "replay", "store_results", "task_key",
+    "cache": ("DEFAULT_CACHE", "PLANS", "CachedProfile", "load_cache", "measure", "replay", "store_results", "task_key",
               "task_key_for", "user_cache_path"),
     "config": ("RESTART_KINDS", "SolverConfig"),
     "lbfgs": ("BatchedLBFGS",),
