@@ -1,7 +1,8 @@
 """``python -m evaluate``: one scoreboard for every policy, and the paper's figures.
 
 With no arguments it is the README's main job: pinv, dme, dme-gradient, rns, optimal (from
-its cache) and the shipped PPO model (skipped with a warning while it does not exist)
+its cache), the shipped agents ``ppo`` and ``ppo-scratch`` (each skipped with a warning while it does
+not exist) and ``mpc``
 on the reference task and 20 held-out random tasks (seeds 1000–1019), the table on
 stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in
 ``results/``.
@@ -40,10 +41,10 @@ from evaluate import scoreboard
 from evaluate.rollout import PolicySpecError, load_policy, make_env, run_episode
 from evaluate.scoreboard import BASELINE, PolicyEntry, portable_path
 from policies import LearnedPolicy, OptimalControl, Policy
-from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
+from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE, SCRATCH_MODEL_DIR
 
 PROG = "python -m evaluate"
-DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "mpc")
+DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-scratch", "mpc")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
@@ -58,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Score policies of SpaceManipulator-v0 on the reference task and held-out random tasks; "
                     "write results.json/.csv/scoreboard.txt, then the paper's figures and a GIF.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
-                        help="pinv | dme | dme-gradient | rns | optimal[:CACHE] | ppo[:PATH]; repeatable; "
+                        help="pinv | dme | dme-hold | dme-gradient | rns | optimal[:CACHE] | ppo[:PATH] | ppo-scratch | "
+                             "mpc[:K=V,...]; repeatable; "
                              f"{BASELINE} is added as the ratio baseline if missing (default: "
                              f"{', '.join(DEFAULT_POLICIES)}; ppo skipped while not shipped)")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",
@@ -311,9 +313,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail("--gif-policy asks for a GIF and --no-gif for none; drop one")
 
     specs = list(args.policy or DEFAULT_POLICIES)
-    if args.policy is None and not os.path.isfile(os.path.join(DEFAULT_MODEL_DIR, MODEL_FILE)):
-        _warn(f"no shipped PPO model at {portable_path(DEFAULT_MODEL_DIR)}; scoring without ppo")
-        specs.remove("ppo")
+    for name, folder in (("ppo", DEFAULT_MODEL_DIR), ("ppo-scratch", SCRATCH_MODEL_DIR)):
+        if args.policy is None and not os.path.isfile(os.path.join(folder, MODEL_FILE)):
+            _warn(f"no shipped {name} model at {portable_path(folder)}; scoring without {name}")
+            specs.remove(name)
     try:
         figure_task = _figure_task(args.figure_task)
         names = [s.partition(":")[0].strip().lower() for s in specs]

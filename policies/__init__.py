@@ -11,6 +11,7 @@
 | `rns`           | :class:`ReactionNullSpace`: null motion that stops base rotation |
 | `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
+| `ppo-scratch`   | :class:`LearnedPolicy`: the shipped agent of RL alone, from scratch (no imitation) |
 | `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
 """
 
@@ -21,12 +22,12 @@ from typing import Any
 
 from policies.base import Policy, unwrap
 from policies.dme_expert import DMEExpert, DMEGradient, DMEHold
-from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy, ModelLoadError
+from policies.learned import DEFAULT_MODEL_DIR, SCRATCH_MODEL_DIR, LearnedPolicy, ModelLoadError
 from policies.optimal import OptimalControl
 from policies.pinv import PseudoInverse
 from policies.reaction_null_space import ReactionNullSpace
 
-POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "mpc")
+POLICY_NAMES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-scratch", "mpc")
 
 
 def make_policy(spec: str, **kwargs: Any) -> Policy:
@@ -40,6 +41,8 @@ def make_policy(spec: str, **kwargs: Any) -> Policy:
     name = name.strip().lower()
     if name == "ppo":
         return LearnedPolicy(path or DEFAULT_MODEL_DIR, **kwargs)
+    if name == "ppo-scratch" and not path:
+        return LearnedPolicy(SCRATCH_MODEL_DIR, **kwargs)
     if name == "mpc":
         from policies.mpc import (  # the twin and the solver only when asked for
             MPC,

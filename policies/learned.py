@@ -33,6 +33,8 @@ MODEL_FILE = "model.zip"
 NORMALIZE_FILE = "vecnormalize.pkl"
 META_FILE = "policy.json"
 DEFAULT_MODEL_DIR = os.path.join(os.path.dirname(__file__), "pretrained", "ppo")
+#: The shipped from-scratch agent (reinforcement learning alone, no imitation): ``make_policy("ppo-scratch")``.
+SCRATCH_MODEL_DIR = os.path.join(os.path.dirname(__file__), "pretrained", "ppo-scratch")
 
 
 class ModelLoadError(ValueError):

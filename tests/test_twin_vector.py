@@ -329,8 +329,20 @@ def test_python_m_train_runs_on_the_twin(tmp_path):
                        "refused"]) == 2  # residual
     with pytest.raises(ValueError, match="vec_env must be one of"):
         RunConfig.from_block({"env": {"vec_env": "gpu"}})
-    with pytest.raises(ValueError, match="seed \\+ env index"):
-        RunConfig.from_block({"run": {"seed": 900}, "env": {"n_envs": 256}})
+    # a seed is a task: training env i starts from training task 10000 + run.seed + i, whatever n_envs
+    from envs.tasks import TRAINING_SEED_START
+    from train.environments import make_train_env
+
+    cfg = RunConfig.from_block({"run": {"seed": 900}, "env": {"n_envs": 256, "vec_env": "twin", "task": "random"},
+                                "action": {"mode": "null_speed"}})
+    venv = make_train_env(cfg)
+    venv.reset()
+    first = venv.twin_env.tasks["q_start"][[0, 255]]
+    venv.close()
+    env = gym.make("SpaceManipulator-v0", task="random")
+    for row, i in zip(first, (0, 255)):
+        env.reset(seed=TRAINING_SEED_START + 900 + i)
+        np.testing.assert_allclose(row, env.unwrapped.task.q0)
 
 
 def test_relative_reward_is_the_episodes_torque_over_the_twins_pinv_torque():

@@ -1,4 +1,4 @@
-"""``python -m train``: train PPO on SpaceManipulator-v0 (see ``--help``).
+"""``python -m train``: train PPO or SAC on SpaceManipulator-v0, or search its settings with ``--optimize`` (see ``--help``).
 
 Exit status: 0 when done, 2 for bad flags or settings (one line; nothing written),
 130 after Ctrl-C (model, normalization statistics and metadata saved first).
@@ -15,6 +15,7 @@ from train.config import (
     DEFAULT_ENV,
     DEFAULT_LOG_FOLDER,
     build_parser,
+    check_optimize_flags,
     resolve,
 )
 
@@ -31,6 +32,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from train.run_folder import find_run_folder, next_run_folder
 
+        check_optimize_flags(args)
+        if args.optimize:
+            return optimize_main(args, resolve(args), fail)
         if args.resume:
             folder = find_run_folder(args.resume)
             cfg = resolve(args, run_folder=folder)
@@ -65,6 +69,26 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     say(f"saved run to {result.folder}")
     flush_quietly()
+    return 0
+
+
+def optimize_main(args, cfg, fail) -> int:
+    """``--optimize``: the Optuna study (``train.optimize``) on ``cfg``; exit status as :func:`main`'s."""
+    from train.interrupt import flush_quietly
+    from train.trainer import check_env
+
+    try:
+        check_env(cfg)  # before the study's storage is written
+        from train.optimize import optimize
+
+        optimize(cfg, args)
+    except (FileNotFoundError, ValueError) as err:
+        return fail(err)
+    except KeyboardInterrupt:
+        print("Interrupted: the study keeps the trials that finished", file=sys.stderr)
+        return 130
+    finally:
+        flush_quietly()
     return 0
 
 

@@ -48,6 +48,8 @@ CONFIG_FILE = "config.yml"
 VEC_ENVS = ("mujoco", "twin")
 #: The SB3 algorithms ``python -m train`` trains (``AlgoConfig.name``).
 ALGOS = ("ppo", "sac")
+#: What picks a run's ``best/`` (``RunSettings.best_metric``; ``train.evaluation.TorqueEvalCallback``).
+BEST_METRICS = ("reward", "median_ratio")
 #: Algorithm arguments that ``python -m train`` sets itself (from the run settings and flags).
 ALGO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
@@ -168,6 +170,8 @@ class RunSettings:
         seed: RNG seed of the model and the training envs (not an evaluation seed).
         eval_seeds: held-out validation tasks of EvalCallback, which picks ``best/``.
         eval_freq, save_freq: evaluate / checkpoint every N total env steps (≤ 0: never).
+        best_metric: what picks ``best/``: "reward" (SB3's highest mean return) or "median_ratio" (the lowest
+            median MuJoCo torque ratio to pinv on the eval seeds, ``train.evaluation``).
         verbose: SB3 verbosity.
     """
 
@@ -175,6 +179,7 @@ class RunSettings:
     eval_seeds: list[int] = field(default_factory=lambda: list(range(900, 910)))
     eval_freq: int = 20_000
     save_freq: int = 50_000
+    best_metric: str = "reward"
     verbose: int = 1
 
 
@@ -266,9 +271,9 @@ class RunConfig:
         if run.seed < 0:
             raise ValueError(f"run.seed must be non-negative, got {run.seed}")
         require_not_evaluation([run.seed], "run.seed")
-        require_not_evaluation(range(run.seed, run.seed + env.n_envs), "run.seed + env index (the training envs' "
-                                                                       "seeds)")
         require_not_evaluation(expert.seeds, "expert.seeds")
+        if run.best_metric not in BEST_METRICS:
+            raise ValueError(f"run.best_metric must be one of {', '.join(BEST_METRICS)}, got {run.best_metric!r}")
         if not run.eval_seeds or any(s not in VALIDATION_SEEDS for s in run.eval_seeds):
             raise ValueError(f"run.eval_seeds must be validation seeds "
                              f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {run.eval_seeds}")
@@ -280,7 +285,9 @@ class RunConfig:
 
     @property
     def training_seed_start(self) -> int:
-        """The first seed the expert's cloning draws tasks from when ``expert.seeds`` is empty."""
+        """The first training task's seed: training env i starts from task ``training_seed_start + i``
+        (``train.environments.make_train_env``), and the expert's cloning draws from here when
+        ``expert.seeds`` is empty."""
         return TRAINING_SEED_START + self.run.seed
 
     # ------------------------------------------------------------------ files
@@ -531,7 +538,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
     p.add_argument("-v", "--verbose", type=int, default=None, help="SB3 verbosity (config: run.verbose, default 1)")
+    tune = p.add_argument_group("hyperparameter search (train.optimize; -n is each trial's budget in env steps)")
+    tune.add_argument("--optimize", "-optimize", "--optimize-hyperparameters", action="store_true",
+                      help="search the config's settings with Optuna instead of training one run")
+    tune.add_argument("--n-trials", type=int, default=None, help="trials this invocation adds (default 10)")
+    tune.add_argument("--n-jobs", type=int, default=None, help="worker processes sharing the study (default 1)")
+    tune.add_argument("--storage", default=None, metavar="URL",
+                      help="Optuna storage shared by the workers (default: sqlite:///LOG/optuna/STUDY/study.db)")
+    tune.add_argument("--study-name", default=None, help="study name (default: ALGO_ENV)")
+    tune.add_argument("--sampler", choices=("tpe", "random"), default=None, help="Optuna sampler (default tpe)")
+    tune.add_argument("--sampler-seed", type=int, default=None, help="the sampler's seed (default 0; worker k: +k)")
+    tune.add_argument("--pruner", choices=("median", "halving", "none"), default=None,
+                      help="Optuna pruner (default median)")
+    tune.add_argument("--n-startup-trials", type=int, default=None,
+                      help="trials before TPE and the median pruner act (default 5)")
+    tune.add_argument("--n-evaluations", type=int, default=None,
+                      help="evaluations per trial, each reported to the pruner (default 4)")
+    tune.add_argument("--tuning-seeds", default=None, metavar="LIST",
+                      help="validation seeds of the trials' evaluations (default 0-99)")
     return p
+
+
+#: ``--optimize``'s flags and their defaults (given without ``--optimize``, they are refused).
+OPTIMIZE_DEFAULTS = {"n_trials": 10, "n_jobs": 1, "storage": None, "study_name": None, "sampler": "tpe",
+                     "sampler_seed": 0, "pruner": "median", "n_startup_trials": 5, "n_evaluations": 4,
+                     "tuning_seeds": "0-99"}
+
+
+def check_optimize_flags(args: argparse.Namespace) -> None:
+    """Fill in ``--optimize``'s defaults and check them; ValueError (one line) for a bad or misplaced flag."""
+    given = [_flag(dest) for dest in OPTIMIZE_DEFAULTS if getattr(args, dest) is not None]
+    if not args.optimize:
+        if given:
+            raise ValueError(f"{', '.join(given)} only apply with --optimize")
+        return
+    if args.resume:
+        raise ValueError("--optimize starts new trials; it cannot --resume a run")
+    if args.name:
+        raise ValueError("--optimize names its trials' folders itself (LOG/optuna/STUDY/trial_K); use --study-name")
+    for dest, default in OPTIMIZE_DEFAULTS.items():
+        if getattr(args, dest) is None:
+            setattr(args, dest, default)
+    for dest in ("n_trials", "n_jobs", "n_evaluations"):
+        if getattr(args, dest) < 1:
+            raise ValueError(f"{_flag(dest)} must be at least 1, got {getattr(args, dest)}")
+    if args.n_startup_trials < 0:
+        raise ValueError(f"--n-startup-trials must be non-negative, got {args.n_startup_trials}")
+    if args.storage is not None and "://" not in args.storage:
+        raise ValueError(f"--storage must be a database URL such as sqlite:///study.db, got {args.storage!r}")
+    seeds = parse_seeds(args.tuning_seeds)
+    if not seeds or any(s not in VALIDATION_SEEDS for s in seeds):
+        raise ValueError(f"--tuning-seeds must be validation seeds ({VALIDATION_SEEDS.start}–"
+                         f"{VALIDATION_SEEDS.stop - 1}), got {args.tuning_seeds!r}")
+    if args.study_name is not None and (not args.study_name or os.sep in args.study_name):
+        raise ValueError(f"--study-name must be a plain name (it names a folder), got {args.study_name!r}")
 
 
 #: Flags that change what is trained; ``--resume`` refuses them (the run's config.yml decides).

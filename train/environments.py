@@ -27,17 +27,23 @@ MONITOR_KWARGS = {"info_keywords": ("episode_torque", "success")}
 
 
 class FixedSeedCycle(gym.Wrapper):
-    """Reset through a fixed list of seeds, so every evaluation sees the same tasks."""
+    """Reset through a fixed list of seeds, so every evaluation sees the same tasks; every step's info
+    says which (``info["task_seed"]``)."""
 
     def __init__(self, env: gym.Env, seeds: list[int]) -> None:
         super().__init__(env)
         self.seeds = list(seeds)
         self._next = 0
+        self.task_seed = self.seeds[0]
 
     def reset(self, **kwargs: Any):
-        kwargs["seed"] = self.seeds[self._next % len(self.seeds)]
+        kwargs["seed"] = self.task_seed = self.seeds[self._next % len(self.seeds)]
         self._next += 1
         return self.env.reset(**kwargs)
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "task_seed": self.task_seed}
 
 
 def make_base_env(cfg: RunConfig, task: str | None = None) -> gym.Env:
@@ -103,12 +109,14 @@ def make_twin_env(cfg: RunConfig, num_envs: int | None = None) -> VecEnv:
 
 
 def make_train_env(cfg: RunConfig) -> VecEnv:
-    """``n_envs`` training envs (MuJoCo: SubprocVecEnv when > 1; or the twin), seeded with ``run.seed`` + rank."""
+    """``n_envs`` training envs (MuJoCo: SubprocVecEnv when > 1; or the twin), env i seeded with
+    ``TRAINING_SEED_START + run.seed + i``: a seed is a task, so training tasks come from the training range
+    (≥ 10000), never from the validation or evaluation seeds."""
     if cfg.env.vec_env == "twin":
         venv = make_twin_env(cfg)
-        venv.seed(cfg.run.seed)
+        venv.seed(cfg.training_seed_start)
         return venv
-    return make_vec_env(functools.partial(make_base_env, cfg), n_envs=cfg.env.n_envs, seed=cfg.run.seed,
+    return make_vec_env(functools.partial(make_base_env, cfg), n_envs=cfg.env.n_envs, seed=cfg.training_seed_start,
                         vec_env_cls=SubprocVecEnv if cfg.env.n_envs > 1 else DummyVecEnv,
                         wrapper_class=functools.partial(wrap_action, cfg=cfg), monitor_kwargs=MONITOR_KWARGS)
 
@@ -120,3 +128,8 @@ def make_eval_env(cfg: RunConfig) -> VecEnv:
         return FixedSeedCycle(wrap_action(make_base_env(cfg, task="random"), cfg), cfg.run.eval_seeds)
 
     return make_vec_env(factory, n_envs=1, monitor_kwargs=MONITOR_KWARGS)
+
+
+def make_plain_env(cfg: RunConfig) -> gym.Env:
+    """The run's MuJoCo env on random tasks with its env kwargs, no wrappers (what pinv is measured on)."""
+    return gym.make(cfg.env.id, task="random", **cfg.env.kwargs)

@@ -117,6 +117,8 @@ def continue_evaluations(callback: EvalCallback, folder: str, up_to_timesteps: i
         callback.evaluations_length = log["ep_lengths"][keep].tolist()
         if "successes" in log.files:
             callback.evaluations_successes = log["successes"][keep].tolist()
+        if hasattr(callback, "continue_from"):  # train.evaluation.TorqueEvalCallback: the torque ratios
+            callback.continue_from({key: log[key] for key in log.files}, keep)
     if callback.evaluations_results:
         callback.best_mean_reward = float(max(np.mean(r) for r in callback.evaluations_results))
 

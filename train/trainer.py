@@ -16,13 +16,13 @@ from stable_baselines3.common.callbacks import (
     BaseCallback,
     CallbackList,
     CheckpointCallback,
-    EvalCallback,
 )
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from policies.twin_rollout import actor_parameters
 from train.config import RunConfig, algorithm_class
-from train.environments import check_env, make_eval_env, make_train_env
+from train.environments import check_env, make_eval_env, make_plain_env, make_train_env
+from train.evaluation import EvalFromStart, TorqueEvalCallback, pinv_torques, wall_seconds_so_far  # noqa: F401 (EvalFromStart: re-exported)
 from train.imitation import behaviour_cloning
 from train.interrupt import GracefulInterrupt, StopOnInterrupt, silence
 from train.run_folder import (
@@ -47,7 +47,8 @@ class TrainResult:
 
 
 def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = "cpu",
-          tensorboard: str | None = None, progress_bar: bool = True) -> TrainResult:
+          tensorboard: str | None = None, progress_bar: bool = True, after_eval: BaseCallback | None = None
+          ) -> TrainResult:
     """Train (or, with ``resume``, continue) one agent into ``folder``.
 
     Args:
@@ -57,6 +58,8 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
         device: torch device.
         tensorboard: tensorboard log folder (default ``folder/tb``).
         progress_bar: show SB3's progress bar.
+        after_eval: a callback run after each evaluation (see :func:`make_callbacks`; e.g. an Optuna trial's
+            report and pruning).
 
     Raises:
         FileNotFoundError, ValueError: for bad settings or a bad model to resume,
@@ -90,7 +93,8 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
 
         # 4. learn
         write_header(folder, cfg)
-        callbacks, eval_callback = make_callbacks(cfg, folder)
+        callbacks, eval_callback = make_callbacks(cfg, folder, started=meta["start_time"], after_eval=after_eval,
+                                                  wall_offset=wall_seconds_so_far(folder) if resume else 0.0)
         if eval_callback is not None:
             eval_env = eval_callback.eval_env
             if resume:
@@ -145,16 +149,6 @@ def build_model(cfg: RunConfig, venv: VecEnv, resume: str | None, device: str, t
                          f"{type(err).__name__}: {err}") from None
 
 
-class EvalFromStart(EvalCallback):
-    """``EvalCallback`` that also evaluates the agent a new run's PPO starts from, so that ``best/``
-    is never worse than what the stages before PPO made (a resumed run keeps its own ``best/``)."""
-
-    def _on_training_start(self) -> None:
-        super()._on_training_start()
-        if self.eval_freq > 0 and self.n_calls == 0 and self.model.num_timesteps == 0:
-            self._on_step()  # n_calls % eval_freq == 0: one evaluation now
-
-
 class CriticWarmup(BaseCallback):
     """Hold the actor (its weights and log σ) still for PPO's first ``rollouts`` updates, so that the
     critic is fitted to the returns of the policy that earlier stages made before the actor moves."""
@@ -181,8 +175,11 @@ class CriticWarmup(BaseCallback):
         return True
 
 
-def make_callbacks(cfg: RunConfig, folder: str) -> tuple[list[BaseCallback], EvalCallback | None]:
-    """Critic warm-up, checkpoints every ``save_freq`` and evaluation (saving ``best/``) every ``eval_freq`` env steps."""
+def make_callbacks(cfg: RunConfig, folder: str, started: float | None = None, wall_offset: float = 0.0,
+                   after_eval: BaseCallback | None = None) -> tuple[list[BaseCallback], TorqueEvalCallback | None]:
+    """Critic warm-up, checkpoints every ``save_freq`` and evaluation in MuJoCo (the median torque ratio to
+    pinv, saving ``best/``) every ``eval_freq`` env steps; ``after_eval`` runs after each evaluation
+    (SB3's ``callback_after_eval``: it may read ``self.parent.last_median_ratio`` and stop training)."""
     run, n_envs, normalize = cfg.run, cfg.env.n_envs, cfg.env.normalize
     callbacks: list[BaseCallback] = [CriticWarmup(cfg.algo.critic_warmup)] if cfg.algo.critic_warmup else []
     if run.save_freq > 0:
@@ -194,9 +191,13 @@ def make_callbacks(cfg: RunConfig, folder: str) -> tuple[list[BaseCallback], Eva
     if normalize:
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                 **{k: v for k, v in normalize.items() if k in ("clip_obs", "epsilon")})
-    evaluation = EvalFromStart(eval_env, callback_on_new_best=SaveAgentCallback(os.path.join(folder, "best"), cfg),
-                              n_eval_episodes=len(run.eval_seeds), eval_freq=max(run.eval_freq // n_envs, 1),
-                              log_path=folder, deterministic=True, verbose=run.verbose)
+    best = os.path.join(folder, "best")
+    evaluation = TorqueEvalCallback(eval_env, run.eval_seeds, pinv_torques(lambda: make_plain_env(cfg), run.eval_seeds),
+                                    best_metric=run.best_metric, save_best=lambda model: save_agent(model, best, cfg),
+                                    started=started, wall_offset=wall_offset, hold=cfg.action_spec().hold,
+                                    callback_on_new_best=SaveAgentCallback(best, cfg), callback_after_eval=after_eval,
+                                    eval_freq=max(run.eval_freq // n_envs, 1), log_path=folder, deterministic=True,
+                                    verbose=run.verbose)
     return [*callbacks, evaluation], evaluation
 
 
