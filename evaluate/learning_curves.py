@@ -11,7 +11,8 @@ table beside it. Outputs in ``--out`` (default ``results/learning_curves/``):
   the final and the best evaluation (the run's ``best/``) and the wall time, and the lines' values;
 * ``curves.csv``: every evaluation of every run (what the figure draws; ``--plot-only`` redraws from it);
 * ``baselines.json``: the lines, measured here once (``--remeasure`` again); the optimum's profiles of
-  the 50 tasks are ``optimal_cache.json`` (solved with ``python -m policies.solve_optimal`` if missing).
+  the 50 tasks are the profile set ``optimal_profiles/`` (solved with ``python -m policies.solve_optimal
+  --dataset`` where it lacks a task; its MuJoCo replays are the optimum's torques).
 
 The runs are ``RUNS/ppo/NAME_sSEED`` (``--runs``, default ``runs/curves``); ``--train`` trains the
 missing ones first (one after another, with the commands :func:`train_commands` prints), and without it
@@ -141,41 +142,36 @@ def eval_seeds(runs: str, curves: Sequence[Curve] | None = None) -> list[int]:
 
 
 # ------------------------------------------------------------------------- the lines
-def measure_baselines(seeds: list[int], cache: str, workers: int) -> dict[str, Any]:
-    """The median torque ratio to pinv of every line on ``seeds``, in MuJoCo (failed tasks as ∞)."""
+def measure_baselines(seeds: list[int], profiles: str, workers: int) -> dict[str, Any]:
+    """The median torque ratio to pinv of every line on ``seeds``, in MuJoCo (failed tasks as ∞); the optimum's
+    from the profile set ``profiles`` (its MuJoCo replays), solved first where it lacks a seed."""
     from evaluate import scoreboard
     from evaluate.scoreboard import PolicyEntry
+    from policies import profile_set
     from train.evaluation import median_ratio
 
-    if not _cache_holds(cache, seeds):
-        command = [sys.executable, "-m", "policies.solve_optimal", "--cache", cache, "--seeds",
-                   ",".join(map(str, seeds)), "--no-reference", "--workers", str(workers)]
+    missing = sorted(set(seeds) - set(profile_set.solved_seeds(profiles))) if os.path.isdir(profiles) else seeds
+    if missing:
+        command = [sys.executable, "-m", "policies.solve_optimal", "--dataset", profiles, "--seeds",
+                   ",".join(map(str, missing)), "--workers", str(workers)]
         print("solving the optimum of the eval tasks:", shlex.join(command), flush=True)
         subprocess.run(command, check=True)
-    specs = [*BASELINES, (OPTIMAL_LABEL, f"optimal:{cache}")]
-    entries = [PolicyEntry(spec=spec, label=label, kwargs={"solve_missing": False} if spec.startswith("optimal") else {})
-               for label, spec in specs]
-    rows = scoreboard.evaluate(entries, {"random": list(seeds)}, workers=workers, progress=False)
+    rows = scoreboard.evaluate([PolicyEntry(spec=spec, label=label) for label, spec in BASELINES],
+                               {"random": list(seeds)}, workers=workers, progress=False)
     torque = {label: {r["seed"]: (r["episode_torque"], bool(r["success"])) for r in rows if r["policy"] == label}
-              for label, _ in specs}
+              for label, _ in BASELINES}
     pinv = np.array([torque["pinv"][s][0] if torque["pinv"][s][1] else np.nan for s in seeds])
-    out: dict[str, Any] = {"seeds": list(seeds), "optimal_cache": os.path.relpath(cache, REPO_ROOT), "lines": {}}
-    for label, spec in specs:
+    solved = profile_set.load(profiles)
+    index = {int(s): k for k, s in enumerate(solved.seed)}
+    torque[OPTIMAL_LABEL] = {s: (float(solved.episode_torque[index[s]]), bool(solved.success[index[s]]))
+                             for s in seeds}
+    out: dict[str, Any] = {"seeds": list(seeds), "optimal_profiles": os.path.relpath(profiles, REPO_ROOT), "lines": {}}
+    for label, spec in [*BASELINES, (OPTIMAL_LABEL, "optimal (profile set)")]:
         values = np.array([torque[label][s][0] for s in seeds])
         success = np.array([torque[label][s][1] for s in seeds])
-        out["lines"][label] = {"spec": spec.replace(cache, out["optimal_cache"]),
-                               "median_ratio": round(median_ratio(values, success, pinv), 4),
+        out["lines"][label] = {"spec": spec, "median_ratio": round(median_ratio(values, success, pinv), 4),
                                "successes": int(success.sum())}
     return out
-
-
-def _cache_holds(cache: str, seeds: list[int]) -> bool:
-    if not os.path.isfile(cache):
-        return False
-    from policies.optimal.cache import load_cache, task_key_for
-
-    held = load_cache(cache)
-    return all(task_key_for(s) in held for s in seeds)
 
 
 # ------------------------------------------------------------------------- figure and table
@@ -363,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
         if baselines.get("seeds") != seeds:
             baselines = None
     if baselines is None:
-        baselines = measure_baselines(seeds, os.path.join(args.out, "optimal_cache.json"), args.workers)
+        baselines = measure_baselines(seeds, os.path.join(args.out, "optimal_profiles"), args.workers)
         os.makedirs(args.out, exist_ok=True)
         with open(baselines_file, "w") as f:
             json.dump(baselines, f, indent=1)

@@ -12,7 +12,14 @@ null_speed    [1]                       s = clip(a)                             
 null_accel    [1]                       s ← clip(s + step·clip(a), ±1)              s·n
 null_knots    [1], a knot κ once per    s ← s + (clip(κ) − s) / (hold − p),         s·n
               ``hold`` env steps        p = 0 … hold − 1 (a linear ramp to κ)
+null_spline   [K], once per episode:    s = B[p] · clip(c), p = 0 … spline_steps − 1  s·n
+              K B-spline coefficients   (B: the optimum's clamped cubic basis)
 ============  ========================  ==========================================  ==============
+
+"null_spline" is the off-line optimum's family (``policies.optimal.basis``): the agent chooses the
+episode's whole null-speed profile, K = ``spline_coef`` coefficients in env-action units, from its
+first observation, and the profile is replayed along n(q) like the optimum's (a contextual bandit:
+exploration perturbs a smooth profile instead of every step's speed).
 
 n is the unit null vector of J* [3] (``env.unwrapped.null_vector()``). With ``residual``
 the env action is clip(expert + residual_scale · (the mode's env action), ±1). In the modes
@@ -33,6 +40,7 @@ with a ``schema_version``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Union
 
@@ -46,7 +54,7 @@ if TYPE_CHECKING:
 
 Array = Union[np.ndarray, "torch.Tensor"]
 
-MODES = ("joint", "null_speed", "null_accel", "null_knots")
+MODES = ("joint", "null_speed", "null_accel", "null_knots", "null_spline")
 #: Modes whose null-speed state s is integrated over steps and shown to the agent.
 STATEFUL_MODES = ("null_accel", "null_knots")
 #: ``policy.json`` layout written by this version; files without ``schema_version`` are version 1.
@@ -84,6 +92,25 @@ def ramp_to_knot(speed: Array, knot: Array, phase: int | Array, hold: int) -> Ar
     From s₀ this gives s₀ + (κ − s₀)·(p + 1)/hold, and exactly κ at the segment's last step.
     """
     return speed + (knot - speed) / (hold - phase)
+
+
+@functools.lru_cache(maxsize=8)
+def spline_rows(n_coef: int, steps: int) -> np.ndarray:
+    """"null_spline": the basis [steps × n_coef] of the optimum's clamped cubic B-spline over an episode
+    of ``steps`` agent steps, sampled at the end of each step (``policies.optimal.basis``)."""
+    from policies.optimal.basis import spline_basis
+
+    return spline_basis(n_coef, 0.0, float(steps), np.arange(1, steps + 1, dtype=float))
+
+
+def spline_speed(coefficients: Array, phase: int, n_coef: int, steps: int) -> Array:
+    """"null_spline": the null speed B[phase] · clip(c) [...] of coefficients c [..., n_coef]."""
+    row = spline_rows(n_coef, steps)[phase].copy()  # the cached basis stays as it is
+    if _is_torch(coefficients):
+        import torch
+
+        row = torch.as_tensor(row, dtype=coefficients.dtype, device=coefficients.device)
+    return (clip_unit(coefficients) * row).sum(-1)
 
 
 def residual_action(expert_action: Array, action: Array, scale: float) -> Array:
@@ -138,6 +165,8 @@ class ActionSpec:
         drop_observations: env observation indices the agent does not see (zeroed), e.g.
             the hand error (12, 13), which the twin's ideal tracking leaves at a tenth of MuJoCo's.
         task_features: append the task (:func:`task_features`) to the agent's observation.
+        spline_coef: "null_spline": the profile's B-spline coefficients (the agent's action size, ≥ 4).
+        spline_steps: "null_spline": agent steps of the profile, the episode's (the env checks it).
     """
 
     action_mode: str = "joint"
@@ -149,6 +178,8 @@ class ActionSpec:
     knot_hold: int = 10
     drop_observations: tuple[int, ...] = ()
     task_features: bool = False
+    spline_coef: int = 12
+    spline_steps: int = 100
 
     def __post_init__(self) -> None:
         if self.action_mode not in MODES:
@@ -157,8 +188,12 @@ class ActionSpec:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if isinstance(self.knot_hold, bool) or not isinstance(self.knot_hold, int) or self.knot_hold < 1:
-            raise ValueError(f"knot_hold must be a positive integer number of env steps, got {self.knot_hold!r}")
+        for name, least, what in (("knot_hold", 1, "a positive integer number of env steps"),
+                                  ("spline_coef", 4, "an integer of at least 4 (a cubic B-spline)"),
+                                  ("spline_steps", 1, "a positive integer number of agent steps")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"{name} must be {what}, got {value!r}")
         drop = tuple(self.drop_observations)
         if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < 31 for i in drop):
             raise ValueError(f"drop_observations must be env observation indices 0–30, got {list(drop)!r}")
@@ -167,13 +202,19 @@ class ActionSpec:
     # ------------------------------------------------------------------ shapes
     @property
     def agent_dim(self) -> int:
-        """Size of the agent's action: 3 (joint) or 1 (the null modes)."""
-        return 3 if self.action_mode == "joint" else 1
+        """Size of the agent's action: 3 (joint), ``spline_coef`` ("null_spline") or 1 (the other null modes)."""
+        return {"joint": 3, "null_spline": self.spline_coef}.get(self.action_mode, 1)
 
     @property
     def hold(self) -> int:
-        """Env steps per agent action (``knot_hold`` for "null_knots", else 1)."""
-        return self.knot_hold if self.action_mode == "null_knots" else 1
+        """Env steps per agent action (``knot_hold`` for "null_knots", ``spline_steps`` for "null_spline", else 1)."""
+        return {"null_knots": self.knot_hold, "null_spline": self.spline_steps}.get(self.action_mode, 1)
+
+    def check_episode(self, n_steps: int) -> None:
+        """ValueError unless an episode of ``n_steps`` agent steps fits the mode ("null_spline": its profile's)."""
+        if self.action_mode == "null_spline" and n_steps != self.spline_steps:
+            raise ValueError(f"null_spline: the profile spans spline_steps = {self.spline_steps} agent steps, but the "
+                             f"env's episode has {n_steps} (set action.spline_steps: {n_steps})")
 
     @property
     def observes_speed(self) -> bool:
@@ -201,6 +242,9 @@ class ActionSpec:
         mode = self.action_mode
         if mode == "joint":
             return clip_unit(agent_action), speed
+        if mode == "null_spline":
+            new_speed = spline_speed(agent_action, int(phase), self.spline_coef, self.spline_steps)
+            return null_speed_action(new_speed, null_vector), new_speed
         a = agent_action[..., 0]
         if mode == "null_speed":
             new_speed = clip_unit(a)
@@ -264,6 +308,8 @@ class ActionSpec:
         now, as segments are short); "null_accel" the rate that moves s there in one step.
         Clipped to [−1, 1].
         """
+        if self.action_mode == "null_spline":
+            raise ValueError("null_spline acts once per episode: there is no per-step imitation target")
         if self.residual:
             if expert_action is None:
                 raise ValueError("a residual imitation target needs the expert's action")
@@ -281,7 +327,8 @@ class ActionSpec:
         return {"schema_version": SCHEMA_VERSION, "action_mode": self.action_mode, "residual": self.residual,
                 "residual_scale": self.residual_scale, "expert": {"name": self.expert, **self.expert_kwargs},
                 "null_accel_step": self.null_accel_step, "knot_hold": self.knot_hold,
-                "drop_observations": list(self.drop_observations), "task_features": self.task_features}
+                "drop_observations": list(self.drop_observations), "task_features": self.task_features,
+                "spline_coef": self.spline_coef, "spline_steps": self.spline_steps}
 
     @classmethod
     def from_json(cls, meta: dict[str, Any]) -> ActionSpec:
@@ -351,6 +398,7 @@ class ActionDecoder:
         from policies.base import unwrap
 
         self._env = unwrap(env)
+        self.spec.check_episode(self._env.settings.n_steps)
         self.speed = 0.0
         self.phase = 0
         self._action = None

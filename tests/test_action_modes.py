@@ -80,7 +80,7 @@ def test_knots_ramp_linearly_and_land_on_the_knot():
     np.testing.assert_allclose(s.numpy(), [0.25, 1 / 3, 1.0])
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", [m for m in MODES if m != "null_spline"])  # one action per episode: no label
 def test_imitation_target_inverts_the_step(mode):
     """An env action the mode can produce is reproduced by the imitation target."""
     spec = ActionSpec(action_mode=mode, residual=True, residual_scale=0.5, null_accel_step=0.5)
@@ -216,7 +216,7 @@ def test_bad_dropped_observation_indices_are_refused(bad):
 @pytest.mark.parametrize("task", [False, True])
 def test_observation_space_holds_what_the_agent_sees(mode, task):
     env = gym.make("SpaceManipulator-v0", task="random", duration=1.0)
-    spec = ActionSpec(mode, drop_observations=(12, 13), task_features=task)
+    spec = ActionSpec(mode, drop_observations=(12, 13), task_features=task, spline_steps=10)  # 10 agent steps
     space = spec.observation_space(env.observation_space)
     assert space.shape == (spec.observation_size,) and space.dtype == np.float32
     np.testing.assert_array_equal(space.low[:31], env.observation_space.low)
@@ -270,3 +270,35 @@ def test_policy_json_round_trip_of_the_observation_settings():
     assert ActionSpec.from_json(older).observation_size == 31
     with pytest.raises(ValueError, match="drop_observations must be env observation indices"):
         ActionSpec.from_json({**meta, "drop_observations": [40]})
+
+
+def test_spline_mode_replays_the_optimums_profile_in_one_agent_step():
+    """"null_spline": the agent's one action per episode is the optimum's B-spline coefficients; through the
+    MuJoCo wrapper it reproduces the optimum's measured torque, and the twin's vector env agrees with it."""
+    import gymnasium as gym
+
+    from policies import make_policy
+    from train.twin_vec_env import TwinVecEnv
+    from train.wrappers import ActionModeWrapper
+
+    spec = ActionSpec("null_spline")
+    assert (spec.agent_dim, spec.hold) == (12, 100)
+    optimal, env = make_policy("optimal"), gym.make("SpaceManipulator-v0", task="random")
+    env.reset(seed=1000)
+    optimal.reset(env)  # looks the task up in the shipped cache
+    coefficients = np.asarray(optimal.last_result.coefficients, dtype=np.float32)
+    wrapped = ActionModeWrapper(gym.make("SpaceManipulator-v0", task="random"), spec)
+    wrapped.reset(seed=1000)
+    _, _, terminated, truncated, info = wrapped.step(coefficients)
+    assert truncated and not terminated and info["success"]
+    assert info["episode_torque"] == pytest.approx(optimal.last_result.episode_torque, rel=1e-6)
+    twin = TwinVecEnv(1, spec, task="random", info_keywords=("episode_torque",))
+    twin.seed(1000)
+    twin.reset()
+    _, _, done, infos = twin.step(coefficients[None])
+    assert done[0] and infos[0]["episode_torque"] == pytest.approx(info["episode_torque"], rel=2e-3)
+    with pytest.raises(ValueError, match="spline_steps = 100 agent steps, but the env's episode has 20"):
+        ActionModeWrapper(gym.make("SpaceManipulator-v0", duration=2.0), spec).reset()
+    with pytest.raises(ValueError, match="spline_coef must be an integer of at least 4"):
+        ActionSpec("null_spline", spline_coef=3)
+    assert ActionSpec.from_json(spec.to_json()) == spec

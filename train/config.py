@@ -50,6 +50,9 @@ VEC_ENVS = ("mujoco", "twin")
 ALGOS = ("ppo", "sac")
 #: What picks a run's ``best/`` (``RunSettings.best_metric``; ``train.evaluation.TorqueEvalCallback``).
 BEST_METRICS = ("reward", "median_ratio")
+#: ``--optimize``'s samplers and pruners (``train.optimize``).
+SAMPLERS = ("tpe", "random")
+PRUNERS = ("median", "halving", "none")
 #: Algorithm arguments that ``python -m train`` sets itself (from the run settings and flags).
 ALGO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
@@ -93,12 +96,15 @@ class ActionConfig:
     knot_hold: int = _ACTION.knot_hold
     drop_observations: list[int] = field(default_factory=list)
     task_features: bool = _ACTION.task_features
+    spline_coef: int = _ACTION.spline_coef
+    spline_steps: int = _ACTION.spline_steps
 
     def spec(self) -> ActionSpec:
         return ActionSpec(action_mode=self.mode, residual=self.residual, residual_scale=self.residual_scale,
                           expert=self.expert, expert_kwargs=dict(self.expert_kwargs),
                           null_accel_step=self.null_accel_step, knot_hold=self.knot_hold,
-                          drop_observations=tuple(self.drop_observations), task_features=self.task_features)
+                          drop_observations=tuple(self.drop_observations), task_features=self.task_features,
+                          spline_coef=self.spline_coef, spline_steps=self.spline_steps)
 
 
 @dataclass
@@ -546,9 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--storage", default=None, metavar="URL",
                       help="Optuna storage shared by the workers (default: sqlite:///LOG/optuna/STUDY/study.db)")
     tune.add_argument("--study-name", default=None, help="study name (default: ALGO_ENV)")
-    tune.add_argument("--sampler", choices=("tpe", "random"), default=None, help="Optuna sampler (default tpe)")
+    tune.add_argument("--sampler", choices=SAMPLERS, default=None, help="Optuna sampler (default tpe)")
     tune.add_argument("--sampler-seed", type=int, default=None, help="the sampler's seed (default 0; worker k: +k)")
-    tune.add_argument("--pruner", choices=("median", "halving", "none"), default=None,
+    tune.add_argument("--pruner", choices=PRUNERS, default=None,
                       help="Optuna pruner (default median)")
     tune.add_argument("--n-startup-trials", type=int, default=None,
                       help="trials before TPE and the median pruner act (default 5)")
@@ -559,7 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-#: ``--optimize``'s flags and their defaults (given without ``--optimize``, they are refused).
+#: ``--optimize``'s flags and their defaults (given without ``--optimize``, they are refused); the tuning seeds
+#: are validation seeds apart from the ``run.eval_seeds`` (900–949) that pick a shipped run's ``best/``.
 OPTIMIZE_DEFAULTS = {"n_trials": 10, "n_jobs": 1, "storage": None, "study_name": None, "sampler": "tpe",
                      "sampler_seed": 0, "pruner": "median", "n_startup_trials": 5, "n_evaluations": 4,
                      "tuning_seeds": "0-99"}
@@ -636,6 +643,7 @@ def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfi
         overrides["env.kwargs"] = {**base.env.kwargs, **args.env_kwargs}
     block = {**base.to_block(), **overrides}
     if args.hyperparams:
-        nested(args.hyperparams, "--hyperparams")  # unknown keys, named as given
+        # unknown keys, named as given (a bare name is checked against the run's algorithm, the config's or --algo's)
+        nested({"algo.name": overrides.get("algo.name", base.algo.name), **args.hyperparams}, "--hyperparams")
         block.update(args.hyperparams)
     return RunConfig.from_block(block, env)

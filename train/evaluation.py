@@ -190,7 +190,8 @@ class TorqueEvalCallback(EvalFromStart):
         self.evaluations_task_success = list(log["task_success"][keep])
         self.evaluations_median_ratio = log["median_ratio"][keep].tolist()
         self.evaluations_wall_seconds = log["wall_seconds"][keep].tolist()
-        self.evaluations_env_steps = log["env_steps"][keep].tolist()
+        env_steps = log["env_steps"] if "env_steps" in log else log["timesteps"] * self.hold  # an older log
+        self.evaluations_env_steps = env_steps[keep].tolist()
         if self.evaluations_median_ratio:
             self.best_median_ratio = float(np.min(self.evaluations_median_ratio))
 

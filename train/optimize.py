@@ -35,10 +35,6 @@ from envs.settings import EnvSettings
 from envs.tasks import parse_seeds
 from train.config import RunConfig
 
-#: Tuning seeds (validation seeds, not those that pick ``best/``) unless ``--tuning-seeds``.
-TUNING_SEEDS = "0-99"
-PRUNERS = ("median", "halving", "none")
-SAMPLERS = ("tpe", "random")
 
 
 # ------------------------------------------------------------------------- the sampled space
@@ -107,12 +103,12 @@ def sample_ppo(trial: Any, base: RunConfig) -> dict[str, Any]:
 def sample_sac(trial: Any, base: RunConfig) -> dict[str, Any]:
     """SAC's sampled settings (see :func:`sample_ppo`); one collection is one step of every env."""
     settings, _ = sample_action(trial)
-    width = trial.suggest_categorical("net_width", [64, 256])
+    width = trial.suggest_categorical("net_width", [64, 128])  # 256 × 256: 5–10× slower updates on one core
     return {
         **settings, **sample_reward(trial), **sample_observation(trial),
         "algo.learning_rate": trial.suggest_float("learning_rate", 3e-5, 1e-3, log=True),
-        "algo.batch_size": trial.suggest_categorical("batch_size", [256, 1024, 4096]),
-        "algo.gradient_steps": trial.suggest_categorical("gradient_steps", [1, 4, 16]),
+        "algo.batch_size": trial.suggest_categorical("batch_size", [256, 1024]),
+        "algo.gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
         "algo.gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
         "algo.tau": trial.suggest_categorical("tau", [0.005, 0.02]),
         "algo.target_entropy": trial.suggest_categorical("target_entropy", [-1.0, -3.0, -6.0]),

@@ -49,7 +49,7 @@ class TwinVecEnv(VecEnv):
 
     Observation: the env's 31 (plus the null speed s in the stateful modes, as
     ``ActionModeWrapper``), float32. Action: ``Box(-1, 1, (agent_dim,))``. One ``step`` runs
-    ``spec.hold`` env steps ("null_knots"; fewer for a sub-env whose episode ends), summing the
+    ``spec.hold`` env steps ("null_knots", "null_spline"; fewer for a sub-env whose episode ends), summing the
     rewards and :data:`SUMMED` info keys; the mode's env action is rounded to float32 as
     ``ActionDecoder`` does. Seeds (``seed()``) reach the twin's sub-envs at the next ``reset``,
     sub-env i getting seed + i as in ``make_vec_env``.
@@ -76,6 +76,7 @@ class TwinVecEnv(VecEnv):
                              "simulator); train residual modes with vec_env 'mujoco'")
         self.action_spec = spec
         self.twin_env = TwinVectorEnv(num_envs, task=task, autoreset_mode=AutoresetMode.DISABLED, **env_kwargs)
+        spec.check_episode(self.twin_env.settings.n_steps)
         obs_space = spec.observation_space(self.twin_env.single_observation_space)
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(spec.agent_dim,), dtype=np.float32)
         super().__init__(num_envs, obs_space, action_space)
