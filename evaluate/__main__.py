@@ -1,10 +1,10 @@
 """``python -m evaluate``: one scoreboard for every policy, and the paper's figures.
 
 With no arguments it is the README's main job: every policy of ``DEFAULT_POLICIES`` (pinv,
-the DME laws, rns, optimal from its cache, the shipped agent pure and checked, and mpc; the
-agent's two skipped with a warning while it is not shipped) on the reference task and the 100
-held-out random tasks of the scoreboard (seeds 1000–1099), the table on stdout,
-``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in ``results/``.
+the DME laws, rns, optimal from its cache, the shipped agent pure and checked, the shipped
+from-scratch agent, and mpc; a shipped agent that is missing is skipped with a warning) on the
+reference task and the 100 held-out random tasks of the scoreboard (seeds 1000–1099), the table on
+stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in ``results/``.
 
 The results are written first, then the figures and the GIF; a rendering failure costs
 only the GIF (one warning line). Everything written but ``run_metadata.json`` depends only
@@ -36,14 +36,15 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
-from policies.registry import BASELINE, SHIPPED_MODEL, check_spec, spec_forms
+from policies.registry import BASELINE, SCRATCH_MODEL, SHIPPED_MODEL, check_spec, spec_forms
 
 if TYPE_CHECKING:  # the heavy modules load after the arguments are checked (a refusal costs no MuJoCo)
     from evaluate.scoreboard import PolicyEntry
     from policies import Policy
 
 PROG = "python -m evaluate"
-DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-checked", "mpc")
+DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-checked", "ppo-scratch",
+                    "mpc")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
@@ -59,8 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "write results.json/.csv/scoreboard.txt, then the paper's figures and a GIF.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
                         help=f"{spec_forms()}; repeatable; {BASELINE} is added as the ratio baseline if "
-                             f"missing (default: {', '.join(DEFAULT_POLICIES)}; ppo and ppo-checked skipped "
-                             "while no agent is shipped)")
+                             f"missing (default: {', '.join(DEFAULT_POLICIES)}; ppo, ppo-checked and "
+                             "ppo-scratch skipped while their agent is not shipped)")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",
                         help="task set(s) to score")
     parser.add_argument("--episodes", type=_non_negative, default=None,
@@ -335,10 +336,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from evaluate import scoreboard
     from evaluate.rollout import PolicySpecError, load_policy
 
-    if args.policy is None and not os.path.isfile(SHIPPED_MODEL):
-        _warn(f"no shipped agent at {scoreboard.portable_path(SHIPPED_MODEL)}; scoring without ppo and ppo-checked")
-        specs = [s for s in specs if s not in ("ppo", "ppo-checked")]
-        names = [check_spec(s)[0] for s in specs]
+    for model, skipped in ((SHIPPED_MODEL, ("ppo", "ppo-checked")), (SCRATCH_MODEL, ("ppo-scratch",))):
+        if args.policy is None and not os.path.isfile(model):
+            _warn(f"no shipped agent at {scoreboard.portable_path(model)}; scoring without {' and '.join(skipped)}")
+            specs = [s for s in specs if s not in skipped]
+            names = [check_spec(s)[0] for s in specs]
     try:
         add_baseline = BASELINE not in names
         entries, policy_meta, built = resolve_policies([BASELINE] * add_baseline + specs, args.solve_missing)

@@ -12,6 +12,7 @@
 | `optimal[:CACHE]` | :class:`OptimalControl`: cached off-line optimum per task (default cache: shipped) |
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
 | `ppo-checked[:PATH]` | :class:`CheckedNetwork`: the model, checked on the twin against pinv and rns at the start |
+| `ppo-scratch`   | :class:`LearnedPolicy`: the shipped agent of RL alone, from scratch (no imitation) |
 | `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
 
 The classes load on first use (``from policies import DMEExpert`` imports MuJoCo and the kernel;
@@ -64,6 +65,11 @@ def make_policy(spec: str, **kwargs: Any) -> "Policy":
         from policies.learned import DEFAULT_MODEL_DIR
 
         return CheckedNetwork(path or DEFAULT_MODEL_DIR, **kwargs)
+    if name == "ppo-scratch":
+        from policies.learned import LearnedPolicy
+        from policies.registry import SCRATCH_MODEL_DIR
+
+        return LearnedPolicy(SCRATCH_MODEL_DIR, **kwargs)
     if name == "mpc":
         from policies.mpc import MPC, MPCConfig
 

@@ -12,6 +12,9 @@ MODEL_FILE = "model.zip"
 #: The shipped agent (``ppo`` with no path) and its model file.
 SHIPPED_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "pretrained", "ppo")
 SHIPPED_MODEL = os.path.join(SHIPPED_MODEL_DIR, MODEL_FILE)
+#: The shipped agent of reinforcement learning alone, from scratch (``ppo-scratch``; PPO or SAC).
+SCRATCH_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "pretrained", "ppo-scratch")
+SCRATCH_MODEL = os.path.join(SCRATCH_MODEL_DIR, MODEL_FILE)
 
 #: name → (its options after ':' or "", what it is). The one list of policies: ``make_policy``,
 #: the command lines' ``--policy`` help and their refusals read it.
@@ -24,6 +27,7 @@ POLICIES: dict[str, tuple[str, str]] = {
     "optimal": ("CACHE", "the off-line optimum per task, replayed from a cache (default: the shipped one)"),
     "ppo": ("PATH", "a trained SB3 model (default: the shipped agent)"),
     "ppo-checked": ("PATH", "a trained model checked on the twin against pinv and rns at the episode's start"),
+    "ppo-scratch": ("", "the shipped agent of reinforcement learning alone, from scratch (no imitation)"),
     "mpc": ("K=V,...", "receding-horizon control on the twin (options: policies.mpc.MPCConfig)"),
 }
 POLICY_NAMES = tuple(POLICIES)
