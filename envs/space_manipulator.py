@@ -179,6 +179,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
       it was 1 ms, and episode torques agree to 4e-9, ``python -m studies.timestep_check``).
       The controller's J*, H*, c* come from the compiled kernel's closed forms (``envs.kernel``;
       equal to MuJoCo's reduction to 1e-13; the pinned torques are unchanged).
+      Model error (a payload at the hand, mass and inertia ratios, ``controller_model``,
+      ``velocity_noise``) added as settings and reset options; at their defaults the env is the
+      same bit for bit (``tests/test_payload.py``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}

@@ -2,9 +2,11 @@
 
 For every policy and every baseline, the median over random tasks of τ_policy/τ_baseline
 (tasks where both succeed), plus the reference task's ratio; with several ``ppo:*`` rows
-(training seeds) also their median and spread::
+(training seeds) also their median and spread. ``--spread`` adds, per policy and baseline, the p90
+and the largest of the random tasks' ratios and how many of them exceed 1 (worse than the baseline)::
 
     python -m evaluate.compare results/learning/results.json --baseline pinv rns optimal
+    python -m evaluate.compare results/results.json --baseline optimal pinv --spread
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
                            formatter_class=DefaultsFormatter)
     parser.add_argument("results", help="a results.json written by python -m evaluate")
     parser.add_argument("--baseline", nargs="+", default=["pinv"], help="policies to divide by")
+    parser.add_argument("--spread", action="store_true",
+                        help="also each ratio's p90, max and the tasks above 1 (random tasks)")
     args = parser.parse_args(argv)
     try:
         with open(args.results) as f:
@@ -45,18 +49,28 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"baseline {baseline!r} is not in {args.results} (has {', '.join(policies)})")
     print(f"{'policy':16s}" + "".join(f"{'/' + b + ' random (ref)':>26s}" for b in args.baseline))
     medians = defaultdict(list)
+    seeds = [p for p in policies if p == "ppo" or p.startswith("ppo:")]  # the training seeds' agents
     for policy in policies:
         cells = []
         for baseline in args.baseline:
             random = paired_ratios(episodes, policy, baseline, "random")
             reference = paired_ratios(episodes, policy, baseline, "reference")
             med = float(np.median(random)) if random else float("nan")
-            if policy.startswith("ppo"):
+            if policy in seeds:
                 medians[baseline].append(med)
             ref = f"{reference[0]:.3f}" if reference else "–"
             cells.append(f"{med:.3f} n={len(random):2d} ({ref})")
         print(f"{policy:16s}" + "".join(f"{c:>26s}" for c in cells))
-    if sum(1 for p in policies if p.startswith("ppo")) > 1:
+    if args.spread:
+        print()
+        print(f"{'policy':16s}" + "".join(f"{'/' + b + ' p90  max  >1':>26s}" for b in args.baseline))
+        for policy in policies:
+            cells = []
+            for baseline in args.baseline:
+                r = np.asarray(paired_ratios(episodes, policy, baseline, "random"))
+                cells.append(f"{np.percentile(r, 90):.3f} {r.max():.3f} {int((r > 1).sum()):3d}" if len(r) else "–")
+            print(f"{policy:16s}" + "".join(f"{c:>26s}" for c in cells))
+    if len(seeds) > 1:
         summary = [f"{np.median(medians[b]):.3f} [{min(medians[b]):.3f}–{max(medians[b]):.3f}]" for b in args.baseline]
         print(f"{'ppo seeds':16s}" + "".join(f"{s:>26s}" for s in summary) + "   (median [min–max] over seeds)")
     return 0

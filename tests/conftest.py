@@ -95,3 +95,16 @@ def random_bent_q(rng: np.random.Generator) -> np.ndarray:
     """Joint angles [3] away from the stretched singularity."""
     return np.array([rng.uniform(-1.5, 1.5), rng.choice([-1, 1]) * rng.uniform(0.4, 2.0),
                      rng.choice([-1, 1]) * rng.uniform(0.4, 2.0)])
+
+
+def terms_match_reduction_at_a_random_state(env: SpaceManipulatorEnv, reference, rng: np.random.Generator):
+    """Put the robot at a random bent state and base pose, and assert that the env's J*, H*, c*, F equal
+    ``reference.compute`` (``reference_dynamics.MujocoReduction``: MuJoCo's own, reduced); returns both."""
+    set_state(env, random_bent_q(rng), rng.uniform(-1.0, 1.0, 3),
+              base_pose=np.r_[rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)])
+    ours, theirs = env.terms(), reference.compute(env.data)
+    np.testing.assert_allclose(ours.J_star, theirs.J_star, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ours.H_star, theirs.H_star, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(ours.c_star, theirs.c_star, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(ours.F, theirs.F, rtol=1e-12, atol=1e-14)
+    return ours, theirs

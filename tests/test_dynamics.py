@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from conftest import random_bent_q, set_state
+from conftest import random_bent_q, set_state, terms_match_reduction_at_a_random_state
 from reference_dynamics import MujocoReduction, jacobian_derivatives
 
 from envs.settings import DEFAULT_XML
@@ -18,13 +18,7 @@ def test_kernel_terms_equal_mujocos_reduction_of_its_full_model(env):
     rng = np.random.default_rng(0)
     reference = MujocoReduction(env.model)
     for _ in range(20):
-        set_state(env, random_bent_q(rng), rng.uniform(-1.0, 1.0, 3),
-                  base_pose=np.r_[rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)])
-        ours, theirs = env.terms(), reference.compute(env.data)
-        np.testing.assert_allclose(ours.J_star, theirs.J_star, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(ours.H_star, theirs.H_star, rtol=1e-12, atol=1e-10)
-        np.testing.assert_allclose(ours.c_star, theirs.c_star, rtol=1e-9, atol=1e-10)
-        np.testing.assert_allclose(ours.F, theirs.F, rtol=1e-12, atol=1e-14)
+        ours, theirs = terms_match_reduction_at_a_random_state(env, reference, rng)
         np.testing.assert_allclose(env.terms().pinv()[0], np.linalg.pinv(theirs.J_star), rtol=1e-10, atol=1e-12)
 
 

@@ -259,6 +259,11 @@ def test_compare_prints_paired_ratios(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "0.500 n= 1 (0.700)" in out  # the failed task is not paired
     assert "0.650 n= 2 (0.900)" in out  # median of 0.8 and 0.5
+    assert "ppo seeds" in out  # two training seeds' agents
+    assert compare_main([str(path), "--baseline", "pinv", "--spread"]) == 0
+    spread = capsys.readouterr().out.split("\n\n")[1]
+    assert "0.500 0.500   0" in spread  # ppo:a: one paired task, 0.5
+    assert "0.770 0.800   0" in spread  # ppo:b: p90 of 0.5 and 0.8 (0.5 + 0.9 × 0.3), none above 1
     with pytest.raises(SystemExit) as exc:
         compare_main([str(path), "--baseline", "optimal"])
     assert exc.value.code == 2

@@ -9,7 +9,7 @@ import json
 import mujoco
 import numpy as np
 import pytest
-from conftest import random_bent_q, set_state
+from conftest import random_bent_q, set_state, terms_match_reduction_at_a_random_state
 from reference_dynamics import MujocoReduction
 
 from envs import kernel
@@ -95,13 +95,7 @@ def test_kernel_terms_with_a_payload_equal_mujocos_reduction_of_the_loaded_plant
     rng = np.random.default_rng(int(payload))
     assert not np.array_equal(env.plant_chain, env.nominal_chain)
     for _ in range(10):
-        set_state(env, random_bent_q(rng), rng.uniform(-1.0, 1.0, 3),
-                  base_pose=np.r_[rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)])
-        ours, theirs = env.terms(), reference.compute(env.data)
-        np.testing.assert_allclose(ours.J_star, theirs.J_star, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(ours.H_star, theirs.H_star, rtol=1e-12, atol=1e-10)
-        np.testing.assert_allclose(ours.c_star, theirs.c_star, rtol=1e-9, atol=1e-10)
-        np.testing.assert_allclose(ours.F, theirs.F, rtol=1e-12, atol=1e-14)
+        ours, theirs = terms_match_reduction_at_a_random_state(env, reference, rng)
         com = kernel.com_from_base(env.plant_chain, *env.data.qpos.tolist())
         np.testing.assert_allclose(com, env.data.subtree_com[env.base_body, :2], atol=1e-12)
 
