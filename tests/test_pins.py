@@ -23,10 +23,10 @@ from evaluate.rollout import run_episode
 from policies import PseudoInverse, make_policy
 from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
 
-# The README's results table (reference task; medians over evaluation seeds 1000–1019), N·m·s.
+# The README's results table (the reference task's torques), and medians over evaluation seeds 1000–1019, N·m·s.
 REFERENCE_TORQUE = {"pinv": 184.62, "dme": 165.54, "dme-hold": 163.90, "dme-gradient": 184.87, "rns": 126.58}
 RANDOM_MEDIAN = {"pinv": 143.03, "rns": 105.24}
-PPO_REFERENCE_TORQUE = 124.41
+PPO_REFERENCE_TORQUE = 211.24  # the shipped agent's weak task: 1.14 × pinv (ppo-checked falls back there)
 PIN = 0.01  # N·m·s
 
 

@@ -1,6 +1,6 @@
 """The training stages end to end on a few solved tasks: clone → DAgger → PPO.
 
-The shipped config runs the same stages on 5,120 tasks (about 13 minutes); here they run on
+The shipped config runs the same stages on 20,480 tasks (about 14 minutes); here they run on
 3 training and 2 validation tasks, a DAgger re-plan at one checkpoint and a tiny solver, so that
 every stage, snapshot and metric is exercised in seconds. DAgger's ``mpc`` expert is checked on
 its own: with K = 0 its labels are the learner's own actions, and K > 0 never raises the twin's

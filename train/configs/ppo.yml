@@ -24,7 +24,7 @@ SpaceManipulator-v0:
   # stages before PPO
   clone:
     dataset: train/data/optimal_profiles
-    tasks: 5120  # its first 5,120 tasks (seeds 10000-15119): the set the shipped agent was cloned from
+    tasks: 20480  # the whole training set (seeds 10000-30479)
     validation_dataset: train/data/validation_profiles
     epochs: 40
     batch: 1024
