@@ -29,6 +29,7 @@ from stable_baselines3.common.callbacks import EvalCallback
 from policies import PseudoInverse
 from policies.base import rollout
 from train.config import BEST_METRICS
+
 #: The arrays :class:`TorqueEvalCallback` adds to ``evaluations.npz`` (per evaluation unless noted).
 RATIO_KEYS = ("torques", "task_success", "median_ratio", "wall_seconds", "env_steps")
 
