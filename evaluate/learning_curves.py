@@ -70,10 +70,12 @@ class Curve:
     algo: str = "ppo"
 
 
+#: The budgets of the README's figure: issue 18's protocol for PPO (10M env steps per seed, the first seed
+#: continued to 20M), 2M for SAC (its Optuna trials' budget was 0.5M) and 5M for PPO from the clone.
 CURVES = (
     Curve("PPO from scratch", "ppo-scratch", "train/configs/ppo_scratch.yml", 10_000_000, longer=20_000_000),
     Curve("SAC from scratch", "sac-scratch", "train/configs/sac_scratch.yml", 2_000_000, algo="sac"),
-    Curve("PPO from the clone", "ppo-clone", "train/configs/ppo_clone.yml", 5_000_000),
+    Curve("PPO from the clone (5,120 tasks)", "ppo-clone", "train/configs/ppo_clone.yml", 5_000_000),
 )
 
 
@@ -218,10 +220,13 @@ def plot(rows: Sequence[dict[str, Any]], baselines: dict[str, Any], path: str) -
         if alone.any() and not alone.all():
             ax.plot(steps[alone] / 1e6, np.minimum(median[alone], top), color=color, lw=2, ls=":")
     grays = ("#000000", "#8c564b", "#bcbd22", "#7f7f7f", "#e377c2", "#17becf")
-    for k, (label, line) in enumerate(baselines["lines"].items()):
-        value = line["median_ratio"]
+    labels, gap, last = [], 0.025 * (top - 0.4), -math.inf  # label heights at least `gap` apart, in value order
+    for k, (label, line) in sorted(enumerate(baselines["lines"].items()), key=lambda e: e[1][1]["median_ratio"]):
+        last = max(line["median_ratio"], last + gap)
+        labels.append((k, label, line["median_ratio"], last))
+    for k, label, value, y in labels:
         ax.axhline(value, color=grays[k % len(grays)], ls="--", lw=1)
-        ax.annotate(f"{label} {value:.3f}", (1.0, value), xycoords=("axes fraction", "data"), xytext=(4, 0),
+        ax.annotate(f"{label} {value:.3f}", (1.0, y), xycoords=("axes fraction", "data"), xytext=(4, 0),
                     textcoords="offset points", va="center", fontsize=8, color=grays[k % len(grays)])
     seeds = baselines["seeds"]
     ax.set_xlabel("env steps [millions]")

@@ -14,6 +14,7 @@ SpaceManipulator-v0:
   reward: {relative: 10.0}
   clone:
     dataset: train/data/optimal_profiles
+    tasks: 5120
     validation_dataset: train/data/validation_profiles
     epochs: 40
     batch: 1024

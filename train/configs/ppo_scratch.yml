@@ -34,6 +34,6 @@ SpaceManipulator-v0:
   run:
     seed: 0
     eval_seeds: 900-949
-    eval_freq: 500000
+    eval_freq: 250000
     save_freq: 0
     best_metric: median_ratio
