@@ -279,6 +279,8 @@ def test_shipped_checkpoint_scores_its_reference_torque_through_loader_and_wrapp
     trained in, and scores the reference torque of results/results.csv."""
     from stable_baselines3 import PPO
 
+    from test_pins import PIN, PPO_REFERENCE_TORQUE
+
     from evaluate.rollout import run_episode
     from train.environments import wrap_action
 
@@ -286,7 +288,7 @@ def test_shipped_checkpoint_scores_its_reference_torque_through_loader_and_wrapp
     policy = make_policy("ppo")
     result = run_episode(policy, gym.make("SpaceManipulator-v0"))
     assert result.info["success"]
-    assert result.info["episode_torque"] == pytest.approx(124.414, abs=1e-3)  # N·m·s; pinv 184.62, optimum 96.97
+    assert result.info["episode_torque"] == pytest.approx(PPO_REFERENCE_TORQUE, abs=PIN)  # tests/test_pins.py
     env = wrap_action(gym.make("SpaceManipulator-v0"), RunConfig.from_run_folder(DEFAULT_MODEL_DIR))
     model = PPO.load(os.path.join(DEFAULT_MODEL_DIR, "model.zip"))
     obs, _ = env.reset()
