@@ -53,6 +53,7 @@ def budget_table(rows: list[dict[str, Any]], decisions: dict[str, dict[str, floa
 def draw(table: list[dict[str, Any]], path: str) -> None:
     """The curve: median and p90 of τ/τ_optimal against the median ms per decision (log scale)."""
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -61,16 +62,19 @@ def draw(table: list[dict[str, Any]], path: str) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
     ax.plot(ms, [row["median_to_optimal"] for row in table], "o-", color="tab:blue", label="median over tasks")
     ax.plot(ms, [row["p90_to_optimal"] for row in table], "s--", color="tab:orange", label="p90 over tasks")
-    for row, x in zip(table, ms):
+    for k, (row, x) in enumerate(zip(table, ms)):
+        last = k == len(table) - 1  # its label to the left, inside the axes
         ax.annotate(f"{row['budget_ms']:g} ms budget", (x, row["median_to_optimal"]), textcoords="offset points",
-                    xytext=(4, -12), fontsize=8)
+                    xytext=(-4 if last else 4, -12), ha="right" if last else "left", fontsize=8)
     ax.axhline(1.0, color="0.3", lw=1, ls=":", label="off-line optimum (cache)")
     ax.set_xscale("log")
+    ax.set_xticks(ms, [f"{x:.3g}" for x in ms])  # the measured times, no minor labels
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("ms per decision (median, one core; decisions after the first)")
     ax.set_ylabel("torque / off-line optimum")
     ax.set_title("mpc: torque against computation per decision\n(MuJoCo, reference task + evaluation seeds)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
