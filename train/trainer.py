@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from policies.twin_rollout import actor_parameters
 from train.config import RunConfig, algorithm_class
 from train.environments import check_env, make_eval_env, make_plain_env, make_train_env
-from train.evaluation import EvalFromStart, TorqueEvalCallback, pinv_torques, wall_seconds_so_far  # noqa: F401 (EvalFromStart: re-exported)
+from train.evaluation import TorqueEvalCallback, pinv_torques, wall_seconds_so_far
 from train.imitation import behaviour_cloning
 from train.interrupt import GracefulInterrupt, StopOnInterrupt, silence
 from train.run_folder import (
