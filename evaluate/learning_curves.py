@@ -70,7 +70,7 @@ class Curve:
     algo: str = "ppo"
 
 
-#: The budgets of the README's figure: issue 18's protocol for PPO (10M env steps per seed, the first seed
+#: The budgets of the README's figure: the from-scratch protocol for PPO (10M env steps per seed, the first seed
 #: continued to 20M), 2M for SAC (its Optuna trials' budget was 0.5M) and 5M for PPO from the clone.
 CURVES = (
     Curve("PPO from scratch", "ppo-scratch", "train/configs/ppo_scratch.yml", 10_000_000, longer=20_000_000),

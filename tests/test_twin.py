@@ -26,7 +26,7 @@ from policies.optimal import (
 
 #: 20 validation tasks spread over the range, plus the reference task (None).
 SEEDS = [None] + list(VALIDATION_SEEDS[::50][:20])
-TORQUE_RTOL = 1e-3  # issue 10's goal for the twin's episode torque (3.0e-4 seen, 9e-5 mean)
+TORQUE_RTOL = 1e-3  # the goal for the twin's episode torque against MuJoCo (3.0e-4 seen, 9e-5 mean)
 HAND_ATOL = 1e-5  # m: final and largest hand errors (3.2e-6 seen; success needs < 1 cm and ≤ 5 cm)
 
 
@@ -43,7 +43,7 @@ def _reset(envs_: dict[str, SpaceManipulatorEnv], seed: int | None) -> SpaceMani
 
 # ----------------------------------------------------------------------------- vs MuJoCo
 def test_episode_torque_success_and_errors_follow_mujoco():
-    """Issue 10's figure: worst relative error of ``episode_torque`` over 21 tasks (the
+    """The twin-vs-MuJoCo figure (goal ≤ 1e-3): worst relative error of ``episode_torque`` over 21 tasks (the
     reference and 20 validation tasks), for the zero action and a random 12-coefficient
     null-speed B-spline each (uniform in ±0.3 rad/s), one batched twin rollout of all 42;
     the MuJoCo side replays the same profiles with ``NullProfilePolicy``."""
