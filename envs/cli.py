@@ -22,6 +22,15 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def refuse(prog: str, message: str) -> int:
+    """Print the house's one-line error (``prog: error: message``) on stderr; returns exit status 2, for a
+    command line's ``main`` to return after argparse is done (bad values found later, missing files)."""
+    import sys
+
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2
+
+
 def parse_value(text: str) -> Any:
     """'3' → 3, '0.5' → 0.5, 'true' → True, '[1, 2]' → [1, 2], anything else stays a string."""
     lowered = text.strip().lower()

@@ -34,7 +34,7 @@ import warnings
 from importlib import metadata
 from typing import TYPE_CHECKING, Any, Sequence
 
-from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from policies.registry import BASELINE, SCRATCH_MODEL, SHIPPED_MODEL, check_spec, spec_forms
 
@@ -134,9 +134,6 @@ def _warn(message: str) -> None:
     print(f"{PROG}: warning: {message}", file=sys.stderr)
 
 
-def _fail(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    return 2
 
 
 def _label(spec: str) -> str:
@@ -323,16 +320,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         seeds = random_seeds(args)
     except ValueError as err:
-        return _fail(str(err))
+        return refuse(PROG, str(err))
     if args.gif is False and args.gif_policy is not None:
-        return _fail("--gif-policy asks for a GIF and --no-gif for none; drop one")
+        return refuse(PROG, "--gif-policy asks for a GIF and --no-gif for none; drop one")
 
     specs = list(args.policy or DEFAULT_POLICIES)
     try:  # cheap checks first: a refusal costs no MuJoCo, numba or torch
         figure_task = _figure_task(args.figure_task)
         names = [check_spec(s)[0] for s in specs + ([args.gif_policy] if args.gif_policy else [])][:len(specs)]
     except ValueError as err:
-        return _fail(str(err))
+        return refuse(PROG, str(err))
     from evaluate import scoreboard
     from evaluate.rollout import PolicySpecError, load_policy
 
@@ -355,7 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                          if gif_name == "optimal" else {}))
             gif_policy = (wanted, policy)
     except PolicySpecError as err:
-        return _fail(str(err))
+        return refuse(PROG, str(err))
     if add_baseline:
         _warn(f"added {BASELINE} as the baseline of the torque ratios")
 
@@ -367,7 +364,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         os.makedirs(args.out, exist_ok=True)
     except OSError as err:
-        return _fail(f"cannot create --out {args.out!r}: {err.strerror or err}")
+        return refuse(PROG, f"cannot create --out {args.out!r}: {err.strerror or err}")
 
     rows = scoreboard.evaluate(entries, task_sets, workers=args.workers, progress=not args.quiet, built=built)
     for label in dict.fromkeys(r["policy"] for r in rows):

@@ -35,7 +35,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from envs.cli import OneLineParser, single_threaded
+from envs.cli import OneLineParser, refuse, single_threaded
 
 PROG = "python -m evaluate.learning_curves"
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -326,12 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
 
-    def fail(message: str) -> int:
-        print(f"{PROG}: error: {message}", file=sys.stderr)
-        return 2
 
     if args.workers < 1:
-        return fail(f"--workers must be at least 1, got {args.workers}")
+        return refuse(PROG, f"--workers must be at least 1, got {args.workers}")
     baselines_file = os.path.join(args.out, "baselines.json")
     if args.plot_only:
         try:
@@ -339,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
             with open(baselines_file) as f:
                 baselines = json.load(f)
         except (FileNotFoundError, ValueError) as err:
-            return fail(str(err))
+            return refuse(PROG, str(err))
         write_outputs(args.out, rows, baselines)
         print(f"redrew {args.out}")
         return 0
@@ -348,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(shlex.join(cmd) for cmd in todo) or "every run is trained")
         return 0
     if todo and not args.train:
-        return fail(f"{len(todo)} training command(s) to run first (--train runs them; --commands lists them), "
+        return refuse(PROG, f"{len(todo)} training command(s) to run first (--train runs them; --commands lists them), "
                     f"e.g. {shlex.join(todo[0])}")
     for cmd in todo:
         print("+", shlex.join(cmd), flush=True)
@@ -357,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = curve_rows(args.runs)
         seeds = eval_seeds(args.runs)
     except (FileNotFoundError, ValueError) as err:
-        return fail(str(err))
+        return refuse(PROG, str(err))
     baselines = None
     if os.path.isfile(baselines_file) and not args.remeasure:
         with open(baselines_file) as f:

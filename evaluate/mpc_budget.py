@@ -21,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 from envs.seeds import SCOREBOARD_SEEDS, parse_seeds
 
 PROG = "python -m evaluate.mpc_budget"
@@ -99,16 +99,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not budgets or any(not np.isfinite(b) or b <= 0 for b in budgets):
             raise ValueError
     except ValueError:
-        print(f"{PROG}: error: --budgets must be positive numbers of ms, got {args.budgets!r}", file=sys.stderr)
-        return 2
+        return refuse(PROG, f"--budgets must be positive numbers of ms, got {args.budgets!r}")
     try:
         seeds = parse_seeds(args.seeds)
     except ValueError as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return 2
+        return refuse(PROG, str(err))
     if args.workers < 1:
-        print(f"{PROG}: error: --workers must be at least 1", file=sys.stderr)
-        return 2
+        return refuse(PROG, "--workers must be at least 1")
     from evaluate import scoreboard
     from evaluate.scoreboard import PolicyEntry
 

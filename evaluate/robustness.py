@@ -39,7 +39,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 from envs.settings import CONTROLLER_MODELS
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 
@@ -462,16 +462,13 @@ def aggregate_only(out: str) -> int:
             board = json.load(f)
         meta, rows, estimator = board["metadata"], board["episodes"], board["estimator"]
     except (OSError, ValueError, KeyError) as err:
-        return _fail(f"--aggregate-only needs a board.json in --out {out!r}: {err}")
+        return refuse(PROG, f"--aggregate-only needs a board.json in --out {out!r}: {err}")
     meta["payloads"] = [float(p) for p in meta["payloads"]]
     written = write_outputs(out, meta, rows, estimator)
     print(f"\nrewrote {', '.join(written)} in {out} from its episodes")
     return 0
 
 
-def _fail(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    return 2
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -489,19 +486,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         models = _names(args.models, "--models", CONTROLLER_MODELS)
         labels = _names(args.policies, "--policies", POLICIES)
     except ValueError as err:
-        return _fail(str(err))
+        return refuse(PROG, str(err))
     if not seeds or any(s not in EVALUATION_SEEDS for s in seeds):
-        return _fail(f"--seeds must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
+        return refuse(PROG, f"--seeds must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
     if not (math.isfinite(args.velocity_noise) and args.velocity_noise >= 0):
-        return _fail(f"--velocity-noise must be a non-negative number, got {args.velocity_noise}")
+        return refuse(PROG, f"--velocity-noise must be a non-negative number, got {args.velocity_noise}")
     if args.workers < 1:
-        return _fail("--workers must be at least 1")
+        return refuse(PROG, "--workers must be at least 1")
     if BASELINE not in labels:
         labels.insert(0, BASELINE)  # the ratios' baseline
     try:
         os.makedirs(args.out, exist_ok=True)
     except OSError as err:
-        return _fail(f"cannot create --out {args.out!r}: {err.strerror or err}")
+        return refuse(PROG, f"cannot create --out {args.out!r}: {err.strerror or err}")
     from evaluate import scoreboard
 
     started = time.perf_counter()

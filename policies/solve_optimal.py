@@ -39,7 +39,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, single_threaded
+from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, refuse, single_threaded
 from envs.seeds import (EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS,
                         parse_seeds)
 from policies.optimal.cache import (
@@ -154,8 +154,7 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
         try:
             data = profile_set.load(dataset)
         except (FileNotFoundError, ValueError) as err:
-            print(f"{PROG}: error: {err}", file=sys.stderr)
-            return 2
+            return refuse(PROG, str(err))
         rows = [{"episode_torque": t, "pinv_torque": p, "success": s, "restart_kind": k, "base_attitude_change": b,
                  "twin_torque": w} for t, p, s, k, b, w in zip(data.episode_torque, data.pinv_torque, data.success,
                                                                data.restart_kind, data.base_attitude_change,
@@ -166,8 +165,7 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
         rows = list(entries.values())
         source = cache
     if not rows:
-        print(f"{PROG}: error: no solved tasks in {source}", file=sys.stderr)
-        return 2
+        return refuse(PROG, f"no solved tasks in {source}")
     s = summary(rows)
     print(f"{source}: {s['tasks']} tasks, {s['successes']} successful; optimum / pinv median {s['median_ratio']:.3f} "
           f"(p10 {s['ratio_p10']:.3f}, p90 {s['ratio_p90']:.3f}); best start: "
@@ -177,15 +175,12 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
             f", p99 {s['twin_vs_mujoco_p99_rel_successful']:.1e})")
     if compare:
         if dataset:
-            print(f"{PROG}: error: --compare compares two caches (not --dataset)", file=sys.stderr)
-            return 2
+            return refuse(PROG, "--compare compares two caches (not --dataset)")
         if not os.path.isfile(compare):
-            print(f"{PROG}: error: --compare: no cache at {compare}", file=sys.stderr)
-            return 2
+            return refuse(PROG, f"--compare: no cache at {compare}")
         c = comparison(entries, load_cache(compare))
         if c is None:
-            print(f"{PROG}: error: {cache} and {compare} share no task", file=sys.stderr)
-            return 2
+            return refuse(PROG, f"{cache} and {compare} share no task")
         print(f"against {compare}: {c['tasks']} shared tasks, torque ratio median {c['median_ratio']:.3f} "
               f"(min {c['min_ratio']:.3f}, max {c['max_ratio']:.3f}), {c['worse']} worse "
               f"({c['worse_than_0.1_percent']} by more than 0.1 %); {c['successes']}/{c['tasks']} replays successful")
@@ -240,9 +235,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
 
-    def fail(message: str) -> int:
-        print(f"{PROG}: error: {message}", file=sys.stderr)
-        return 2
 
     if args.report:
         return report(args.cache, args.dataset, args.compare)
@@ -252,19 +244,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = SolverConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(SolverConfig)
                                  if f.name != "random_scales"})
     except ValueError as err:
-        return fail(str(err))
+        return refuse(PROG, str(err))
     if args.chunk < 1 or args.workers < 1:
-        return fail("--chunk and --workers must be at least 1")
+        return refuse(PROG, "--chunk and --workers must be at least 1")
     env_kwargs = dict(args.env_kwargs)
     if env_kwargs:
         error = check_env_kwargs(env_kwargs)
         if error:
-            return fail(error)
+            return refuse(PROG, error)
     if args.dataset:
         if not seeds:
-            return fail("--dataset needs --seeds (training seeds from 10000 up, or validation seeds 0–999)")
+            return refuse(PROG, "--dataset needs --seeds (training seeds from 10000 up, or validation seeds 0–999)")
         if any(s in EVALUATION_SEEDS for s in seeds):
-            return fail(f"a profile set takes training seeds (≥ {TRAINING_SEED_START}) or validation seeds "
+            return refuse(PROG, f"a profile set takes training seeds (≥ {TRAINING_SEED_START}) or validation seeds "
                         f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), never evaluation seeds")
         from policies import profile_set
 
@@ -272,12 +264,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             profile_set.write_meta(args.dataset, meta)
         except ValueError as err:
-            return fail(str(err))
+            return refuse(PROG, str(err))
         done = set() if args.force else profile_set.solved_seeds(args.dataset)
         todo: list[int | None] = [s for s in seeds if s not in done]
     else:
         if any(s not in EVALUATION_SEEDS for s in seeds):
-            return fail("the scoreboard cache holds evaluation seeds (1000–9999); use --dataset for training seeds")
+            return refuse(PROG, "the scoreboard cache holds evaluation seeds (1000–9999); use --dataset for training seeds")
         from policies.optimal.cache import task_key_for
 
         cached = set() if args.force else set(load_cache(args.cache))

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 
-from envs.cli import single_threaded
+from envs.cli import refuse, single_threaded
 from train.config import (
     CONFIG_FILE,
     DEFAULT_ENV,
@@ -28,8 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     def fail(err: Exception) -> int:
-        print(f"{parser.prog}: error: {err}", file=sys.stderr)
-        return 2
+        return refuse(parser.prog, str(err))
 
     try:
         check_optimize_flags(args)

@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from envs import kernel
-from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 from envs.twin import Twin
 from policies import profile_set
 from policies.optimal import agent_step_basis
@@ -83,14 +83,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     if args.tasks < 0:
-        return _fail("--tasks must be ≥ 0")
+        return refuse(PROG, "--tasks must be ≥ 0")
     out_folder = os.path.dirname(os.path.abspath(args.out))
     if not args.out.endswith(".npz") or not os.path.isdir(out_folder):  # before the replay, not after it
-        return _fail(f"--out must be a .npz file in an existing folder, got {args.out!r}")
+        return refuse(PROG, f"--out must be a .npz file in an existing folder, got {args.out!r}")
     try:
         profiles = profile_set.load(args.dataset)
     except (FileNotFoundError, ValueError) as err:
-        return _fail(str(err))
+        return refuse(PROG, str(err))
     if args.tasks:
         profiles = profiles.select(slice(0, args.tasks))
     started = time.perf_counter()
@@ -101,9 +101,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _fail(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    return 2
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, OneLineParser, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 
 PROG = "python -m train.plan_heads"
 
@@ -100,11 +100,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     single_threaded()
     args = build_parser().parse_args(argv)
     if args.heads < 1 or args.epochs < 1 or args.tasks < 0:
-        print(f"{PROG}: error: --heads and --epochs must be at least 1, --tasks non-negative", file=sys.stderr)
-        return 2
+        return refuse(PROG, "--heads and --epochs must be at least 1, --tasks non-negative")
     if not args.out.endswith(".npz"):
-        print(f"{PROG}: error: --out must name a .npz file, got {args.out!r}", file=sys.stderr)
-        return 2
+        return refuse(PROG, f"--out must name a .npz file, got {args.out!r}")
     from policies import profile_set
     from train.stages import check_seed_range
 
@@ -114,8 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_seed_range(args.dataset, train_set.seed, training=True)
         check_seed_range(args.validation_dataset, validation.seed, training=False)
     except (FileNotFoundError, ValueError) as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return 2
+        return refuse(PROG, str(err))
     if args.tasks:
         train_set = train_set.select(slice(0, args.tasks))
     train_set = train_set.select(train_set.success)  # failed solves teach nothing
