@@ -49,6 +49,14 @@ DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
 VERSIONED = ("numpy", "mujoco", "gymnasium", "stable-baselines3", "torch", "scipy", "matplotlib", "imageio")
+MAIN_OUT = "results"
+RUNS_OUT = os.path.join("runs", "evaluate")
+#: Rough seconds of one episode on one core, by policy (the rest: :data:`TYPICAL_SECONDS`), for the
+#: estimate a long run prints before it starts.
+EPISODE_SECONDS = {"mpc": 1.5, "ppo-checked": 0.1}
+TYPICAL_SECONDS = 0.05
+#: A run whose estimate passes this many seconds says how many episodes and how long before it starts.
+LONG_RUN_SECONDS = 300.0
 RENDER_FIX = ("headless rendering needs MUJOCO_GL=egl (with libegl1), or MUJOCO_GL=osmesa with Debian's "
               "libosmesa6")
 
@@ -72,7 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", metavar="LIST", default=None,
                         help="random-task seeds as a list, e.g. '1000-1019' or '1000,1005,1010-1012' "
                              "(instead of --seed/--episodes; default: the --seed/--episodes range)")
-    parser.add_argument("--out", default="results", metavar="DIR", help="output folder")
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help=f"output folder (default: {MAIN_OUT}/ for the main job, the command with no task, "
+                             f"seed or policy options; {RUNS_OUT}/<UTC time>/ for any other run, so that a small "
+                             "run never overwrites the committed board)")
     parser.add_argument("--workers", type=_positive, default=2, help="worker processes, each with its own env")
     parser.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True, help="draw the figures")
     parser.add_argument("--figure-task", default="reference", metavar="reference|SEED",
@@ -89,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "~/.cache/space-manipulator/optimal_cache.json (never the shipped one); "
                              "otherwise they are skipped")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.epilog = "Ctrl-C stops a run within seconds and writes the episodes finished so far as a partial board (exit 130)."
     return parser
 
 
@@ -128,6 +140,34 @@ def random_seeds(args: argparse.Namespace) -> list[int]:
     if first < 0:
         raise ValueError(f"--seed {first}: seeds are non-negative")
     return list(range(first, first + count))
+
+
+def is_main_job(args: argparse.Namespace) -> bool:
+    """Whether the arguments ask for the main job's board (every default policy, task and seed)."""
+    return (args.policy is None and args.task == "both" and args.seeds is None and args.seed is None
+            and args.episodes is None and args.figure_task == "reference" and args.gif_policy is None)
+
+
+def default_out(args: argparse.Namespace) -> str:
+    """``--out``'s default: ``results`` for the main job, a new folder under ``runs/evaluate`` for any other."""
+    if is_main_job(args):
+        return MAIN_OUT
+    return _new_run_folder()
+
+
+def _new_run_folder(suffix: str = "") -> str:
+    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    path, n = os.path.join(RUNS_OUT, stamp + suffix), 1
+    while os.path.exists(path):
+        n += 1
+        path = os.path.join(RUNS_OUT, f"{stamp}{suffix}-{n}")
+    return path
+
+
+def run_estimate(names: Sequence[str], episodes_per_policy: int, workers: int) -> tuple[int, float]:
+    """Episodes and rough wall seconds of a run (:data:`EPISODE_SECONDS`, one core per worker)."""
+    seconds = sum(EPISODE_SECONDS.get(name, TYPICAL_SECONDS) for name in names) * episodes_per_policy
+    return len(names) * episodes_per_policy, seconds / max(1, workers)
 
 
 def _warn(message: str) -> None:
@@ -172,6 +212,7 @@ def resolve_policies(specs: Sequence[str], solve_missing: bool
             model_path = policy.path
             info["training_meta"] = policy.meta
         elif isinstance(policy, OptimalControl):
+            policy.check_caches()  # the shipped cache must parse; a user cache that does not is one warning
             model_path = os.path.abspath(policy.cache_path)
             info["cache_exists"] = os.path.isfile(model_path)
         info["model_path"] = None if model_path is None else portable_path(model_path)
@@ -308,6 +349,28 @@ def _first_line(err: BaseException) -> str:
     return text.splitlines()[0] if text else ""
 
 
+def _write_partial(rows: list[dict[str, Any]], total: int, task_sets: dict[str, list[int | None]],
+                   policy_meta: list[dict[str, Any]], out: str | None) -> int:
+    """After Ctrl-C: the finished episodes as a partial board (never over the committed one); exit 130."""
+    from evaluate import scoreboard
+
+    out = out or _new_run_folder("-partial")
+    os.makedirs(out, exist_ok=True)
+    scoreboard.decision_times(rows)
+    aggregates = scoreboard.aggregate(rows)
+    table = scoreboard.format_scoreboard(aggregates, task_sets)
+    _write_json(os.path.join(out, "results.json"), {
+        "metadata": {"partial": True, "episodes_finished": len(rows), "episodes_asked": total, "seeds": task_sets,
+                     "baseline": BASELINE},
+        "policies": policy_meta, "aggregates": aggregates, "episodes": rows})
+    scoreboard.write_csv(os.path.join(out, "results.csv"), rows)
+    with open(os.path.join(out, "scoreboard.txt"), "w") as f:
+        f.write(f"PARTIAL: {len(rows)} of {total} episodes (interrupted)\n{table}\n")
+    print(f"{PROG}: interrupted: wrote a partial board of {len(rows)} of {total} episodes to {out}", file=sys.stderr,
+          flush=True)
+    return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m evaluate`` / ``space-manipulator-evaluate``; the exit status."""
     single_threaded()
@@ -332,6 +395,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return refuse(PROG, str(err))
     from evaluate import scoreboard
     from evaluate.rollout import PolicySpecError, load_policy
+    from policies.optimal.cache import CacheError
 
     for model, skipped in ((SHIPPED_MODEL, ("ppo", "ppo-checked")), (SCRATCH_MODEL, ("ppo-scratch",))):
         if args.policy is None and not os.path.isfile(model):
@@ -351,7 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 policy = load_policy(args.gif_policy, **({"solve_missing": args.solve_missing}
                                                          if gif_name == "optimal" else {}))
             gif_policy = (wanted, policy)
-    except PolicySpecError as err:
+    except (PolicySpecError, CacheError) as err:
         return refuse(PROG, str(err))
     if add_baseline:
         _warn(f"added {BASELINE} as the baseline of the torque ratios")
@@ -361,12 +425,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         task_sets["reference"] = [None]
     if args.task in ("random", "both"):
         task_sets["random"] = list(seeds)
+    chosen_out = args.out is not None
+    out = args.out if chosen_out else default_out(args)
     try:
-        os.makedirs(args.out, exist_ok=True)
+        os.makedirs(out, exist_ok=True)
     except OSError as err:
-        return refuse(PROG, f"cannot create --out {args.out!r}: {err.strerror or err}")
+        return refuse(PROG, f"cannot create --out {out!r}: {err.strerror or err}")
+    if not chosen_out and out != MAIN_OUT:
+        print(f"writing to {out} (not the committed {MAIN_OUT}/: this is not the main job; --out chooses)", flush=True)
+    episodes, seconds = run_estimate([e.spec.partition(":")[0].strip().lower() for e in entries],
+                                     sum(len(v) for v in task_sets.values()), args.workers)
+    if seconds > LONG_RUN_SECONDS:
+        print(f"{episodes:,} episodes on {args.workers} workers: about {seconds / 3600:.1f} h "
+              f"({seconds / 60:,.0f} min); Ctrl-C stops it and writes the episodes finished so far", flush=True)
 
-    rows = scoreboard.evaluate(entries, task_sets, workers=args.workers, progress=not args.quiet, built=built)
+    outcome = scoreboard.run_board(entries, task_sets, workers=args.workers, progress=not args.quiet, built=built)
+    rows = outcome.rows
+    if outcome.interrupted:
+        return _write_partial(rows, outcome.total, task_sets, policy_meta, out if chosen_out else None)
     for label in dict.fromkeys(r["policy"] for r in rows):
         skipped = [r for r in rows if r["policy"] == label and r["status"] == "skipped"]
         if skipped:
@@ -400,24 +476,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         "aggregates": aggregates,
         "episodes": rows,
     }
-    _write_json(os.path.join(args.out, "results.json"), report)
-    scoreboard.write_csv(os.path.join(args.out, "results.csv"), rows)
-    with open(os.path.join(args.out, "scoreboard.txt"), "w") as f:
+    _write_json(os.path.join(out, "results.json"), report)
+    scoreboard.write_csv(os.path.join(out, "results.csv"), rows)
+    with open(os.path.join(out, "scoreboard.txt"), "w") as f:
         f.write(table + "\n")
 
-    outputs = _media(built, args.figures, gif_policy, figure_task, args.out)
+    outputs = _media(built, args.figures, gif_policy, figure_task, out)
     written = ["results.json", "results.csv", "scoreboard.txt", *outputs["figures"].values()]
     if outputs["gif"]:
         written.append(outputs["gif"]["file"])
-    _write_json(os.path.join(args.out, RUN_METADATA), {
+    _write_json(os.path.join(out, RUN_METADATA), {
         "timestamp": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "git_commit": _git_commit(), "platform": platform.platform(), "versions": _versions(),
-        "argv": list(sys.argv[1:] if argv is None else argv), "cwd": os.getcwd(), "out": os.path.abspath(args.out),
+        "argv": list(sys.argv[1:] if argv is None else argv), "cwd": os.getcwd(), "out": os.path.abspath(out),
         "workers": args.workers, "evaluation_seconds": round(eval_seconds, 2),
         "total_seconds": round(time.perf_counter() - started, 2), "decision_ms": decision_ms, "outputs": outputs,
         "model_paths": {e.label: e.model_path for e in entries if e.model_path},
     })
-    print(f"\nwrote {', '.join(written)} and {RUN_METADATA} to {args.out} ({time.perf_counter() - started:.1f} s)")
+    print(f"\nwrote {', '.join(written)} and {RUN_METADATA} to {out} ({time.perf_counter() - started:.1f} s)")
     return 0
 
 

@@ -14,17 +14,16 @@ import csv
 import math
 import os
 import statistics
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from typing import Any, Iterable, Sequence
 
 import numpy as np
-from tqdm import tqdm
 
 from envs.seeds import EVALUATION_SEEDS, VALIDATION_SEEDS
+from evaluate.pool import PoolOutcome, run_jobs, run_serial
 from evaluate.rollout import load_policy, make_env, run_episode
 from policies import OptimalControl, Policy
+from policies.optimal.cache import silence_warnings
 from policies.registry import BASELINE
 
 TASK_SETS = ("reference", "random")
@@ -101,7 +100,8 @@ def _init_worker(entries: list[PolicyEntry], single_thread: bool,
     _ENVS.clear()
     _VARIANTS.clear()
     _VARIANTS.update(variants or {"": {}})
-    if single_thread:
+    if single_thread:  # a pool's worker
+        silence_warnings()  # the parent has said each cache warning once
         # Several workers on few cores: one torch thread each avoids oversubscription.
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         try:
@@ -167,10 +167,13 @@ def decision_times(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]
     return out
 
 
-def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,
-             progress: bool = True, built: dict[str, Policy] | None = None,
-             variants: dict[str, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+def run_board(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,
+              progress: bool = True, built: dict[str, Policy] | None = None,
+              variants: dict[str, dict[str, Any]] | None = None) -> PoolOutcome:
     """Run every policy on every task (in every env variant); rows in job order (independent of ``workers``).
+
+    Ctrl-C stops the run (``evaluate.pool``): the outcome holds the episodes that finished and says it
+    was interrupted.
 
     Args:
         entries: the policies.
@@ -184,27 +187,22 @@ def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | Non
     """
     variants = variants or {"": {}}
     jobs = make_jobs([e.label for e in entries], task_sets, list(variants))
-    rows: list[dict[str, Any] | None] = [None] * len(jobs)
-    bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress, dynamic_ncols=True)
-    try:
-        if workers <= 1:
-            _init_worker(list(entries), single_thread=False, variants=variants)
-            _POLICIES.update(built or {})
-            for job in jobs:
-                rows[job.index] = run_job(job)
-                bar.update()
-        else:
-            # spawn: a clean interpreter per worker (no forked MuJoCo/torch/GL state).
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                     initializer=_init_worker, initargs=(list(entries), True, variants)) as pool:
-                futures = [pool.submit(run_job, job) for job in jobs]
-                for future in as_completed(futures):
-                    row = future.result()
-                    rows[row["index"]] = row
-                    bar.update()
-    finally:
-        bar.close()
-    return [r for r in rows if r is not None]
+    if workers <= 1:
+        _init_worker(list(entries), single_thread=False, variants=variants)
+        _POLICIES.update(built or {})
+        return run_serial(jobs, run_job, progress)
+    return run_jobs(jobs, run_job, workers, progress, initializer=_init_worker,
+                    initargs=(list(entries), True, variants))
+
+
+def evaluate(entries: Sequence[PolicyEntry], task_sets: dict[str, list[int | None]], workers: int = 1,
+             progress: bool = True, built: dict[str, Policy] | None = None,
+             variants: dict[str, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """:func:`run_board`'s rows; Ctrl-C raises ``KeyboardInterrupt`` once the workers have stopped."""
+    outcome = run_board(entries, task_sets, workers, progress, built, variants)
+    if outcome.interrupted:
+        raise KeyboardInterrupt
+    return outcome.rows
 
 
 # --------------------------------------------------------------------- aggregates

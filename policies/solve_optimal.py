@@ -45,7 +45,9 @@ from envs.seeds import (EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START,
 from policies.optimal.cache import (
     DEFAULT_CACHE,
     CachedProfile,
+    CacheError,
     load_cache,
+    read_cache_file,
     store_results,
 )
 from policies.optimal.config import RESTART_KINDS, SolverConfig
@@ -132,19 +134,33 @@ def summary(results: Sequence[dict[str, Any]] | Any) -> dict[str, Any]:
             "twin_vs_mujoco_p99_rel_successful": float(np.percentile(twin_error, 99))}
 
 
-def comparison(new: dict[str, dict[str, Any]], old: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
-    """The cache ``new`` against ``old`` on the tasks both hold (matched by seed, None for the reference
-    task, so that a cache keyed by an older task-key format still compares): MuJoCo torque ratios new / old."""
-    new_by_seed = {entry["seed"]: entry for entry in new.values()}
-    old_by_seed = {entry["seed"]: entry for entry in old.values()}
-    shared = sorted(set(new_by_seed) & set(old_by_seed), key=lambda s: -1 if s is None else s)
+def comparison(new: dict[str, dict[str, Any]], old: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The cache ``new`` against ``old`` on the tasks both hold: MuJoCo torque ratios new / old.
+
+    Tasks are matched by seed (None for the reference task) where every entry of both caches has one, so
+    that a cache keyed by another task-key format still compares; otherwise by task key.
+
+    Raises:
+        ValueError: no task matches, with the reason in one line.
+    """
+    if all("seed" in e for e in new.values()) and all("seed" in e for e in old.values()):
+        by = "seed"
+        new_by = {entry["seed"]: entry for entry in new.values()}
+        old_by = {entry["seed"]: entry for entry in old.values()}
+    else:
+        by = "task key"
+        new_by, old_by = new, old
+    shared = sorted(set(new_by) & set(old_by), key=lambda s: (s is not None, str(s) if by == "task key" else s or 0))
     if not shared:
-        return None
-    ratio = np.array([new_by_seed[s]["episode_torque"] / old_by_seed[s]["episode_torque"] for s in shared])
-    return {"tasks": len(shared), "median_ratio": float(np.median(ratio)), "min_ratio": float(ratio.min()),
-            "max_ratio": float(ratio.max()), "worse": int((ratio > 1).sum()),
+        without = "" if by == "seed" else " (the older cache has no seed fields, and no task key is in both)"
+        raise ValueError(f"the two caches share no task by {by}{without}")
+    if not all("episode_torque" in old_by[s] for s in shared):
+        raise ValueError("the older cache's entries have no episode_torque to compare")
+    ratio = np.array([new_by[s]["episode_torque"] / old_by[s]["episode_torque"] for s in shared])
+    return {"tasks": len(shared), "matched_by": by, "median_ratio": float(np.median(ratio)),
+            "min_ratio": float(ratio.min()), "max_ratio": float(ratio.max()), "worse": int((ratio > 1).sum()),
             "worse_than_0.1_percent": int((ratio > 1.001).sum()),
-            "successes": int(sum(bool(new_by_seed[s]["success"]) for s in shared))}
+            "successes": int(sum(bool(new_by[s]["success"]) for s in shared))}
 
 
 def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
@@ -161,7 +177,10 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
                                                                data.twin_torque)]
         source = dataset
     else:
-        entries = load_cache(cache)
+        try:
+            entries = load_cache(cache)
+        except CacheError as err:
+            return refuse(PROG, str(err))
         rows = list(entries.values())
         source = cache
     if not rows:
@@ -178,10 +197,11 @@ def report(cache: str, dataset: str | None, compare: str | None = None) -> int:
             return refuse(PROG, "--compare compares two caches (not --dataset)")
         if not os.path.isfile(compare):
             return refuse(PROG, f"--compare: no cache at {compare}")
-        c = comparison(entries, load_cache(compare))
-        if c is None:
-            return refuse(PROG, f"{cache} and {compare} share no task")
-        print(f"against {compare}: {c['tasks']} shared tasks, torque ratio median {c['median_ratio']:.3f} "
+        try:
+            c = comparison(entries, read_cache_file(compare))
+        except (CacheError, ValueError) as err:
+            return refuse(PROG, f"--compare {compare}: {err}")
+        print(f"against {compare}: {c['tasks']} shared tasks (matched by {c['matched_by']}), torque ratio median {c['median_ratio']:.3f} "
               f"(min {c['min_ratio']:.3f}, max {c['max_ratio']:.3f}), {c['worse']} worse "
               f"({c['worse_than_0.1_percent']} by more than 0.1 %); {c['successes']}/{c['tasks']} replays successful")
     return 0
@@ -272,7 +292,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return refuse(PROG, "the scoreboard cache holds evaluation seeds (1000–9999); use --dataset for training seeds")
         from policies.optimal.cache import task_key_for
 
-        cached = set() if args.force else set(load_cache(args.cache))
+        try:
+            cached = set() if args.force else set(load_cache(args.cache))
+        except CacheError as err:
+            return refuse(PROG, str(err))
         todo = [s for s in ([None] * (not args.no_reference) + seeds) if task_key_for(s, **env_kwargs) not in cached]
     print(f"{PROG}: {len(todo)} tasks to solve ({len(seeds) + (0 if args.dataset or args.no_reference else 1) - len(todo)} "
           f"already solved)", flush=True)

@@ -12,7 +12,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict, dataclass
+import sys
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import gymnasium as gym
@@ -142,17 +143,93 @@ def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile
 
 
 # ----------------------------------------------------------------------------- files
-def load_cache(path: str) -> dict[str, dict[str, Any]]:
-    """The cache as {task_key: entry}; empty if the file does not exist."""
+#: The fields every cache entry holds (:class:`CachedProfile`); an entry without them is of another layout.
+ENTRY_FIELDS = tuple(f.name for f in fields(CachedProfile))
+
+
+class CacheError(ValueError):
+    """A cache file that cannot be read: it does not parse, or it is not {task_key: entry}."""
+
+
+_WARNED: set[str] = set()
+_SILENT = False
+
+
+def _warn_once(message: str) -> None:
+    """One line on stderr per message and process (none in a process that :func:`silence_warnings`)."""
+    if not _SILENT and message not in _WARNED:
+        _WARNED.add(message)
+        print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+def silence_warnings() -> None:
+    """No cache warnings from this process (a pool's worker, whose parent has said them once)."""
+    global _SILENT
+    _SILENT = True
+
+
+def read_cache_file(path: str) -> dict[str, dict[str, Any]]:
+    """Every entry of a cache file, {task_key: entry}, of any layout (e.g. an older cache to compare with).
+
+    Raises:
+        CacheError: the file does not parse as JSON, or is not an object of objects.
+    """
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise CacheError(f"{path} does not parse as JSON ({err})") from None
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise CacheError(f"{path} is not a cache: expected {{task_key: entry}}")
+    return data
+
+
+def _read_entries(path: str) -> tuple[dict[str, dict[str, Any]], int]:
+    """{task_key: entry} of the entries of the current layout, and how many others the file holds."""
+    data = read_cache_file(path)
+    current = {k: v for k, v in data.items() if all(name in v for name in ENTRY_FIELDS)}
+    return current, len(data) - len(current)
+
+
+def load_cache(path: str, strict: bool = True) -> dict[str, dict[str, Any]]:
+    """The cache as {task_key: entry}; empty if the file does not exist.
+
+    Args:
+        path: the JSON file.
+        strict: a file that cannot be read raises (the shipped cache); with ``strict=False`` (a user
+            cache) it is one warning line naming the file and is read as empty, and entries of an
+            older layout are left out with one warning, so that their tasks are solved again.
+
+    Raises:
+        CacheError: with ``strict``, the file does not parse or holds entries of another layout.
+    """
     if not os.path.exists(path):
         return {}
-    with open(path) as f:
-        return json.load(f)
+    try:
+        entries, foreign = _read_entries(path)
+    except CacheError as err:
+        if strict:
+            raise
+        _warn_once(f"{err}; read as empty, its tasks are solved again")
+        return {}
+    if foreign:
+        message = f"{path}: {foreign} entries lack fields of {', '.join(ENTRY_FIELDS)} (an older layout)"
+        if strict:
+            raise CacheError(message)
+        _warn_once(f"{message}; left out, their tasks are solved again")
+    return entries
 
 
 def store_results(path: str, results: list[CachedProfile]) -> None:
-    """Add or replace tasks in the cache file (written atomically, keys sorted)."""
-    cache = load_cache(path)
+    """Add or replace tasks in a user cache file (written atomically, keys sorted).
+
+    A file that cannot be read is kept beside the new one as ``<path>.unreadable``, not overwritten.
+    """
+    try:
+        cache, _ = _read_entries(path) if os.path.exists(path) else ({}, 0)
+    except CacheError:
+        os.replace(path, f"{path}.unreadable")
+        cache = {}
     for result in results:
         cache[result.task_key] = asdict(result)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

@@ -71,10 +71,16 @@ class OptimalControl(NullProfilePolicy):
         self.plan = plan
         self.last_result: CachedProfile | None = None
 
+    def check_caches(self) -> None:
+        """Read both caches once: the shipped one must parse (:class:`~policies.optimal.cache.CacheError`),
+        a user cache that does not is one warning line and counts as empty."""
+        load_cache(self.cache_path, strict=self.cache_path != self.user_cache)
+        load_cache(self.user_cache, strict=False)
+
     def lookup(self, key: str) -> CachedProfile | None:
         """The cached entry of ``key`` (the given cache first, then the user's), or None."""
         for path in dict.fromkeys((self.cache_path, self.user_cache)):
-            entry = load_cache(path).get(key)
+            entry = load_cache(path, strict=path != self.user_cache).get(key)
             if entry is not None:
                 return CachedProfile(**entry)
         return None
