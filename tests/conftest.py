@@ -82,11 +82,9 @@ def set_state(env: SpaceManipulatorEnv, q: np.ndarray, qdot: np.ndarray | None =
     mujoco.mj_forward(env.model, data)
     env.invalidate_caches()
     if qdot is not None:
-        from reference_dynamics import MujocoReduction
+        from reference_dynamics import PlanarReference
 
-        X = MujocoReduction(env.model).compute(data).X  # MuJoCo's own H_b⁻¹ H_bm
-        data.qvel[3:] = qdot
-        data.qvel[:3] = -X @ qdot  # zero linear and angular momentum
+        data.qvel[:] = PlanarReference(env.model).zero_momentum_velocity(data.qpos, qdot)  # zero momentum
         mujoco.mj_forward(env.model, data)
         env.invalidate_caches()
 
@@ -99,10 +97,10 @@ def random_bent_q(rng: np.random.Generator) -> np.ndarray:
 
 def terms_match_reduction_at_a_random_state(env: SpaceManipulatorEnv, reference, rng: np.random.Generator):
     """Put the robot at a random bent state and base pose, and assert that the env's J*, H*, c*, F equal
-    ``reference.compute`` (``reference_dynamics.MujocoReduction``: MuJoCo's own, reduced); returns both."""
+    ``reference.reduction`` (``reference_dynamics.PlanarReference``, the tests' NumPy model); returns both."""
     set_state(env, random_bent_q(rng), rng.uniform(-1.0, 1.0, 3),
               base_pose=np.r_[rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)])
-    ours, theirs = env.terms(), reference.compute(env.data)
+    ours, theirs = env.terms(), reference.reduction(env.data.qpos, env.data.qvel[3:])
     np.testing.assert_allclose(ours.J_star, theirs.J_star, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ours.H_star, theirs.H_star, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(ours.c_star, theirs.c_star, rtol=1e-9, atol=1e-10)

@@ -1,12 +1,12 @@
 """The computed-torque tick (the kernel's, on MuJoCo's state) against the paper's equations in numpy on
-MuJoCo's own reduction of its full model."""
+the tests' NumPy reduction of the full 6-dof model (``reference_dynamics``)."""
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
 from conftest import random_bent_q, set_state
-from reference_dynamics import MujocoReduction
+from reference_dynamics import PlanarReference
 
 from envs import kernel, rules
 
@@ -21,7 +21,7 @@ def _line_through(p_ref: np.ndarray, v_ref: np.ndarray, step: int, env) -> tuple
 def test_one_tick_is_eqs_22_to_29(env):
     rng = np.random.default_rng(0)
     ctl = env.controller
-    reference = MujocoReduction(env.model)
+    reference = PlanarReference(env.model)
     s = env.settings
     T = np.zeros(kernel.T_VALUES)
     for _ in range(10):
@@ -35,7 +35,7 @@ def test_one_tick_is_eqs_22_to_29(env):
         ctl.reset(start, delta)
         c = ctl.state
         c["q_d"][0], c["qdot_d"][0], c["nu_prev"][0], c["nu_new"][0], c["step"][0] = q_d, qdot_d, nu, nu, step
-        terms = reference.compute(env.data)
+        terms = reference.reduction(env.data.qpos, env.data.qvel[3:])
         J = terms.J_star
         J_pinv = np.linalg.pinv(J)
         hand = env.data.site_xpos[env.hand_site, :2]

@@ -6,15 +6,16 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import random_bent_q, set_state
-from reference_dynamics import MujocoReduction, closed_form_axis_rate
+from dme_reference import attitude_derivative, closed_form_axis_rate, dme_matrix
+from reference_dynamics import PlanarReference
 
 from envs import dme
 
 
 def _G(env) -> np.ndarray:
-    """G (eq. 7) from MuJoCo's own reduction of its full model (independent of the kernel)."""
-    terms = MujocoReduction(env.model).compute(env.data)
-    return dme.dme_matrix(terms.J_star, terms.H_star)
+    """G (eq. 7) from the NumPy reference's reduction of the full model (independent of the kernel)."""
+    terms = PlanarReference(env.model).reduction(env.data.qpos, env.data.qvel[3:])
+    return dme_matrix(terms.J_star, terms.H_star)
 
 
 def test_major_axis_is_direction_of_largest_acceleration_per_unit_torque(env):
@@ -82,7 +83,7 @@ def test_dG_analytic_matches_finite_difference(env):
         set_state(env, q, base_pose=np.array([0, 0, -h]))
         Gm = _G(env)
         set_state(env, q)
-        dG0 = dme.attitude_derivative(_G(env))
+        dG0 = attitude_derivative(_G(env))
         assert np.linalg.norm((Gp - Gm) / (2 * h) - dG0) / np.linalg.norm(dG0) < 1e-5
         np.testing.assert_allclose(env.axis_sensitivity().dG_dq[0], dG0, rtol=1e-9, atol=1e-12)
 

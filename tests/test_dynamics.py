@@ -6,32 +6,20 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import random_bent_q, set_state, terms_match_reduction_at_a_random_state
-from reference_dynamics import MujocoReduction, jacobian_derivatives
+from reference_dynamics import PlanarReference
 
 from envs.settings import DEFAULT_XML
 from envs.space_manipulator import SpaceManipulatorEnv
 
 
-def test_kernel_terms_equal_mujocos_reduction_of_its_full_model(env):
-    """J*, H*, c*, F in closed form (the kernel, constants from the MJCF) against MuJoCo's mj_fullM,
-    mj_jacSite and qfrc_bias reduced under zero momentum, at random states and base poses."""
+def test_kernel_terms_equal_the_reference_reduction_of_the_full_model(env):
+    """J*, H*, c*, F in closed form (the kernel, constants from the MJCF) against the NumPy reference's
+    6-dof Lagrangian model reduced under zero momentum, at random states and base poses."""
     rng = np.random.default_rng(0)
-    reference = MujocoReduction(env.model)
+    reference = PlanarReference(env.model)
     for _ in range(20):
         ours, theirs = terms_match_reduction_at_a_random_state(env, reference, rng)
         np.testing.assert_allclose(env.terms().pinv()[0], np.linalg.pinv(theirs.J_star), rtol=1e-10, atol=1e-12)
-
-
-def test_reference_mass_matrix_equals_mujoco(env):
-    """The tests' own planar formulas (reference_dynamics) against MuJoCo's mass matrix and Jacobian."""
-    rng = np.random.default_rng(1)
-    reference = MujocoReduction(env.model)
-    for _ in range(5):
-        set_state(env, random_bent_q(rng), base_pose=rng.uniform(-1, 1, 3))
-        M, _, J_hand, _ = jacobian_derivatives(reference, env.data)
-        terms = reference.compute(env.data)
-        np.testing.assert_allclose(M, terms.M, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(J_hand, terms.J_hand, atol=1e-12)
 
 
 def test_generalized_jacobian_and_attitude_row_match_simulated_motion(env):

@@ -24,7 +24,7 @@ import pytest
 from conftest import random_bent_q, set_state
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from reference_dynamics import MujocoReduction, damped_pinv, jacobian_derivatives
+from reference_dynamics import PlanarReference, controller_pinv, damped_pinv
 from scipy.optimize import brentq, minimize
 
 import envs  # noqa: F401  (registers SpaceManipulator-v0)
@@ -225,6 +225,8 @@ def test_singular_jacobian_gives_finite_outputs_without_warnings(free_env, q):
         out = _analytic_outputs(free_env)
     # ‖J*⁺‖ ≤ 1/SINGULAR_SIGMA everywhere (exact pinv above the threshold, damped below)
     assert np.linalg.norm(out["J_pinv"], 2) <= 1.0 / SINGULAR_SIGMA * (1 + 1e-9)
+    # the rule's damped inverse, by the SVD
+    np.testing.assert_allclose(out["J_pinv"], controller_pinv(free_env.terms().J_star), rtol=1e-9, atol=1e-9)
     if sigma[-1] >= SINGULAR_SIGMA:  # the damping stays out of the way above its threshold
         np.testing.assert_allclose(out["J_pinv"], np.linalg.pinv(free_env.terms().J_star), rtol=1e-10, atol=1e-12)
 
@@ -242,6 +244,7 @@ def test_damped_pseudo_inverse_is_exact_away_from_and_continuous_at_the_threshol
         set_state(env, np.array([q1, 0.0, 0.0]))
         with _strict():
             J_pinv = env.terms().pinv_and_null()[0].copy()
+        np.testing.assert_allclose(J_pinv, controller_pinv(env.terms().J_star), rtol=1e-9, atol=1e-9)
         if previous is not None:
             assert np.abs(J_pinv - previous).max() < 0.5  # no jump across the threshold (values up to 20)
         previous = J_pinv
@@ -321,22 +324,25 @@ def test_episode_through_the_stretched_arm(name):
 
 @pytest.mark.filterwarnings("error")
 def test_fast_paths_equal_the_reference_formulas(env):
-    """The kernel's closed forms and hand-derived derivatives equal the textbook formulas on MuJoCo's
-    full model (mass matrix, hand Jacobian and their derivatives), at random bent states with the arm moving."""
+    """The kernel's closed forms and hand-derived derivatives equal the textbook formulas on the NumPy
+    reference's full model (mass matrix, bias, hand Jacobian and their derivatives), at random bent states with
+    the arm moving."""
     rng = np.random.default_rng(11)
-    reference = MujocoReduction(env.model)
+    reference = PlanarReference(env.model)
     for _ in range(10):
         set_state(env, random_bent_q(rng), qdot=rng.uniform(-0.5, 0.5, 3), base_pose=rng.uniform(-1, 1, 3))
         terms = env.terms()
-        M, dM_all, J_hand, dJ_all = jacobian_derivatives(reference, env.data)
+        qpos, qvel = env.data.qpos.copy(), env.data.qvel.copy()
+        M, dM_all = reference.mass_matrix(qpos, derivative=True)
+        _, J_hand, dJ_all = reference.hand(qpos)
         H_b, H_bm, H_m = M[:3, :3], M[:3, 3:], M[3:, 3:]
         X = np.linalg.solve(H_b, H_bm)
-        bias = env.data.qfrc_bias
+        bias = reference.bias(qpos, qvel)
         np.testing.assert_allclose(terms.J_star, J_hand[:, 3:] - J_hand[:, :3] @ X, rtol=1e-11, atol=1e-11)
         np.testing.assert_allclose(terms.H_star, H_m - H_bm.T @ X, rtol=1e-11, atol=1e-9)
         np.testing.assert_allclose(terms.c_star, bias[3:] - X.T @ bias[:3], rtol=1e-10, atol=1e-10)
-        # ∂H*, ∂J* by the chain rule on the full ∂M and ∂J_hand (the pre-optimisation formulas)
-        dM, dJh = dM_all[1:], dJ_all[1:]
+        # ∂H*, ∂J* by the chain rule on the full ∂M and ∂J_hand (derivatives along the arm joints q1..q3)
+        dM, dJh = dM_all[3:], dJ_all[3:]
         dX = np.linalg.solve(H_b[None], dM[:, :3, 3:] - dM[:, :3, :3] @ X)
         dH_ref = (dM[:, 3:, 3:] - dM[:, :3, 3:].transpose(0, 2, 1) @ X - X.T @ dM[:, :3, 3:]
                   + X.T @ dM[:, :3, :3] @ X)
@@ -353,7 +359,7 @@ def test_fast_paths_equal_the_reference_formulas(env):
             dJ[j] = R @ block[kernel.T_J:kernel.T_J + 6].reshape(2, 3)
         np.testing.assert_allclose(dH, dH_ref, rtol=1e-10, atol=1e-8)
         np.testing.assert_allclose(dJ, dJ_ref, rtol=1e-10, atol=1e-11)
-        # ∂G with the SVD pseudo-inverse and numpy.linalg, as originally written
+        # ∂G with the SVD pseudo-inverse and numpy.linalg
         Jp = np.linalg.pinv(terms.J_star)
         N = np.eye(3) - Jp @ terms.J_star
         dJp = -Jp @ dJ @ Jp + N @ dJ.transpose(0, 2, 1) @ np.linalg.inv(terms.J_star @ terms.J_star.T)

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import random_bent_q, set_state, terms_match_reduction_at_a_random_state
-from reference_dynamics import MujocoReduction
+from reference_dynamics import PlanarReference
 
 from envs import kernel
 from envs.dynamics import chain_constants
@@ -86,12 +86,13 @@ def test_mujoco_carries_the_payload_and_conserves_momentum():
 
 
 @pytest.mark.parametrize("payload", [25.0, 200.0])
-def test_kernel_terms_with_a_payload_equal_mujocos_reduction_of_the_loaded_plant(payload):
-    """J*, H*, c*, F of ``chain_model(..., payload_mass)`` (the exact model's chain) against MuJoCo's own mass
-    matrix, Jacobian and bias forces of the plant that carries the payload, at random states."""
+def test_kernel_terms_with_a_payload_equal_the_reference_reduction_of_the_loaded_plant(payload):
+    """J*, H*, c*, F of ``chain_model(..., payload_mass)`` (the exact model's chain) against the NumPy
+    reference's reduction of the plant that carries the payload (its masses read from MuJoCo's model), at
+    random states."""
     env = SpaceManipulatorEnv(payload_mass=payload)
     env.reset()
-    reference = MujocoReduction(env.model)
+    reference = PlanarReference(env.model)
     rng = np.random.default_rng(int(payload))
     assert not np.array_equal(env.plant_chain, env.nominal_chain)
     for _ in range(10):
