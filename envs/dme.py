@@ -76,14 +76,6 @@ def axis_rate(alpha: float, lam_min: float, lam_max: float, da: float, db: float
 
 
 # ----------------------------------------------------------------------------- NumPy API
-def dme_matrix(J_star: np.ndarray, H_star: np.ndarray, J_pinv: np.ndarray | None = None) -> np.ndarray:
-    """G [2×2] from J* [2×3] and H* [3×3] (eq. 7); J*⁺ by NumPy unless given."""
-    if J_pinv is None:
-        J_pinv = np.linalg.pinv(J_star)
-    B = H_star @ J_pinv  # [3×2]
-    return B.T @ B  # eq. 7, H* symmetric
-
-
 @dataclass(frozen=True)
 class MajorAxis:
     """Major axis of the DME.
@@ -123,15 +115,6 @@ def signed_axis_deviation(alpha: float, direction: np.ndarray) -> float:
 def axis_deviation(alpha: float, direction: np.ndarray) -> float:
     """Unsigned deviation [rad] between the axis and ``direction``, in [0, π/2]."""
     return abs(signed_axis_deviation(alpha, direction))
-
-
-def attitude_derivative(G: np.ndarray) -> np.ndarray:
-    """∂G/∂q0 [2×2]: G turns rigidly with the base, G = R G_b Rᵀ, so ∂G/∂q0 = S G − G S.
-
-    For symmetric G = [[a, b], [b, c]]: S G − G S = [[−2b, a − c], [a − c, 2b]].
-    """
-    (a, b), (_, c) = np.asarray(G, dtype=float).tolist()
-    return np.array([[-2.0 * b, a - c], [a - c, 2.0 * b]])
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,9 @@ so the base is driven by the arm alone. The reduced, arm-only quantities (paper 
     F   [3]    attitude row                             (q̇0 = F q̇, eq. 16)
 
 are the kernel's closed forms (``envs.kernel.terms``) with the constants :func:`chain_constants`
-reads here; ``tests/reference_dynamics.py`` checks them against MuJoCo's own mass matrix,
-Jacobian and bias forces.
+reads here; the tests check them against ``tests/reference_dynamics.py``, an independent NumPy model
+of the 6-dof system, itself checked against MuJoCo's own mass matrix, Jacobians, bias forces and
+momentum.
 """
 
 from __future__ import annotations

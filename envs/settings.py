@@ -72,7 +72,7 @@ def setting(default: Any, unit: str, doc: str, check: Check, rollout: bool = Tru
     robot (the solver's task key covers those); the reward weights, for instance, do not.
     ``model_error`` marks what makes the plant or the controller's model differ from the MJCF's
     robot (:meth:`EnvSettings.nominal` resets them); at their defaults (none) they are left out of
-    :meth:`EnvSettings.rollout_dict`, so the keys of the nominal robot's tasks stay as they were.
+    :meth:`EnvSettings.rollout_dict`, so a nominal robot's task keys do not depend on them.
     """
     return field(default=default, metadata={"unit": unit, "doc": doc, "check": check, "rollout": rollout,
                                             "model_error": model_error})

@@ -23,7 +23,7 @@ Shapes in the docstrings: B rows; angles [rad], lengths [m], times [s], torques 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -193,14 +193,6 @@ class Twin:
                             deviation)
         return obs, deviation
 
-    def null_vectors(self, states: np.ndarray) -> np.ndarray:
-        """Unit null vectors n [B×3] of J* at the states (frame-invariant, oriented as row₁ × row₂)."""
-        out, T = np.zeros((len(states), 3)), np.zeros(kernel.T_VALUES)
-        for i, st in enumerate(states):
-            kernel.state_terms(self.chain, st, T, False)
-            out[i] = kernel.null_vector(T)[:3]
-        return out
-
     # ------------------------------------------------------------------------ episodes
     def rollout(self, tasks: np.ndarray, speeds: np.ndarray, states: np.ndarray | None = None) -> Outcome:
         """Every row's episode to its end, replaying null-speed profiles ``speeds`` [B × n_steps]
@@ -208,14 +200,6 @@ class Twin:
         states = self.reset(tasks) if states is None else states
         speeds = np.ascontiguousarray(np.broadcast_to(speeds, (len(tasks), self.n_steps)), dtype=float)
         kernel.rollout_profiles(self.chain, self.loop, tasks, states, speeds)
-        return self.outcome(states)
-
-    def rollout_policy(self, tasks: np.ndarray, policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                       states: np.ndarray | None = None) -> Outcome:
-        """Every row's episode to its end under ``policy(states, tasks)`` → env actions [B×3]."""
-        states = self.reset(tasks) if states is None else states
-        while not self.done(states).all():
-            self.step(states, tasks, policy(states, tasks), ~self.done(states))
         return self.outcome(states)
 
     def objective(self, tasks: np.ndarray, basis: np.ndarray, coefficients: np.ndarray, weights: np.ndarray,

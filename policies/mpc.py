@@ -29,8 +29,7 @@ plan, makes the warm start exact (x = 0 *is* the previous plan, no re-fit), so K
 first plan, and L-BFGS accepts only steps that lower the twin's objective: no decision raises it
 over its start.
 
-``every = 0`` plans once, at the start (the former ``planner``: the network's plan refined on the
-twin). Each decision's wall time is kept in ``decision_seconds`` (the first one of each episode
+``every = 0`` plans once, at the start: the network's plan refined on the twin. Each decision's wall time is kept in ``decision_seconds`` (the first one of each episode
 first).
 """
 

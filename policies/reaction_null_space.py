@@ -24,7 +24,7 @@ from policies.base import Policy
 class ReactionNullSpace(Policy):
     """Zero base rotation through the null space (damped, speed-limited).
 
-    Default gains were chosen by ``python -m studies.tune_gains`` on validation seeds 0–19 (never on evaluation seeds).
+    The default gains come from ``python -m studies.tune_gains`` on validation seeds 0–19 (never on evaluation seeds).
 
     Args:
         gain: fraction of the base rate to cancel, in (0, 1].

@@ -80,14 +80,14 @@ def _izz(inertia: np.ndarray, iquat: np.ndarray) -> float:
 class _Point:
     """A point's kinematic structure: p = D q̃ + Σ_t R(phi0_t + m_t·q̃) r_t.
 
-    ``body`` and ``offset`` name where r of the last term comes from (a body's ipos, a site's pos), so that
-    its value is read from the model at every call.
+    Each r_t is named by its source (an ``MjModel`` field, a row, a sign), so that its value is read from the
+    model at every call.
     """
 
     D: np.ndarray  # [2×6] slide directions (constant)
-    masks: np.ndarray  # [T×6] hinge coefficients of each term's frame angle
+    masks: np.ndarray  # [T×6] hinge coefficients m_t of each term's frame angle
     phi0: np.ndarray  # [T] constant part of each term's frame angle [rad]
-    sources: tuple  # [T] (field, index): where r_t is read, e.g. ("body_pos", 3), ("jnt_pos", 4, −1)
+    sources: tuple  # [T] (field, row, sign), e.g. ("body_pos", 3, 1.0), ("jnt_pos", 4, -1.0)
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ class PlanarReference:
         self.robot_bodies = np.array([body_ids[name] for name in ROBOT_BODIES])
         # The structure of every body frame's origin and angle, world first (MuJoCo lists parents first).
         frames: list[tuple[np.ndarray, list, list, np.ndarray, float]] = [
-            (np.zeros((2, NV)), [], [], np.zeros(NV), 0.0)]  # (D, masks, sources+phi0, frame mask, frame phi0)
+            (np.zeros((2, NV)), [], [], np.zeros(NV), 0.0)]  # (D, term masks, (source, φ0) per term, frame m, frame φ0)
         for b in range(1, model.nbody):
             D, masks, terms, mask, phi0 = frames[model.body_parentid[b]]
             D, masks, terms = D.copy(), list(masks), list(terms)

@@ -115,10 +115,10 @@ def test_policy_json_schema():
     meta = spec.to_json()
     assert meta["schema_version"] == SCHEMA_VERSION == 1
     assert ActionSpec.from_json({**meta, "env_kwargs": {"duration": 2.0}, "task": "random"}) == spec
-    # the files written before the schema version (e.g. results/ppo_seeds/models/*) are version 1
-    legacy = {"residual": True, "action_mode": "null_accel", "null_accel_step": 0.03, "env_kwargs": {},
+    # a file without a schema_version (e.g. results/ppo_seeds/models/*) reads as version 1
+    unversioned = {"residual": True, "action_mode": "null_accel", "null_accel_step": 0.03, "env_kwargs": {},
               "task": "random", "residual_scale": 1.0, "expert": {"name": "rns"}}
-    assert ActionSpec.from_json(legacy) == ActionSpec("null_accel", residual=True, residual_scale=1.0, expert="rns")
+    assert ActionSpec.from_json(unversioned) == ActionSpec("null_accel", residual=True, residual_scale=1.0, expert="rns")
     with pytest.raises(ValueError, match="schema_version 2, newer"):
         ActionSpec.from_json({**meta, "schema_version": 2})
     with pytest.raises(ValueError, match="unknown policy.json key"):

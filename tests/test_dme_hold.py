@@ -88,13 +88,16 @@ def test_dme_hold_is_registered_and_checks_its_arguments():
         DMEExpert(gain=0.0)  # a zero gain is dme-hold, by its own name
 
 
-def test_old_default_damping_switched_the_law_off_on_the_reference_task():
-    """μ = 1 kept s²/(s² + 1) < 2 % of the law: the median s along the reference motion is ~0.085."""
+def test_shipped_damping_keeps_part_of_the_law_on_the_reference_task():
+    """The median s along the reference motion (under pinv) is 0.085, so the shipped μ (``DME_H_DAMPING``) keeps
+    s²/(s² + μ²) = 0.42 of the law there; a μ far above s, 1 rad/rad, would keep under 1 %."""
     env = gym.make("SpaceManipulator-v0")
     run = run_task(env, PseudoInverse())
     s = float(np.median(run.s_values))
-    assert 0.03 < s < 0.14
-    assert s**2 / (s**2 + 1.0) < 0.02
+    assert 0.07 < s < 0.10
+    mu = DMEExpert().h_damping
+    assert 0.3 < s**2 / (s**2 + mu**2) < 0.55
+    assert s**2 / (s**2 + 1.0) < 0.01
 
 
 def test_shipped_dme_keeps_half_of_the_law_on_validation_tasks():

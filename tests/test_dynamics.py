@@ -140,7 +140,7 @@ def test_momentum_stays_zero_up_to_rk4_truncation_error(env, tmp_path):
 def test_momentum_detects_a_violation(env):
     """The momentum check itself can fail: an external push shows up."""
     set_state(env, np.array([0.3, -0.8, -0.4]), np.array([0.1, 0.0, 0.0]))
-    env.data.qvel[0] += 0.01  # base kicked: no longer zero momentum
+    env.data.qvel[0] += 0.01  # base kicked: non-zero momentum
     mujoco.mj_forward(env.model, env.data)
     P, _, scale = env.momentum()
     assert np.linalg.norm(P) / scale > 1e-3

@@ -66,7 +66,7 @@ def test_no_decision_raises_the_twins_objective_over_its_start(monkeypatch):
 
 def test_the_first_plan_takes_the_networks_candidate_and_the_solvers_starts():
     """The shipped network's plan is one of the first plan's starts, with zero, rns and the random ones, in one
-    batched solve; every = 0 plans once (the former planner), on the full 10 s task."""
+    batched solve; every = 0 plans once, on the full 10 s task."""
     env = gym.make("SpaceManipulator-v0", task="random")
     once = make_policy("mpc:every=0")
     assert isinstance(once, MPC) and once.config.every == 0 and once.agent is not None

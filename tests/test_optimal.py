@@ -239,8 +239,8 @@ def _main(argv: list[str], capsys) -> tuple[int, str, str]:
 
 
 def test_dataset_generation_resumes_and_shards(tmp_path, capsys):
-    """A second run over a wider range solves only the new seeds and leaves the old parts as they
-    were; another seed range (a shard) adds its own part; ``--report`` sums the set up."""
+    """A second run over a wider range solves only the new seeds and leaves the existing parts
+    unchanged; another seed range (a shard) adds its own part; ``--report`` sums the set up."""
     folder = str(tmp_path / "set")
     rc, out, _ = _main(["--dataset", folder, "--seeds", f"{T0}-{T0 + 1}", "--chunk", "2", *TINY], capsys)
     assert rc == 0 and "2 tasks to solve (0 already solved)" in out
@@ -330,7 +330,7 @@ def test_a_dataset_folder_refuses_other_settings(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- Ray
 def test_ray_runs_give_the_in_process_results(tmp_path, tmp_path_factory, capsys):
-    """Issue 10: the same command on a local Ray cluster of 2 CPUs (``--ray-address``, chunks
+    """The same command on a local Ray cluster of 2 CPUs (``--ray-address``, chunks
     run by ``run_jobs`` as Ray tasks) writes the in-process run's training set exactly."""
     ray = pytest.importorskip("ray")
     seeds = ["--seeds", f"{T0 + 20}-{T0 + 22}", "--chunk", "2", *TINY]

@@ -36,7 +36,7 @@ def _actions(n: int, seed: int = 0) -> np.ndarray:
 
 
 def _unloaded_mjcf(tmp_path) -> str:
-    """The bundled MJCF without its payload body: the robot as it was before there was one."""
+    """The bundled MJCF without its payload body (an MJCF may leave it out)."""
     text = open(DEFAULT_XML).read()
     start, end = text.index("            <!-- A captured object"), text.index("            </body>\n", text.index(
         '<body name="payload"')) + len("            </body>\n")

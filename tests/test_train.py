@@ -445,7 +445,7 @@ def test_run_config_has_one_default_per_key_and_refuses_unknown_keys(tmp_path):
     assert flat.expert.seeds == [10000, 10001, 10002] and flat.action.residual_scale == 1.0
     with pytest.raises(ValueError, match="expert.seeds must not be evaluation seeds"):
         RunConfig(expert=ExpertConfig(seeds=[998, 999, 1000]))
-    # the former hidden settings are fields: DAgger's learning rate, the expert's first training seed
+    # DAgger's learning rate and the expert's first training seed are settings of the config
     assert cfg.dagger.learning_rate == pytest.approx(cfg.clone.learning_rate / 3)
     assert cfg.training_seed_start == TRAINING_SEED_START + cfg.run.seed
     # a run folder's config.yml reads back as the same settings, with the algorithm's kwargs apart

@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from envs import kernel
 from envs.rules import SINGULAR_SIGMA
 from envs.settings import EnvSettings
 from envs.space_manipulator import SpaceManipulatorEnv
@@ -28,6 +29,15 @@ from policies.optimal import (
 SEEDS = [None] + list(VALIDATION_SEEDS[::50][:20])
 TORQUE_RTOL = 1e-3  # the goal for the twin's episode torque against MuJoCo (3.0e-4 seen, 9e-5 mean)
 HAND_ATOL = 1e-5  # m: final and largest hand errors (3.2e-6 seen; success needs < 1 cm and ≤ 5 cm)
+
+
+def _null_vectors(twin: Twin, states: np.ndarray) -> np.ndarray:
+    """Unit null vectors n [B×3] of J* at twin states, as ``Twin.rollout`` turns null speeds into actions."""
+    out, T = np.zeros((len(states), 3)), np.zeros(kernel.T_VALUES)
+    for i, state in enumerate(states):
+        kernel.state_terms(twin.chain, state, T, False)
+        out[i] = kernel.null_vector(T)[:3]
+    return out
 
 
 def _envs(**kwargs) -> dict[str, SpaceManipulatorEnv]:
@@ -193,7 +203,7 @@ def test_rows_are_independent_and_divergence_is_flagged_without_nan():
     full = twin.rollout(good[[0]], speeds[:1])
     state = twin.reset(good[[0]])
     for _ in range(4):
-        twin.step(state, good[[0]], speeds[:1, [int(state["step"][0])]] * twin.null_vectors(state))
+        twin.step(state, good[[0]], speeds[:1, [int(state["step"][0])]] * _null_vectors(twin, state))
     mixed = np.concatenate([twin.reset(good[[0]]), state])
     both = twin.rollout(good[[0, 0]], speeds, states=mixed)
     np.testing.assert_allclose(both.torque, full.torque.repeat(2), rtol=1e-13)
