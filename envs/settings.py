@@ -16,10 +16,11 @@ time step) are checked where the model is read (:func:`envs.space_manipulator.co
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Sequence
 
 DEFAULT_XML = os.path.join(os.path.dirname(__file__), "assets", "space_manipulator.xml")
 TASKS = ("reference", "random")
@@ -157,11 +158,24 @@ class EnvSettings:
         Raises:
             ValueError: for a name that is not a setting, or a bad value.
         """
-        unknown = sorted(set(kwargs) - set(cls.names()))
-        if unknown:
-            raise ValueError(f"SpaceManipulator-v0 has no setting {', '.join(map(repr, unknown))}; its settings are "
-                             f"{', '.join(cls.names())}")
+        cls.check_names(kwargs)
         return dataclasses.replace(base or cls(), **kwargs)
+
+    @classmethod
+    def check_names(cls, names: Iterable[str], others: Sequence[str] = ()) -> None:
+        """Refuse a name that is neither a setting nor one of ``others`` (keyword arguments the env passes on).
+
+        Raises:
+            ValueError: naming the env, each unknown name with its closest setting, and the settings.
+        """
+        known = (*cls.names(), *others)
+        unknown = sorted(set(names) - set(known))
+        if unknown:
+            guesses = [f"{name!r}" + (f" (did you mean {close[0]!r}?)" if (close := difflib.get_close_matches(
+                name, known, n=1)) else "") for name in unknown]
+            extra = f" (and the keyword arguments {', '.join(others)})" if others else ""
+            raise ValueError(f"SpaceManipulator-v0 has no setting {', '.join(guesses)}; its settings are "
+                             f"{', '.join(cls.names())}{extra}")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

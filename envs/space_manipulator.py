@@ -28,6 +28,8 @@ from envs.tasks import MinimumJerkProfile, Task, draw_task, line_is_reachable
 
 OBS_SIZE = rules.OBS_SIZE
 OBS_BOUND = rules.OBS_BOUND
+#: ``MujocoEnv``'s keyword arguments that the env passes on (rendering); any other name must be a setting.
+RENDER_KWARGS = ("camera_id", "default_camera_config", "max_geom", "visual_options")
 #: ``reset`` options: the task's, then the episode's plant (``envs.dynamics.PlantError``).
 RESET_OPTIONS = ("q0", "target", "displacement", "payload_mass", "mass_ratios", "inertia_ratios")
 #: Mixed with a reset seed into the seed of the plant's draws and the sensor noise (apart from the task's).
@@ -188,6 +190,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
 
     def __init__(self, render_mode: str | None = None, width: int = 480, height: int = 480,
                  settings: EnvSettings | None = None, **kwargs: Any) -> None:
+        EnvSettings.check_names(kwargs, RENDER_KWARGS)
         changes = {name: kwargs.pop(name) for name in list(kwargs) if name in EnvSettings.names()}
         self.settings = EnvSettings.from_kwargs(changes, settings)
         utils.EzPickle.__init__(self, render_mode=render_mode, width=width, height=height, **self.settings.as_dict(),

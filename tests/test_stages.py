@@ -35,11 +35,11 @@ def test_a_tiny_staged_run_writes_each_stage_and_its_scores(tmp_path):
     validation_set = _subset("train/data/validation_profiles", 2, tmp_path / "validation")
     argv = ["--timesteps", "32", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0", "--no-progress-bar",
             "-v", "0", "--seed", "3", "-f", str(tmp_path / "logs"), "--name", "staged",
-            "--hyperparams", f"dataset:{train_set}", f"validation_dataset:{validation_set}", "clone_epochs:2",
-            "clone_batch:64", "dagger_rounds:1", "dagger_tasks:2", "dagger_epochs:1", "dagger.checkpoints:[50]",
+            "--hyperparams", f"clone.dataset:{train_set}", f"clone.validation_dataset:{validation_set}", "clone.epochs:2",
+            "clone.batch:64", "dagger.rounds:1", "dagger.tasks:2", "dagger.epochs:1", "dagger.checkpoints:[50]",
             "dagger.span:5", "dagger.solver:{'restarts': 2, 'coarse_evals': 2, 'keep': 1, 'fine_evals': 1}",
-            "critic_warmup:1", "n_steps:16", "batch_size:32",
-            "n_epochs:1", "eval_seeds:900-901"]
+            "algo.critic_warmup:1", "n_steps:16", "batch_size:32",
+            "n_epochs:1", "run.eval_seeds:900-901"]
     assert train_main(argv) == 0
     run = tmp_path / "logs" / "ppo" / "staged"
     meta = json.load(open(run / "metadata.json"))
@@ -60,8 +60,8 @@ def test_a_tiny_staged_run_writes_each_stage_and_its_scores(tmp_path):
 def test_stages_refuse_sets_from_the_wrong_seed_range(tmp_path):
     validation_set = _subset("train/data/validation_profiles", 2, tmp_path / "validation")
     argv = ["--timesteps", "32", "--n-envs", "2", "--eval-freq", "0", "--no-progress-bar", "-v", "0",
-            "-f", str(tmp_path / "logs"), "--name", "wrong", "--hyperparams", f"dataset:{validation_set}",
-            f"validation_dataset:{validation_set}"]
+            "-f", str(tmp_path / "logs"), "--name", "wrong", "--hyperparams", f"clone.dataset:{validation_set}",
+            f"clone.validation_dataset:{validation_set}"]
     assert train_main(argv) == 2
     assert not (tmp_path / "logs" / "ppo" / "wrong").exists()  # no stub run folder
 

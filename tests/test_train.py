@@ -34,7 +34,7 @@ TINY = ["--config", MUJOCO_CONFIG, "--timesteps", "128", "--n-envs", "1", "--eva
 def tiny_run(tmp_path_factory):
     """A tiny run of the MuJoCo config in "null_knots" mode, seed 7, verbosity 0."""
     folder = tmp_path_factory.mktemp("logs")
-    argv = [*TINY, "--hyperparams", "action_mode:null_knots", "knot_hold:5", "--seed", "7", "-f", str(folder),
+    argv = [*TINY, "--hyperparams", "action.mode:null_knots", "action.knot_hold:5", "--seed", "7", "-f", str(folder),
             "--name", "tiny"]
     assert train_main(argv) == 0
     return os.path.join(folder, "ppo", "tiny")
@@ -114,11 +114,11 @@ def test_bad_flags_exit_2_with_one_line(capsys):
     (["--env-kwargs", "nu_max:abc"], "env.kwargs: nu_max must be a positive finite number, got 'abc'"),
     (["--env-kwargs", "nu_max:-1"], "nu_max must be a positive finite number"),
     (["--hyperparams", "n_steps:abc"], "PPO hyperparameter n_steps must be a number"),
-    (["--hyperparams", "residual_expert:oracle"], "unknown policy 'oracle'"),
-    (["--hyperparams", "action_mode:knots"], "action_mode must be one of"),
+    (["--hyperparams", "action.expert:oracle"], "unknown policy 'oracle'"),
+    (["--hyperparams", "action.mode:knots"], "action_mode must be one of"),
     (["--seed", "1005"], "seed must not be evaluation seeds"),
     (["--timesteps", "0"], "n_timesteps must be positive"),
-    (["--hyperparams", "eval_seeds:1000-1009"], "eval_seeds must be validation seeds"),
+    (["--hyperparams", "run.eval_seeds:1000-1009"], "eval_seeds must be validation seeds"),
     (["--config", "UNKNOWN_KEY"], "unknown key(s) 'n_timestep'"),
 ])
 def test_bad_settings_exit_2_with_one_line_and_write_nothing(argv, message, tmp_path, capsys):
@@ -153,7 +153,7 @@ def test_ctrl_c_with_two_workers_saves_everything_and_exits_130(tmp_path):
     SubprocVecEnv workers, and the ``tee`` its output is piped through, which dies too."""
     train = [sys.executable, "-m", "train", "--config", MUJOCO_CONFIG, "-n", "1000000", "--n-envs", "2", "--eval-freq", "0", "--save-freq", "0",
              "--env-kwargs", "duration:2.0", "--hyperparams", "n_steps:64", "batch_size:64", "n_epochs:1",
-             "relative_reward:0", "-f", str(tmp_path), "--name", "run"]
+             "reward.relative:0", "-f", str(tmp_path), "--name", "run"]
     line = (f"{' '.join(train)} 2> {tmp_path / 'err.txt'} | tee {tmp_path / 'out.txt'}; "
             f"echo ${{PIPESTATUS[0]}} > {tmp_path / 'status.txt'}")  # train's own exit status
     process = subprocess.Popen(["bash", "-c", line], env={**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"},
@@ -441,11 +441,11 @@ def test_run_config_has_one_default_per_key_and_refuses_unknown_keys(tmp_path):
         RunConfig.from_block({"actions.mode": "joint"})
     with pytest.raises(ValueError, match="env.n_envs must be an integer, got 'two'"):
         RunConfig.from_block({"env": {"n_envs": "two"}})
-    flat = RunConfig.from_block({"bc_seeds": "10000-10002", "residual_scale": 1})  # the flat layout still reads
-    assert flat.expert.seeds == [10000, 10001, 10002] and flat.action.residual_scale == 1.0
+    dotted = RunConfig.from_block({"expert.seeds": "10000-10002", "action.residual_scale": 1})
+    assert dotted.expert.seeds == [10000, 10001, 10002] and dotted.action.residual_scale == 1.0
     with pytest.raises(ValueError, match="expert.seeds must not be evaluation seeds"):
         RunConfig(expert=ExpertConfig(seeds=[998, 999, 1000]))
-    # the former hidden settings are fields: DAgger's learning rate, the expert's first training seed
+    # DAgger's learning rate and the expert's first training seed are settings of their own
     assert cfg.dagger.learning_rate == pytest.approx(cfg.clone.learning_rate / 3)
     assert cfg.training_seed_start == TRAINING_SEED_START + cfg.run.seed
     # a run folder's config.yml reads back as the same settings, with the algorithm's kwargs apart
@@ -509,8 +509,8 @@ def test_a_run_shorter_than_eval_freq_still_evaluates_its_start_and_saves_best(t
 
     argv = ["--config", MUJOCO_CONFIG, "--timesteps", "32", "--n-envs", "2", "--eval-freq", "1000", "--save-freq", "0", "--no-progress-bar",
             "-v", "0", "-f", str(tmp_path), "--name", "short", "--env-kwargs", "duration:0.5",
-            "--hyperparams", "vec_env:twin", "residual:false", "relative_reward:0", "action_mode:null_speed",
-            "n_steps:16", "batch_size:16", "n_epochs:1", "eval_seeds:900-901", "critic_warmup:1"]
+            "--hyperparams", "env.vec_env:twin", "action.residual:false", "reward.relative:0", "action.mode:null_speed",
+            "n_steps:16", "batch_size:16", "n_epochs:1", "run.eval_seeds:900-901", "algo.critic_warmup:1"]
     assert train_main(argv) == 0
     folder = tmp_path / "ppo" / "short"
     with np.load(folder / "evaluations.npz") as log:

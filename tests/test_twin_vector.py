@@ -319,13 +319,13 @@ def test_python_m_train_runs_on_the_twin(tmp_path):
                                  "ppo_mujoco.yml")  # PPO alone, no stages
     argv = ["--config", mujoco_config, "--timesteps", "64", "--n-envs", "2", "--eval-freq", "32", "--save-freq", "0", "--no-progress-bar",
             "-v", "0", "--seed", "3", "-f", str(tmp_path), "--name", "twin", "--env-kwargs", "duration:1.0",
-            "--hyperparams", "vec_env:twin", "residual:false", "relative_reward:0", "action_mode:null_accel",
-            "n_steps:16", "batch_size:16", "n_epochs:1", "eval_seeds:900-901"]
+            "--hyperparams", "env.vec_env:twin", "action.residual:false", "reward.relative:0", "action.mode:null_accel",
+            "n_steps:16", "batch_size:16", "n_epochs:1", "run.eval_seeds:900-901"]
     assert train_main(argv) == 0
     folder = tmp_path / "ppo" / "twin"
     assert (folder / "model.zip").is_file() and (folder / "best" / "model.zip").is_file()
     assert yaml.safe_load(open(folder / "config.yml"))["SpaceManipulator-v0"]["env"]["vec_env"] == "twin"
-    assert train_main(["--config", mujoco_config, "--hyperparams", "vec_env:twin", "-f", str(tmp_path), "--name",
+    assert train_main(["--config", mujoco_config, "--hyperparams", "env.vec_env:twin", "-f", str(tmp_path), "--name",
                        "refused"]) == 2  # residual
     with pytest.raises(ValueError, match="vec_env must be one of"):
         RunConfig.from_block({"env": {"vec_env": "gpu"}})

@@ -10,9 +10,7 @@ import os
 import sys
 
 from envs.cli import refuse, single_threaded
-from train.config import (
-    CONFIG_FILE,
-    DEFAULT_ENV,
+from train.cli import (
     DEFAULT_LOG_FOLDER,
     build_parser,
     check_optimize_flags,
@@ -20,6 +18,7 @@ from train.config import (
     next_run_folder,
     resolve,
 )
+from train.config import CONFIG_FILE, DEFAULT_ENV
 
 
 def main(argv: list[str] | None = None) -> int:

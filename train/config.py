@@ -1,4 +1,4 @@
-"""Run settings (:class:`RunConfig`, typed and nested by concern) and the command line of ``python -m train``.
+"""Run settings of ``python -m train``: :class:`RunConfig`, typed and nested by concern, its YAML files and checks.
 
 A config file holds one block per env id (rl-zoo3 style); each block holds one mapping per section
 of :class:`RunConfig`::
@@ -13,22 +13,17 @@ of :class:`RunConfig`::
       algo:   {name: ppo, n_timesteps: 204800, learning_rate: 1.0e-5, ...}   # AlgoConfig + SB3 kwargs
       run:    {seed: 0, eval_seeds: 900-949}                     # RunSettings
 
-Every field has its one default in its section's dataclass. ``--hyperparams`` takes ``section.field:value``,
-or a bare name of the algorithm's (SB3's) own keyword arguments. Blocks of the flat layout before the
-sections (``dagger_rounds: 2``, ``learning_rate: 1e-5`` side by side) still load, through
-:data:`FLAT_NAMES`, so older run folders resume. A run folder's ``config.yml`` spells every setting
-out, so ``--resume RUN`` continues that run with its own settings and ``--config RUN/config.yml``
-starts a new run with them.
+Every field has its one default in its section's dataclass. A block may also name a setting as
+``section.field: value``, and a bare name is one of the algorithm's (SB3's) own keyword arguments
+(:mod:`train.algorithms`). A run folder's ``config.yml`` spells every setting out, so ``--resume RUN``
+continues that run with its own settings and ``--config RUN/config.yml`` starts a new run with them.
+The command line that overrides these settings is :mod:`train.cli`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import glob
-import inspect
 import os
-import re
 import types
 import typing
 from dataclasses import InitVar, dataclass, field
@@ -36,29 +31,22 @@ from typing import Any
 
 import yaml
 
-from envs.cli import KeyValueAction, parse_value  # noqa: F401  (parse_value: re-exported for tests)
 from envs.seeds import TRAINING_SEED_START, VALIDATION_SEEDS, parse_seeds, require_not_evaluation
+from envs.settings import EnvSettings
 from policies import POLICY_NAMES
 from policies.action_modes import ActionSpec
 from policies.optimal.config import SolverConfig
+from train.algorithms import ALGOS, algo_parameters, check_algo_keys
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(__file__), "configs", "ppo.yml")
 DEFAULT_ENV = "SpaceManipulator-v0"
-DEFAULT_LOG_FOLDER = "logs"
 CONFIG_FILE = "config.yml"
 #: Where the agent's samples come from (``EnvConfig.vec_env``).
 VEC_ENVS = ("mujoco", "twin")
-#: The SB3 algorithms ``python -m train`` trains (``AlgoConfig.name``).
-ALGOS = ("ppo", "sac")
 #: Who labels DAgger's states (``DaggerConfig.expert``).
 DAGGER_EXPERTS = ("solver", "mpc")
 #: What picks a run's ``best/`` (``RunSettings.best_metric``; ``train.evaluation.TorqueEvalCallback``).
 BEST_METRICS = ("reward", "median_ratio")
-#: ``--optimize``'s samplers and pruners (``train.optimize``).
-SAMPLERS = ("tpe", "random")
-PRUNERS = ("median", "halving", "none")
-#: Algorithm arguments that ``python -m train`` sets itself (from the run settings and flags).
-ALGO_RESERVED = ("self", "env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 
 _ACTION = ActionSpec()  # the action's defaults live in policies.action_modes
 
@@ -228,25 +216,6 @@ class RunSettings:
 SECTIONS = {"env": EnvConfig, "action": ActionConfig, "reward": RewardConfig, "expert": ExpertConfig,
             "clone": CloneConfig, "dagger": DaggerConfig, "algo": AlgoConfig, "run": RunSettings}
 
-#: The flat layout's names (before the sections), read by old config files and run folders.
-FLAT_NAMES = {
-    "task": "env.task", "env_kwargs": "env.kwargs", "n_envs": "env.n_envs", "vec_env": "env.vec_env",
-    "normalize": "env.normalize", "action_mode": "action.mode", "residual": "action.residual",
-    "residual_expert": "action.expert", "residual_expert_kwargs": "action.expert_kwargs",
-    "residual_scale": "action.residual_scale", "null_accel_step": "action.null_accel_step",
-    "knot_hold": "action.knot_hold", "drop_observations": "action.drop_observations",
-    "task_features": "action.task_features", "relative_reward": "reward.relative",
-    "relative_baseline": "reward.baseline", "relative_per_step": "reward.per_step",
-    "relative_normalizer": "reward.normalizer", "bc_warmstart": "expert.samples", "bc_expert": "expert.policy",
-    "bc_expert_kwargs": "expert.policy_kwargs", "bc_seeds": "expert.seeds", "bc_noise": "expert.noise",
-    "bc_epochs": "expert.epochs", "bc_learning_rate": "expert.learning_rate", "dataset": "clone.dataset",
-    "dataset_tasks": "clone.tasks", "validation_dataset": "clone.validation_dataset",
-    "clone_epochs": "clone.epochs", "clone_batch": "clone.batch", "clone_learning_rate": "clone.learning_rate",
-    "stage_snapshots": "clone.snapshots", "dagger_rounds": "dagger.rounds", "dagger_tasks": "dagger.tasks",
-    "dagger_epochs": "dagger.epochs", "critic_warmup": "algo.critic_warmup", "n_timesteps": "algo.n_timesteps",
-    "seed": "run.seed", "eval_seeds": "run.eval_seeds", "eval_freq": "run.eval_freq",
-    "save_freq": "run.save_freq", "verbose": "run.verbose",
-}
 
 
 # ------------------------------------------------------------------------------- the config
@@ -309,6 +278,10 @@ class RunConfig:
                 raise ValueError(f"{label} must be non-negative, got {value}")
         if "task" in env.kwargs:
             raise ValueError("env.kwargs must not set the task; use env.task (--task)")
+        try:
+            EnvSettings.from_kwargs(env.kwargs)  # every env setting's check, before MuJoCo loads
+        except ValueError as err:
+            raise ValueError(f"env.kwargs: {err}") from None
         if env.n_envs < 1:
             raise ValueError(f"env.n_envs must be at least 1, got {env.n_envs}")
         if env.vec_env not in VEC_ENVS:
@@ -345,7 +318,7 @@ class RunConfig:
     @classmethod
     def from_block(cls, block: dict[str, Any], env: str = DEFAULT_ENV, source: str | None = None,
                    check_algo: bool = True) -> RunConfig:
-        """A config from one block: section mappings, or the flat layout's names, or algorithm kwargs.
+        """A config from one block: section mappings, dotted ``section.field`` names, or algorithm kwargs.
 
         Raises:
             ValueError: for a key that is none of these, or a bad value (the message names ``source``,
@@ -373,7 +346,7 @@ class RunConfig:
 
     @classmethod
     def from_run_folder(cls, folder: str) -> RunConfig:
-        """The settings a run was trained with, from its ``config.yml`` (either layout)."""
+        """The settings a run was trained with, from its ``config.yml``."""
         path = os.path.join(folder, CONFIG_FILE)
         data = _read_yaml(path)
         if len(data) != 1:
@@ -399,11 +372,11 @@ class RunConfig:
         return path
 
     def replace(self, **changes: Any) -> RunConfig:
-        """A copy with ``changes`` (dotted names, ``section.field``, or flat-layout names), checked again."""
+        """A copy with ``changes`` (dotted names, ``section.field``), checked again."""
         sections = self.to_block()
         sections["env"]["id"] = self.env.id
         for key, value in changes.items():
-            name, _, rest = FLAT_NAMES.get(key, key).partition(".")
+            name, _, rest = key.partition(".")
             if name not in SECTIONS or not rest:
                 raise ValueError(f"unknown setting {key!r}")
             sections[name][rest] = value
@@ -411,16 +384,16 @@ class RunConfig:
 
 
 def nested(block: dict[str, Any], source: str) -> dict[str, dict[str, Any]]:
-    """{section: {field: value}} of a block in either layout; a key that is neither a section, a dotted
-    ``section.field``, a flat-layout name nor an algorithm kwarg is refused by name."""
+    """{section: {field: value}} of a block; a key that is neither a section, a dotted ``section.field``
+    nor an algorithm kwarg is refused by name."""
     sections: dict[str, dict[str, Any]] = {}
     loose: dict[str, Any] = {}
     for key, value in block.items():
         key = str(key)
         if key in SECTIONS and isinstance(value, dict):
             sections.setdefault(key, {}).update(value)
-        elif key in FLAT_NAMES or "." in key:
-            name, _, rest = FLAT_NAMES.get(key, key).partition(".")
+        elif "." in key:
+            name, _, rest = key.partition(".")
             if name not in SECTIONS:
                 raise ValueError(f"{source}: unknown section {name!r} in {key!r}; sections are {', '.join(SECTIONS)}")
             sections.setdefault(name, {})[rest] = value
@@ -518,203 +491,3 @@ def _checked(name: str, value: Any, hint: Any) -> Any:
     kinds = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
     kind = "a seed list" if origin is list else "a mapping" if origin is dict else kinds.get(hint, str(hint))
     raise ValueError(f"{name} must be {kind}, got {value!r}")
-
-
-# ------------------------------------------------------------------------------- the algorithm
-def algorithm_class(name: str) -> type:
-    """The SB3 class of :data:`ALGOS` ``name``."""
-    import stable_baselines3
-
-    return getattr(stable_baselines3, name.upper())
-
-
-def algo_parameters(name: str) -> list[str]:
-    """The keyword arguments a config may give the algorithm ``name`` (SB3's, minus what the run sets)."""
-    if name not in ALGOS:
-        return []
-    return [p for p in inspect.signature(algorithm_class(name).__init__).parameters if p not in ALGO_RESERVED]
-
-
-def check_algo_keys(name: str, kwargs: dict[str, Any]) -> None:
-    """Refuse unknown algorithm arguments, and text where the algorithm's default is a number."""
-    unknown = sorted(set(kwargs) - set(algo_parameters(name)))
-    if unknown:
-        raise ValueError(f"unknown {name.upper()} hyperparameter(s) {', '.join(map(repr, unknown))}")
-    check_numbers(algorithm_class(name).__init__, kwargs, f"{name.upper()} hyperparameter")
-
-
-def check_numbers(function: Any, kwargs: dict[str, Any], what: str) -> None:
-    """ValueError for a keyword argument of ``function`` whose default is a number but whose value is not."""
-    parameters = inspect.signature(function).parameters
-    for key, value in kwargs.items():
-        default = parameters[key].default if key in parameters else None
-        if isinstance(default, (int, float)) and not isinstance(default, bool) and (
-                isinstance(value, bool) or not isinstance(value, (int, float))):
-            raise ValueError(f"{what} {key} must be a number, got {value!r}")
-
-
-# ---------------------------------------------------------------------- command line
-def build_parser() -> argparse.ArgumentParser:
-    """Flags left out keep the config's value (or, with ``--resume``, the run's own)."""
-    from envs.cli import OneLineParser
-
-    p = OneLineParser(prog="python -m train", description="Train an agent (SB3 PPO or SAC) on SpaceManipulator-v0 "
-                                                          "to cut joint torque.")
-    p.add_argument("--algo", default=None, choices=ALGOS, help="RL algorithm (config: algo.name)")
-    p.add_argument("--env", default=None, help=f"environment id (default {DEFAULT_ENV})")
-    p.add_argument("-n", "--timesteps", type=int, default=None,
-                   help="env steps to train in this run (config: algo.n_timesteps)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="random seed (config: run.seed; not an evaluation seed 1000-9999)")
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (config: env.n_envs)")
-    p.add_argument("--task", choices=["reference", "random"], default=None, help="training task (config: env.task)")
-    p.add_argument("--env-kwargs", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
-                   help="env settings (envs.settings.EnvSettings; config: env.kwargs)")
-    p.add_argument("--hyperparams", "-params", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
-                   help="override settings: section.field (e.g. clone.epochs:2) or the algorithm's own arguments "
-                        "(e.g. learning_rate:1e-4)")
-    p.add_argument("--config", default=None, help="YAML of settings (default: train/configs/ppo.yml)")
-    p.add_argument("-f", "--log-folder", default=None, help=f"where run folders go (default: {DEFAULT_LOG_FOLDER})")
-    p.add_argument("-tb", "--tensorboard", default=None, help="tensorboard log folder (default: RUN/tb)")
-    p.add_argument("--eval-freq", type=int, default=None, help="evaluate every N total env steps (≤ 0: never)")
-    p.add_argument("--save-freq", type=int, default=None, help="checkpoint every N total env steps (≤ 0: never)")
-    p.add_argument("--resume", default=None, metavar="RUN",
-                   help="continue a run (its folder, model.zip or a checkpoint) with its own settings, in its folder")
-    p.add_argument("--residual", action="store_true", default=None,
-                   help="learn a residual on top of the expert (config: action.residual)")
-    p.add_argument("--residual-expert", default=None, help="expert for --residual (config: action.expert)")
-    p.add_argument("--bc-warmstart", type=int, default=None, metavar="N",
-                   help="imitate the expert for N samples before the algorithm (config: expert.samples)")
-    p.add_argument("--name", default=None, help="run folder name (default: ENV_N)")
-    p.add_argument("--device", default="cpu", help="torch device")
-    p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
-    p.add_argument("-v", "--verbose", type=int, default=None, help="SB3 verbosity (config: run.verbose, default 1)")
-    tune = p.add_argument_group("hyperparameter search (train.optimize; -n is each trial's budget in env steps)")
-    tune.add_argument("--optimize", "-optimize", "--optimize-hyperparameters", action="store_true",
-                      help="search the config's settings with Optuna instead of training one run")
-    tune.add_argument("--n-trials", type=int, default=None, help="trials this invocation adds (default 10)")
-    tune.add_argument("--n-jobs", type=int, default=None, help="worker processes sharing the study (default 1)")
-    tune.add_argument("--storage", default=None, metavar="URL",
-                      help="Optuna storage shared by the workers (default: sqlite:///LOG/optuna/STUDY/study.db)")
-    tune.add_argument("--study-name", default=None, help="study name (default: ALGO_ENV)")
-    tune.add_argument("--sampler", choices=SAMPLERS, default=None, help="Optuna sampler (default tpe)")
-    tune.add_argument("--sampler-seed", type=int, default=None, help="the sampler's seed (default 0; worker k: +k)")
-    tune.add_argument("--pruner", choices=PRUNERS, default=None,
-                      help="Optuna pruner (default median)")
-    tune.add_argument("--n-startup-trials", type=int, default=None,
-                      help="trials before TPE and the median pruner act (default 5)")
-    tune.add_argument("--n-evaluations", type=int, default=None,
-                      help="evaluations per trial, each reported to the pruner (default 4)")
-    tune.add_argument("--tuning-seeds", default=None, metavar="LIST",
-                      help="validation seeds of the trials' evaluations (default 0-99)")
-    return p
-
-
-#: ``--optimize``'s flags and their defaults (given without ``--optimize``, they are refused); the tuning seeds
-#: are validation seeds apart from the ``run.eval_seeds`` (900–949) that pick a shipped run's ``best/``.
-OPTIMIZE_DEFAULTS = {"n_trials": 10, "n_jobs": 1, "storage": None, "study_name": None, "sampler": "tpe",
-                     "sampler_seed": 0, "pruner": "median", "n_startup_trials": 5, "n_evaluations": 4,
-                     "tuning_seeds": "0-99"}
-
-
-def check_optimize_flags(args: argparse.Namespace) -> None:
-    """Fill in ``--optimize``'s defaults and check them; ValueError (one line) for a bad or misplaced flag."""
-    given = [_flag(dest) for dest in OPTIMIZE_DEFAULTS if getattr(args, dest) is not None]
-    if not args.optimize:
-        if given:
-            raise ValueError(f"{', '.join(given)} only apply with --optimize")
-        return
-    if args.resume:
-        raise ValueError("--optimize starts new trials; it cannot --resume a run")
-    if args.name:
-        raise ValueError("--optimize names its trials' folders itself (LOG/optuna/STUDY/trial_K); use --study-name")
-    for dest, default in OPTIMIZE_DEFAULTS.items():
-        if getattr(args, dest) is None:
-            setattr(args, dest, default)
-    for dest in ("n_trials", "n_jobs", "n_evaluations"):
-        if getattr(args, dest) < 1:
-            raise ValueError(f"{_flag(dest)} must be at least 1, got {getattr(args, dest)}")
-    if args.n_startup_trials < 0:
-        raise ValueError(f"--n-startup-trials must be non-negative, got {args.n_startup_trials}")
-    if args.storage is not None and "://" not in args.storage:
-        raise ValueError(f"--storage must be a database URL such as sqlite:///study.db, got {args.storage!r}")
-    seeds = parse_seeds(args.tuning_seeds)
-    if not seeds or any(s not in VALIDATION_SEEDS for s in seeds):
-        raise ValueError(f"--tuning-seeds must be validation seeds ({VALIDATION_SEEDS.start}–"
-                         f"{VALIDATION_SEEDS.stop - 1}), got {args.tuning_seeds!r}")
-    if args.study_name is not None and (not args.study_name or os.sep in args.study_name):
-        raise ValueError(f"--study-name must be a plain name (it names a folder), got {args.study_name!r}")
-
-
-#: Flags that change what is trained; ``--resume`` refuses them (the run's config.yml decides).
-RESUME_REFUSED = ("config", "env", "task", "env_kwargs", "hyperparams", "residual", "residual_expert",
-                  "bc_warmstart", "name", "log_folder", "algo")
-#: Flags that ``--resume`` applies on top of the run's settings: flag dest → setting.
-OVERRIDES = {"timesteps": "algo.n_timesteps", "n_envs": "env.n_envs", "seed": "run.seed",
-             "eval_freq": "run.eval_freq", "save_freq": "run.save_freq", "verbose": "run.verbose"}
-
-
-def _flag(dest: str) -> str:
-    return {"log_folder": "-f/--log-folder", "hyperparams": "--hyperparams"}.get(dest, "--" + dest.replace("_", "-"))
-
-
-def resolve(args: argparse.Namespace, run_folder: str | None = None) -> RunConfig:
-    """The run's settings: the config file (or, resuming, ``run_folder``'s) plus the flags given.
-
-    Raises:
-        FileNotFoundError, ValueError: for a missing file, a bad key or value, or a flag that
-            ``--resume`` cannot honour.
-    """
-    overrides = {setting: getattr(args, dest) for dest, setting in OVERRIDES.items() if getattr(args, dest) is not None}
-    if run_folder is not None:
-        given = [_flag(dest) for dest in RESUME_REFUSED if getattr(args, dest) is not None]
-        if given:
-            raise ValueError(f"--resume continues the run with its own {CONFIG_FILE} and folder; "
-                             f"{', '.join(given)} cannot change it (start a new run instead)")
-        return RunConfig.from_run_folder(run_folder).replace(**overrides)
-    env = args.env or DEFAULT_ENV
-    base = RunConfig.from_file(args.config or DEFAULT_CONFIG, env, check_algo=False)  # checked once, below
-    if args.task is not None:
-        overrides["env.task"] = args.task
-    if args.algo is not None:
-        overrides["algo.name"] = args.algo
-    if args.residual:
-        overrides["action.residual"] = True
-    if args.residual_expert is not None:
-        overrides["action.expert"] = args.residual_expert
-    if args.bc_warmstart is not None:
-        overrides["expert.samples"] = args.bc_warmstart
-    if args.env_kwargs:
-        overrides["env.kwargs"] = {**base.env.kwargs, **args.env_kwargs}
-    block = {**base.to_block(), **overrides}
-    if args.hyperparams:
-        # unknown keys, named as given (a bare name is checked against the run's algorithm, the config's or --algo's)
-        nested({"algo.name": overrides.get("algo.name", base.algo.name), **args.hyperparams}, "--hyperparams")
-        block.update(args.hyperparams)
-    return RunConfig.from_block(block, env)
-
-
-# ------------------------------------------------------------------------------- run folders
-def next_run_folder(log_folder: str, algo: str, env_id: str) -> str:
-    """``LOG_FOLDER/ALGO/ENV_N`` with N one more than the largest existing (rl-zoo3's layout)."""
-    root = os.path.join(log_folder, algo)
-    existing = [int(m.group(1)) for p in glob.glob(os.path.join(root, f"{env_id}_*"))
-                if (m := re.search(r"_(\d+)$", p))]
-    return os.path.join(root, f"{env_id}_{max(existing, default=0) + 1}")
-
-
-def find_run_folder(path: str) -> str:
-    """The run folder of ``path``: a run folder, or a model, ``best/`` or checkpoint inside one.
-
-    Raises:
-        FileNotFoundError: if ``path`` is missing or no folder above it holds a ``config.yml``.
-    """
-    path = os.path.abspath(os.path.expanduser(path))
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"--resume path not found: {path}")
-    folder = path if os.path.isdir(path) else os.path.dirname(path)
-    for candidate in (folder, os.path.dirname(folder), os.path.dirname(os.path.dirname(folder))):
-        if os.path.isfile(os.path.join(candidate, CONFIG_FILE)):
-            return candidate
-    raise FileNotFoundError(f"--resume: no {CONFIG_FILE} in or above {path}; resume needs a run folder "
-                            f"written by python -m train")

@@ -13,7 +13,12 @@ the tasks failed); a task pinv fails is left out. ``evaluations.npz`` gains, per
   algorithm's timesteps × the env steps one agent action holds, 10 in "null_knots" mode).
 
 With ``run.best_metric: median_ratio`` the run's ``best/`` is the agent with the lowest median ratio
-(ties: the earlier); with ``reward`` (the default) SB3's highest mean return, as before.
+(ties: the earlier); with ``reward`` (the default) SB3's highest mean return.
+
+Two returns appear in a run's log, on different tasks and envs: ``rollout/ep_rew_mean`` is the training
+episodes' (the training envs, training tasks, stochastic actions), ``eval/mean_reward`` and the ``Eval``
+lines are MuJoCo's on the validation tasks (deterministic actions). Both are returns of the training
+reward before VecNormalize's scaling; :func:`returns_legend` says so in the log, once per run.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from stable_baselines3.common.callbacks import EvalCallback
 
 from policies import PseudoInverse
 from policies.base import rollout
-from train.config import BEST_METRICS
+from train.config import BEST_METRICS, RunConfig
 
 #: The arrays :class:`TorqueEvalCallback` adds to ``evaluations.npz`` (per evaluation unless noted).
 RATIO_KEYS = ("torques", "task_success", "median_ratio", "wall_seconds", "env_steps")
@@ -88,7 +93,8 @@ class TorqueEvalCallback(EvalFromStart):
         started: when this invocation started (``time.time()``; default now), so stages before the
             algorithm count in ``wall_seconds``.
         hold: env steps per algorithm timestep (``ActionSpec.hold``).
-        **kwargs: ``EvalCallback``'s (with ``best_metric`` "median_ratio", ``callback_on_new_best`` is not used).
+        **kwargs: ``EvalCallback``'s (with ``best_metric`` "median_ratio", ``callback_on_new_best`` is not used);
+            ``verbose`` ≥ 1 prints one labelled line per evaluation (in place of ``EvalCallback``'s).
     """
 
     def __init__(self, eval_env: Any, seeds: list[int], pinv: np.ndarray, best_metric: str = "reward",
@@ -98,7 +104,8 @@ class TorqueEvalCallback(EvalFromStart):
             raise ValueError(f"best_metric must be one of {', '.join(BEST_METRICS)}, got {best_metric!r}")
         if best_metric == "median_ratio":
             kwargs["callback_on_new_best"] = None
-        super().__init__(eval_env, n_eval_episodes=len(seeds), **kwargs)
+        self.report = int(kwargs.pop("verbose", 0))
+        super().__init__(eval_env, n_eval_episodes=len(seeds), verbose=0, **kwargs)
         order = np.argsort(seeds)
         self.seeds = np.asarray(seeds, dtype=int)[order]
         self.pinv = np.asarray(pinv, dtype=float)[order]
@@ -146,9 +153,12 @@ class TorqueEvalCallback(EvalFromStart):
         due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
         if due:
             self._episodes = {}
+        best = self.best_mean_reward
         continue_training = super()._on_step()
         if due:
             self._record()
+            if self.best_metric == "reward" and self.best_mean_reward > best and self.report >= 1:
+                print("New best mean return!", flush=True)
         return continue_training
 
     def _record(self) -> None:
@@ -162,9 +172,11 @@ class TorqueEvalCallback(EvalFromStart):
         self.evaluations_env_steps.append(self.env_steps)
         self.logger.record("eval/median_ratio_to_pinv", ratio)
         self.logger.record("eval/success_rate_tasks", float(success.mean()))
-        if self.verbose >= 1:
-            print(f"Eval num_timesteps={self.num_timesteps}, median torque ratio to pinv {ratio:.4f} "
-                  f"({int(success.sum())}/{len(success)} solved)", flush=True)
+        if self.report >= 1:
+            returns = np.asarray(self.evaluations_results[-1] if self.evaluations_results else [self.last_mean_reward])
+            print(f"Eval num_timesteps={self.num_timesteps} (MuJoCo, {len(self.seeds)} validation tasks, deterministic): "
+                  f"return {returns.mean():.2f} ± {returns.std():.2f} (training reward, unnormalized), median torque "
+                  f"ratio to pinv {ratio:.4f} ({int(success.sum())}/{len(success)} solved)", flush=True)
         if self.log_path is not None:  # EvalCallback's log, "evaluations" (np.savez adds .npz)
             path = self.log_path if self.log_path.endswith(".npz") else self.log_path + ".npz"
             with np.load(path) as log:
@@ -176,7 +188,7 @@ class TorqueEvalCallback(EvalFromStart):
                      env_steps=np.array(self.evaluations_env_steps, dtype=np.int64))
         if self.best_metric == "median_ratio" and ratio < self.best_median_ratio:
             self.best_median_ratio = ratio
-            if self.verbose >= 1:
+            if self.report >= 1:
                 print("New best median torque ratio!", flush=True)
             if self.save_best is not None:
                 self.save_best(self.model)
@@ -191,7 +203,7 @@ class TorqueEvalCallback(EvalFromStart):
         self.evaluations_task_success = list(log["task_success"][keep])
         self.evaluations_median_ratio = log["median_ratio"][keep].tolist()
         self.evaluations_wall_seconds = log["wall_seconds"][keep].tolist()
-        env_steps = log["env_steps"] if "env_steps" in log else log["timesteps"] * self.hold  # an older log
+        env_steps = log["env_steps"] if "env_steps" in log else log["timesteps"] * self.hold  # a log without them
         self.evaluations_env_steps = env_steps[keep].tolist()
         if self.evaluations_median_ratio:
             self.best_median_ratio = float(np.min(self.evaluations_median_ratio))
@@ -208,3 +220,13 @@ def wall_seconds_so_far(folder: str) -> float:
         meta = json.load(f)
     return float(meta.get("wall_seconds", 0.0)) + sum(float(h.get("wall_seconds", 0.0))
                                                       for h in meta.get("history", []))
+
+
+def returns_legend(cfg: RunConfig) -> str:
+    """One line naming what the two returns in a run's log are (see the module docstring)."""
+    envs = ("the twin vector env" if cfg.env.vec_env == "twin" else "MuJoCo") + f" ×{cfg.env.n_envs}"
+    torque = f"−{cfg.reward.relative:g} × torque / pinv's" if cfg.reward.relative else "−∫Σ|τᵢ|dt [N·m·s]"
+    seeds = cfg.run.eval_seeds
+    return (f"returns: rollout/ep_rew_mean = training episodes ({envs}, training tasks, stochastic actions); "
+            f"eval/mean_reward = MuJoCo episodes on validation tasks {min(seeds)}–{max(seeds)} (deterministic "
+            f"actions); both unnormalized returns of the training reward ({torque}, tracking and failure terms)")

@@ -20,9 +20,10 @@ from stable_baselines3.common.callbacks import (
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from policies.twin_rollout import actor_parameters
-from train.config import RunConfig, algorithm_class
+from train.algorithms import algorithm_class
+from train.config import RunConfig
 from train.environments import check_env, make_eval_env, make_plain_env, make_train_env
-from train.evaluation import TorqueEvalCallback, pinv_torques, wall_seconds_so_far
+from train.evaluation import TorqueEvalCallback, pinv_torques, returns_legend, wall_seconds_so_far
 from train.imitation import behaviour_cloning
 from train.interrupt import GracefulInterrupt, StopOnInterrupt, silence
 from train.run_folder import (
@@ -99,6 +100,8 @@ def train(cfg: RunConfig, folder: str, resume: str | None = None, device: str = 
             eval_env = eval_callback.eval_env
             if resume:
                 continue_evaluations(eval_callback, folder, model.num_timesteps)
+        if cfg.run.verbose and cfg.algo.n_timesteps > 0:
+            print(returns_legend(cfg), flush=True)
         meta["requested_timesteps"] = cfg.algo.n_timesteps
         meta["planned_timesteps"] = rounded_timesteps(model, cfg.algo.n_timesteps) if cfg.algo.n_timesteps > 0 else 0
         interrupted = learn(model, cfg, callbacks, reset_num_timesteps=not resume, progress_bar=progress_bar)
