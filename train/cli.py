@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hyperparams", "-params", nargs="+", action=KeyValueAction, default=None, metavar="K:V",
                    help="override settings: section.field (e.g. clone.epochs:2) or the algorithm's own arguments "
                         "(e.g. learning_rate:1e-4)")
-    p.add_argument("--config", default=None, help="YAML of settings (default: train/configs/ppo.yml)")
+    p.add_argument("--config", default=None, help="YAML of settings (default: train/configs/ppo.yml; "
+                                                  "train/configs/smoke.yml runs every stage in seconds)")
     p.add_argument("-f", "--log-folder", default=None, help=f"where run folders go (default: {DEFAULT_LOG_FOLDER})")
     p.add_argument("-tb", "--tensorboard", default=None, help="tensorboard log folder (default: RUN/tb)")
     p.add_argument("--eval-freq", type=int, default=None, help="evaluate every N total env steps (≤ 0: never)")

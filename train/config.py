@@ -328,7 +328,7 @@ class RunConfig:
         if not isinstance(block, dict):
             raise ValueError(f"{prefix}the {env!r} block must be a mapping of keys to values")
         try:
-            sections = nested(block, source or "settings")
+            sections = nested(block)
             sections.setdefault("env", {})["id"] = env
             return cls(**{name: build_section(name, values) for name, values in sections.items()},
                        check_algo=check_algo)
@@ -383,9 +383,10 @@ class RunConfig:
         return RunConfig(**{name: build_section(name, values) for name, values in sections.items()})
 
 
-def nested(block: dict[str, Any], source: str) -> dict[str, dict[str, Any]]:
+def nested(block: dict[str, Any], source: str | None = None) -> dict[str, dict[str, Any]]:
     """{section: {field: value}} of a block; a key that is neither a section, a dotted ``section.field``
     nor an algorithm kwarg is refused by name."""
+    where = f"{source}: " if source else ""
     sections: dict[str, dict[str, Any]] = {}
     loose: dict[str, Any] = {}
     for key, value in block.items():
@@ -395,7 +396,7 @@ def nested(block: dict[str, Any], source: str) -> dict[str, dict[str, Any]]:
         elif "." in key:
             name, _, rest = key.partition(".")
             if name not in SECTIONS:
-                raise ValueError(f"{source}: unknown section {name!r} in {key!r}; sections are {', '.join(SECTIONS)}")
+                raise ValueError(f"{where}unknown section {name!r} in {key!r}; sections are {', '.join(SECTIONS)}")
             sections.setdefault(name, {})[rest] = value
         else:
             loose[key] = value
@@ -403,7 +404,7 @@ def nested(block: dict[str, Any], source: str) -> dict[str, dict[str, Any]]:
         algo = str(sections.get("algo", {}).get("name", AlgoConfig.name))
         unknown = sorted(set(loose) - set(algo_parameters(algo)))
         if unknown:
-            raise ValueError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}: neither a section "
+            raise ValueError(f"{where}unknown key(s) {', '.join(map(repr, unknown))}: neither a section "
                              f"({', '.join(SECTIONS)}), a setting (section.field) nor a stable_baselines3 "
                              f"{algo.upper()} argument")
         sections.setdefault("algo", {}).setdefault("kwargs", {}).update(loose)

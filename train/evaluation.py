@@ -227,6 +227,7 @@ def returns_legend(cfg: RunConfig) -> str:
     envs = ("the twin vector env" if cfg.env.vec_env == "twin" else "MuJoCo") + f" ×{cfg.env.n_envs}"
     torque = f"−{cfg.reward.relative:g} × torque / pinv's" if cfg.reward.relative else "−∫Σ|τᵢ|dt [N·m·s]"
     seeds = cfg.run.eval_seeds
-    return (f"returns: rollout/ep_rew_mean = training episodes ({envs}, training tasks, stochastic actions); "
+    return (f"returns: rollout/ep_rew_mean = training episodes ({envs}, training tasks from seed "
+            f"{cfg.training_seed_start}, stochastic actions); "
             f"eval/mean_reward = MuJoCo episodes on validation tasks {min(seeds)}–{max(seeds)} (deterministic "
             f"actions); both unnormalized returns of the training reward ({torque}, tracking and failure terms)")

@@ -2,16 +2,16 @@
 
 Read top to bottom, as :func:`pretrain` runs them (each is skipped when its setting is 0):
 
-1. **Clone** the optimal profiles of the training set (``RunConfig.dataset``), replayed in
+1. **Clone** the optimal profiles of the training set (``clone.dataset``), replayed in
    the exact twin as (observation, action) pairs (``train.dataset``), by MSE on the actor's
    mean. VecNormalize's observation statistics are fitted on those observations first and
    stay frozen afterwards, so every later stage (and the loader) sees the same inputs.
 2. **DAgger** (``train.dagger``): the clone drives the twin, the solver re-plans from the
    states it reaches, and the actor is refitted on all labels so far.
 
-After each stage the actor is scored on validation tasks (``RunConfig.validation_dataset``,
+After each stage the actor is scored on validation tasks (``clone.validation_dataset``,
 seeds 0–999 solved like the training set): the median over tasks of the actor's exact-twin
-torque over the optimum's. With ``stage_snapshots`` each stage's agent is saved under
+torque over the optimum's. With ``clone.snapshots`` each stage's agent is saved under
 ``RUN/stages/NAME/`` (loadable with ``make_policy("ppo:RUN/stages/NAME")``), so that the
 stage table is measured in MuJoCo.
 """
