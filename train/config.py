@@ -248,60 +248,11 @@ class RunConfig:
                 raise ValueError(f"{name} must be a mapping of {kind.__name__} fields, got {section!r}")
             _check_section(name, section)
         self.action.spec()  # validates the action settings
-        env, action, reward, expert, clone, dagger, algo, run = (self.env, self.action, self.reward, self.expert,
-                                                                 self.clone, self.dagger, self.algo, self.run)
-        if algo.name not in ALGOS:
-            raise ValueError(f"algo.name must be one of {', '.join(ALGOS)}, got {algo.name!r}")
-        if algo.n_timesteps < 0 or (algo.n_timesteps == 0 and expert.samples <= 0 and not clone.dataset):
-            raise ValueError(f"algo.n_timesteps must be positive (0 only with expert.samples or a clone.dataset: "
-                             f"imitation only), got {algo.n_timesteps}")
-        policy = action.expert.partition(":")[0].strip().lower()
-        if policy not in POLICY_NAMES:
-            raise ValueError(f"action.expert: unknown policy {action.expert!r}; expected one of "
-                             f"{', '.join(POLICY_NAMES)}")
-        if clone.dataset and (action.mode != "null_speed" or action.residual):
-            raise ValueError(f"the stages (clone.dataset) teach the null_speed action mode, not residual; got "
-                             f"action.mode {action.mode!r}{' residual' if action.residual else ''} (set "
-                             f"clone.dataset: null to skip them)")
-        if clone.dataset and not clone.validation_dataset:
-            raise ValueError("a clone.dataset needs a clone.validation_dataset (validation seeds 0–999) to score "
-                             "its stages")
-        if dagger.expert not in DAGGER_EXPERTS:
-            raise ValueError(f"dagger.expert must be one of {', '.join(DAGGER_EXPERTS)}, got {dagger.expert!r}")
-        if dagger.mpc_coef < 4:
-            raise ValueError(f"dagger.mpc_coef must be at least 4 (a cubic B-spline), got {dagger.mpc_coef}")
-        for label, value in (("clone.tasks", clone.tasks), ("clone.epochs", clone.epochs),
-                             ("dagger.rounds", dagger.rounds), ("dagger.epochs", dagger.epochs),
-                             ("dagger.mpc_iterations", dagger.mpc_iterations),
-                             ("expert.samples", expert.samples), ("algo.critic_warmup", algo.critic_warmup)):
-            if value < 0:
-                raise ValueError(f"{label} must be non-negative, got {value}")
-        if "task" in env.kwargs:
-            raise ValueError("env.kwargs must not set the task; use env.task (--task)")
-        try:
-            EnvSettings.from_kwargs(env.kwargs)  # every env setting's check, before MuJoCo loads
-        except ValueError as err:
-            raise ValueError(f"env.kwargs: {err}") from None
-        if env.n_envs < 1:
-            raise ValueError(f"env.n_envs must be at least 1, got {env.n_envs}")
-        if env.vec_env not in VEC_ENVS:
-            raise ValueError(f"env.vec_env must be one of {', '.join(VEC_ENVS)}, got {env.vec_env!r}")
-        if env.vec_env == "twin" and (action.residual or (reward.relative and (
-                reward.baseline != "pinv" or reward.per_step or reward.normalizer))):
-            raise ValueError("env.vec_env 'twin' runs no residual actions, and its reward.relative is the plain one "
-                             "against pinv (other experts and baselines read the MuJoCo simulator); use vec_env "
-                             "'mujoco'")
-        if run.seed < 0:
-            raise ValueError(f"run.seed must be non-negative, got {run.seed}")
-        require_not_evaluation([run.seed], "run.seed")
-        require_not_evaluation(expert.seeds, "expert.seeds")
-        if run.best_metric not in BEST_METRICS:
-            raise ValueError(f"run.best_metric must be one of {', '.join(BEST_METRICS)}, got {run.best_metric!r}")
-        if not run.eval_seeds or any(s not in VALIDATION_SEEDS for s in run.eval_seeds):
-            raise ValueError(f"run.eval_seeds must be validation seeds "
-                             f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {run.eval_seeds}")
+        _check_learning(self)
+        _check_env(self.env, self.action, self.reward)
+        _check_run(self.run, self.expert)
         if check_algo:
-            check_algo_keys(algo.name, algo.kwargs)
+            check_algo_keys(self.algo.name, self.algo.kwargs)
 
     def action_spec(self) -> ActionSpec:
         """What the agent's action means (stored in the model's ``policy.json``)."""
@@ -429,6 +380,69 @@ def build_section(name: str, values: dict[str, Any]) -> Any:
         raise ValueError(f"{name}: unknown setting(s) {', '.join(map(repr, unknown))}; {kind.__name__} has "
                          f"{', '.join(sorted(known))}")
     return kind(**values)
+
+
+# ------------------------------------------------------------------------------- checks
+def _check_learning(cfg: RunConfig) -> None:
+    """The algorithm, the expert and the stages before it (raises ValueError)."""
+    action, expert, clone, dagger, algo = cfg.action, cfg.expert, cfg.clone, cfg.dagger, cfg.algo
+    if algo.name not in ALGOS:
+        raise ValueError(f"algo.name must be one of {', '.join(ALGOS)}, got {algo.name!r}")
+    if algo.n_timesteps < 0 or (algo.n_timesteps == 0 and expert.samples <= 0 and not clone.dataset):
+        raise ValueError(f"algo.n_timesteps must be positive (0 only with expert.samples or a clone.dataset: "
+                         f"imitation only), got {algo.n_timesteps}")
+    policy = action.expert.partition(":")[0].strip().lower()
+    if policy not in POLICY_NAMES:
+        raise ValueError(f"action.expert: unknown policy {action.expert!r}; expected one of {', '.join(POLICY_NAMES)}")
+    if clone.dataset and (action.mode != "null_speed" or action.residual):
+        raise ValueError(f"the stages (clone.dataset) teach the null_speed action mode, not residual; got "
+                         f"action.mode {action.mode!r}{' residual' if action.residual else ''} (set "
+                         f"clone.dataset: null to skip them)")
+    if clone.dataset and not clone.validation_dataset:
+        raise ValueError("a clone.dataset needs a clone.validation_dataset (validation seeds 0–999) to score "
+                         "its stages")
+    if dagger.expert not in DAGGER_EXPERTS:
+        raise ValueError(f"dagger.expert must be one of {', '.join(DAGGER_EXPERTS)}, got {dagger.expert!r}")
+    if dagger.mpc_coef < 4:
+        raise ValueError(f"dagger.mpc_coef must be at least 4 (a cubic B-spline), got {dagger.mpc_coef}")
+    for label, value in (("clone.tasks", clone.tasks), ("clone.epochs", clone.epochs),
+                         ("dagger.rounds", dagger.rounds), ("dagger.epochs", dagger.epochs),
+                         ("dagger.mpc_iterations", dagger.mpc_iterations),
+                         ("expert.samples", expert.samples), ("algo.critic_warmup", algo.critic_warmup)):
+        if value < 0:
+            raise ValueError(f"{label} must be non-negative, got {value}")
+
+
+def _check_env(env: EnvConfig, action: ActionConfig, reward: RewardConfig) -> None:
+    """The training envs and their settings, every one checked by ``EnvSettings`` before MuJoCo loads."""
+    if "task" in env.kwargs:
+        raise ValueError("env.kwargs must not set the task; use env.task (--task)")
+    try:
+        EnvSettings.from_kwargs(env.kwargs)
+    except ValueError as err:
+        raise ValueError(f"env.kwargs: {err}") from None
+    if env.n_envs < 1:
+        raise ValueError(f"env.n_envs must be at least 1, got {env.n_envs}")
+    if env.vec_env not in VEC_ENVS:
+        raise ValueError(f"env.vec_env must be one of {', '.join(VEC_ENVS)}, got {env.vec_env!r}")
+    if env.vec_env == "twin" and (action.residual or (reward.relative and (
+            reward.baseline != "pinv" or reward.per_step or reward.normalizer))):
+        raise ValueError("env.vec_env 'twin' runs no residual actions, and its reward.relative is the plain one "
+                         "against pinv (other experts and baselines read the MuJoCo simulator); use vec_env "
+                         "'mujoco'")
+
+
+def _check_run(run: RunSettings, expert: ExpertConfig) -> None:
+    """Seeds (none from the evaluation range) and what picks ``best/``."""
+    if run.seed < 0:
+        raise ValueError(f"run.seed must be non-negative, got {run.seed}")
+    require_not_evaluation([run.seed], "run.seed")
+    require_not_evaluation(expert.seeds, "expert.seeds")
+    if run.best_metric not in BEST_METRICS:
+        raise ValueError(f"run.best_metric must be one of {', '.join(BEST_METRICS)}, got {run.best_metric!r}")
+    if not run.eval_seeds or any(s not in VALIDATION_SEEDS for s in run.eval_seeds):
+        raise ValueError(f"run.eval_seeds must be validation seeds "
+                         f"({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}), got {run.eval_seeds}")
 
 
 def _plain(value: Any) -> Any:

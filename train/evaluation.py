@@ -174,9 +174,9 @@ class TorqueEvalCallback(EvalFromStart):
         self.logger.record("eval/success_rate_tasks", float(success.mean()))
         if self.report >= 1:
             returns = np.asarray(self.evaluations_results[-1] if self.evaluations_results else [self.last_mean_reward])
-            print(f"Eval num_timesteps={self.num_timesteps} (MuJoCo, {len(self.seeds)} validation tasks, deterministic): "
-                  f"return {returns.mean():.2f} ± {returns.std():.2f} (training reward, unnormalized), median torque "
-                  f"ratio to pinv {ratio:.4f} ({int(success.sum())}/{len(success)} solved)", flush=True)
+            print(f"Eval num_timesteps={self.num_timesteps} (MuJoCo, {len(self.seeds)} validation tasks, "
+                  f"deterministic): return {returns.mean():.2f} ± {returns.std():.2f} (training reward, unnormalized), "
+                  f"median torque ratio to pinv {ratio:.4f} ({int(success.sum())}/{len(success)} solved)", flush=True)
         if self.log_path is not None:  # EvalCallback's log, "evaluations" (np.savez adds .npz)
             path = self.log_path if self.log_path.endswith(".npz") else self.log_path + ".npz"
             with np.load(path) as log:
