@@ -173,10 +173,12 @@ class TorqueEvalCallback(EvalFromStart):
         self.logger.record("eval/median_ratio_to_pinv", ratio)
         self.logger.record("eval/success_rate_tasks", float(success.mean()))
         if self.report >= 1:
-            returns = np.asarray(self.evaluations_results[-1] if self.evaluations_results else [self.last_mean_reward])
+            returns = np.asarray(self.evaluations_results[-1] if self.evaluations_results
+                                 else [self.last_mean_reward])
             print(f"Eval num_timesteps={self.num_timesteps} (MuJoCo, {len(self.seeds)} validation tasks, "
-                  f"deterministic): return {returns.mean():.2f} ± {returns.std():.2f} (training reward, unnormalized), "
-                  f"median torque ratio to pinv {ratio:.4f} ({int(success.sum())}/{len(success)} solved)", flush=True)
+                  f"deterministic): return {returns.mean():.2f} ± {returns.std():.2f} (training reward, "
+                  f"unnormalized), median torque ratio to pinv {ratio:.4f} ({int(success.sum())}/{len(success)} "
+                  f"solved)", flush=True)
         if self.log_path is not None:  # EvalCallback's log, "evaluations" (np.savez adds .npz)
             path = self.log_path if self.log_path.endswith(".npz") else self.log_path + ".npz"
             with np.load(path) as log:
@@ -225,7 +227,8 @@ def wall_seconds_so_far(folder: str) -> float:
 def returns_legend(cfg: RunConfig) -> str:
     """One line naming what the two returns in a run's log are (see the module docstring)."""
     envs = ("the twin vector env" if cfg.env.vec_env == "twin" else "MuJoCo") + f" ×{cfg.env.n_envs}"
-    torque = f"−{cfg.reward.relative:g} × torque / pinv's" if cfg.reward.relative else "−∫Σ|τᵢ|dt [N·m·s]"
+    relative = cfg.reward.relative
+    torque = f"−{relative:g} × torque / pinv's" if relative else "the env's −torque_weight·∫Σ|τᵢ|dt"
     seeds = cfg.run.eval_seeds
     return (f"returns: rollout/ep_rew_mean = training episodes ({envs}, training tasks from seed "
             f"{cfg.training_seed_start}, stochastic actions); "
