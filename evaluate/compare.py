@@ -17,17 +17,18 @@ from collections import defaultdict
 
 import numpy as np
 
+from envs import metrics
 from envs.cli import DefaultsFormatter, OneLineParser
 
 
 def paired_ratios(episodes: list[dict], policy: str, baseline: str, task: str) -> list[float]:
-    """τ_policy/τ_baseline per task of ``task`` ("reference" or "random"), both successful."""
+    """τ_policy/τ_baseline per task of ``task`` ("reference" or "random"), over the tasks both solve
+    (``envs.metrics``' default rule), in seed order."""
     torque = defaultdict(dict)
     for row in episodes:
         if row["task"] == task and row["status"] == "ok" and row["success"]:
             torque[row["policy"]][row["seed"]] = row["episode_torque"]
-    common = sorted(set(torque[policy]) & set(torque[baseline]), key=str)
-    return [torque[policy][k] / torque[baseline][k] for k in common]
+    return metrics.task_ratios(torque[policy], torque[baseline]).tolist()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         for baseline in args.baseline:
             random = paired_ratios(episodes, policy, baseline, "random")
             reference = paired_ratios(episodes, policy, baseline, "reference")
-            med = float(np.median(random)) if random else float("nan")
+            med = metrics.median(random)
+            med = float("nan") if med is None else med
             if policy in seeds:
                 medians[baseline].append(med)
             ref = f"{reference[0]:.3f}" if reference else "–"
@@ -67,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         for policy in policies:
             cells = []
             for baseline in args.baseline:
-                r = np.asarray(paired_ratios(episodes, policy, baseline, "random"))
-                cells.append(f"{np.percentile(r, 90):.3f} {r.max():.3f} {int((r > 1).sum()):3d}" if len(r) else "–")
+                s = metrics.summarize(paired_ratios(episodes, policy, baseline, "random"))
+                cells.append(f"{s.p90:.3f} {s.max:.3f} {s.above_one:3d}" if s.tasks else "–")
             print(f"{policy:16s}" + "".join(f"{c:>26s}" for c in cells))
     if len(seeds) > 1:
         summary = [f"{np.median(medians[b]):.3f} [{min(medians[b]):.3f}–{max(medians[b]):.3f}]" for b in args.baseline]

@@ -35,6 +35,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from envs import metrics
 from envs.cli import OneLineParser, refuse, single_threaded
 
 PROG = "python -m evaluate.learning_curves"
@@ -119,7 +120,7 @@ def read_run(folder: str) -> dict[str, Any]:
         raise FileNotFoundError(f"{path} not found (train the run first, or --train)")
     with np.load(path) as log:
         if "median_ratio" not in log.files:
-            raise ValueError(f"{path} has no median_ratio (written before train.evaluation measured it)")
+            raise ValueError(f"{path} has no median_ratio (not a log of train.evaluation)")
         return {key: log[key] for key in ("env_steps", "median_ratio", "wall_seconds", "task_seeds")}
 
 
@@ -151,7 +152,6 @@ def measure_baselines(seeds: list[int], profiles: str, workers: int) -> dict[str
     from evaluate import scoreboard
     from evaluate.scoreboard import PolicyEntry
     from policies import profile_set
-    from train.evaluation import median_ratio
 
     missing = sorted(set(seeds) - set(profile_set.solved_seeds(profiles))) if os.path.isdir(profiles) else seeds
     if missing:
@@ -172,7 +172,9 @@ def measure_baselines(seeds: list[int], profiles: str, workers: int) -> dict[str
     for label, spec in [*BASELINES, (OPTIMAL_LABEL, "optimal (profile set)")]:
         values = np.array([torque[label][s][0] for s in seeds])
         success = np.array([torque[label][s][1] for s in seeds])
-        out["lines"][label] = {"spec": spec, "median_ratio": round(median_ratio(values, success, pinv), 4),
+        # failed="worst", as training's checkpoint selection: the lines compare with the curves' numbers.
+        ratio = metrics.median(metrics.paired_ratios(np.where(success, values, np.nan), pinv, failed="worst"))
+        out["lines"][label] = {"spec": spec, "median_ratio": round(math.nan if ratio is None else ratio, 4),
                                "successes": int(success.sum())}
     return out
 

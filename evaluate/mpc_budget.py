@@ -32,18 +32,21 @@ def budget_table(rows: list[dict[str, Any]], decisions: dict[str, dict[str, floa
                  ) -> list[dict[str, Any]]:
     """One row per budget: τ/τ_optimal (median, p90, max over tasks both solve), tasks worse than pinv,
     successes, and the decision times."""
+    from envs import metrics
     from evaluate.compare import paired_ratios
 
     table = []
     for budget in budgets:
         label = f"mpc:budget_ms={budget:g}"
-        ratios = paired_ratios(rows, label, "optimal", "random") + paired_ratios(rows, label, "optimal", "reference")
-        to_pinv = paired_ratios(rows, label, "pinv", "random") + paired_ratios(rows, label, "pinv", "reference")
+        to_optimal = metrics.summarize(paired_ratios(rows, label, "optimal", "random")
+                                       + paired_ratios(rows, label, "optimal", "reference"))
+        to_pinv = metrics.summarize(paired_ratios(rows, label, "pinv", "random")
+                                    + paired_ratios(rows, label, "pinv", "reference"))
         ran = [r for r in rows if r["policy"] == label]
         t = decisions.get(label, {})
-        table.append({"budget_ms": budget, "median_to_optimal": float(np.median(ratios)),
-                      "p90_to_optimal": float(np.percentile(ratios, 90)), "max_to_optimal": float(np.max(ratios)),
-                      "worse_than_pinv": int(sum(r > 1.0 for r in to_pinv)), "tasks": len(ran),
+        table.append({"budget_ms": budget, "median_to_optimal": to_optimal.median,
+                      "p90_to_optimal": to_optimal.p90, "max_to_optimal": to_optimal.max,
+                      "worse_than_pinv": to_pinv.above_one, "tasks": len(ran),
                       "successes": sum(bool(r.get("success")) for r in ran),
                       "later_median_ms": t.get("later_median_ms"), "later_p99_ms": t.get("later_p99_ms"),
                       "first_median_ms": t.get("first_median_ms"), "episode_median_ms": t.get("episode_median_ms")})

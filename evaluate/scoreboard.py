@@ -5,7 +5,7 @@ depend on ``workers`` or on the order the pool finishes them. Each worker proces
 its own envs and policies from the specs; nothing with MuJoCo handles crosses processes.
 
 Torque ``∫Σ|τᵢ|dt`` [N·m·s] counts only successful episodes; a per-task ratio to the
-baseline counts only tasks that both policies solve.
+baseline counts only tasks that both policies solve (``envs.metrics``' default rule).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from envs import metrics
 from envs.seeds import EVALUATION_SEEDS, VALIDATION_SEEDS
 from evaluate.rollout import load_policy, make_env, run_episode
 from policies import OptimalControl, Policy
@@ -264,15 +265,12 @@ def aggregate(rows: Sequence[dict[str, Any]], baseline: str = BASELINE) -> dict[
                 "ratio_of_medians": None, "median_task_ratio": None, "paired_tasks": 0,
             }
             if baseline in solved:
-                base_solved = solved[baseline]
-                # Baseline median over the tasks this policy was scored on (skipped tasks excluded).
-                attempted = {r["seed"] for r in ran}
-                base_median = _median(v for s, v in base_solved.items() if s in attempted)
-                if agg["torque_median"] is not None and base_median:
-                    agg["ratio_of_medians"] = agg["torque_median"] / base_median
-                ratios = [solved[label][s] / base_solved[s] for s in solved[label]
-                          if s in base_solved and base_solved[s] > 0]
-                agg["median_task_ratio"] = _median(ratios)
+                # Over the tasks this policy ran (skipped tasks excluded); the failed-task rule: envs.metrics.
+                attempted = sorted({r["seed"] for r in ran}, key=str)
+                mine, base = (metrics.torque_array(solved[k], attempted) for k in (label, baseline))
+                agg["ratio_of_medians"] = metrics.ratio_of_medians(mine, base)
+                ratios = metrics.paired_ratios(mine, base)
+                agg["median_task_ratio"] = metrics.median(ratios)
                 agg["paired_tasks"] = len(ratios)
             out[task][label] = agg
     return out

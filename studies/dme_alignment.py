@@ -35,6 +35,7 @@ from scipy import stats  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
+from envs import metrics  # noqa: E402
 from envs.tasks import planar_forward_kinematics  # noqa: E402
 from envs.seeds import SCOREBOARD_SEEDS, parse_seeds  # noqa: E402
 from policies import DMEExpert, DMEHold, PseudoInverse, unwrap  # noqa: E402
@@ -155,18 +156,29 @@ def evaluation_tasks(seeds: Sequence[int], progress: bool = True) -> list[dict[s
                 row[f"{name}_torque"] = run.torque
                 row[f"{name}_final_deviation_deg"] = math.degrees(run.final_deviation)
                 if name != "pinv":
-                    both = run.success and runs["pinv"].success
-                    row[f"{name}_ratio"] = run.torque / runs["pinv"].torque if both else math.nan
+                    row[f"{name}_ratio"] = math.nan  # filled below, on the tasks both solve
             rows.append(row)
     finally:
         env.close()
+    for name in (n for n in policies if n != "pinv"):
+        mine, pinv = _torques(rows, name), _torques(rows, "pinv")
+        paired = [row for row, keep in zip(rows, metrics.paired_tasks(mine, pinv)) if keep]
+        for row, ratio in zip(paired, metrics.paired_ratios(mine, pinv)):
+            row[f"{name}_ratio"] = float(ratio)
     return rows
 
 
+def _torques(rows: Sequence[dict[str, Any]], name: str) -> np.ndarray:
+    """``name``'s episode torque [N·m·s] per row → [R], NaN where it failed."""
+    return np.array([r[f"{name}_torque"] if r[f"{name}_success"] else math.nan for r in rows])
+
+
 def ratio_summary(rows: Sequence[dict[str, Any]], name: str) -> dict[str, float]:
-    """Median ratio, tasks below 1, Spearman ρ against the initial deviation, for ``name``."""
-    pairs = [(r["initial_deviation_deg"], r[f"{name}_ratio"]) for r in rows if math.isfinite(r[f"{name}_ratio"])]
-    dev, ratio = (np.array(v) for v in zip(*pairs))
+    """Median ratio to pinv over the tasks both solve, tasks below 1, Spearman ρ against the initial deviation,
+    for ``name``."""
+    mine, pinv = _torques(rows, name), _torques(rows, "pinv")
+    dev = np.array([r["initial_deviation_deg"] for r in rows])[metrics.paired_tasks(mine, pinv)]
+    ratio = metrics.paired_ratios(mine, pinv)
     rho = stats.spearmanr(dev, ratio).statistic
     low = ratio[dev < 30.0]
     return {"tasks": len(ratio), "median": float(np.median(ratio)), "below_one": int(np.sum(ratio < 1.0)),

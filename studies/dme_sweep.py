@@ -58,7 +58,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import envs  # noqa: E402,F401  (registers SpaceManipulator-v0)
-from envs import dme  # noqa: E402
+from envs import dme, metrics  # noqa: E402
 from envs.cli import OneLineParser  # noqa: E402
 from envs.seeds import VALIDATION_SEEDS, parse_seeds  # noqa: E402
 from policies import DMEExpert, DMEHold, Policy, PseudoInverse, unwrap  # noqa: E402
@@ -145,17 +145,19 @@ def summarize(stats: Sequence[EpisodeStats], baseline: Sequence[EpisodeStats],
               h_damping: float | None) -> dict[str, Any]:
     """One CSV row's numbers from a setting's episodes and pinv's on the same tasks.
 
-    Tasks pinv fails are left out; a failed episode of the setting counts as ratio ∞.
-    ``h_damping`` None (pinv itself) leaves kept_fraction empty.
+    Tasks pinv fails are left out; a failed episode of the setting counts as ratio ∞ (``envs.metrics``'
+    ``"worst"`` rule). ``h_damping`` None (pinv itself) leaves kept_fraction empty.
     """
-    pairs = [(s, b) for s, b in zip(stats, baseline) if b.success]
-    ratios = np.array([s.torque / b.torque if s.success else math.inf for s, b in pairs])
-    kept = [s for s, _ in pairs]
+    mine, base = (np.array([e.torque if e.success else math.nan for e in episodes]) for episodes in (stats, baseline))
+    # failed="worst": the sweep picks settings, and a setting must not win by failing tasks.
+    paired = metrics.paired_tasks(mine, base, failed="worst")
+    ratios = metrics.paired_ratios(mine, base, failed="worst")
+    kept = [s for s, keep in zip(stats, paired) if keep]
     s_all = np.concatenate([s.s_values for s in kept]) if kept else np.array([])
     median_s = float(np.median(s_all)) if len(s_all) else math.nan
     row = {
-        "tasks": len(pairs), "successes": sum(s.success for s in kept),
-        "median_ratio": float(np.median(ratios)) if len(ratios) else math.nan,
+        "tasks": len(ratios), "successes": metrics.summarize(ratios).solved,
+        "median_ratio": _or_nan(metrics.median(ratios)),
         "p10_ratio": float(np.percentile(ratios, 10)) if len(ratios) else math.nan,
         "best_ratio": float(np.min(ratios)) if len(ratios) else math.nan,
         "final_deviation_deg": _nan_median_deg([s.final_deviation for s in kept]),
@@ -165,6 +167,10 @@ def summarize(stats: Sequence[EpisodeStats], baseline: Sequence[EpisodeStats],
         "kept_fraction": (median_s**2 / (median_s**2 + h_damping**2)) if h_damping is not None else math.nan,
     }
     return row
+
+
+def _or_nan(value: float | None) -> float:
+    return math.nan if value is None else value
 
 
 def _nan_median_deg(values: Sequence[float]) -> float:

@@ -2,8 +2,8 @@
 
 Grid search over the gains of :class:`policies.DMEGradient` and
 :class:`policies.ReactionNullSpace` on random tasks with validation seeds (default 0–19;
-evaluation seeds are refused). The score is the median over tasks of torque / pinv
-torque, counting a failed episode as ratio ∞. Prints one line per setting and the best
+evaluation seeds are refused). The score is the median over the tasks pinv solves of
+torque / pinv torque, counting a failed episode as ratio ∞ (``envs.metrics``' ``"worst"`` rule). Prints one line per setting and the best
 of each family. The DME law itself (``dme``, ``dme-hold``) is swept by
 ``python -m studies.dme_sweep``.
 """
@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import sys
 
 import gymnasium as gym
-import numpy as np
 
 import envs  # noqa: F401
+from envs import metrics
 from envs.seeds import VALIDATION_SEEDS, parse_seeds
 from policies import DMEGradient, Policy, PseudoInverse, ReactionNullSpace
 from policies.base import rollout
@@ -33,12 +34,16 @@ def _task(env: gym.Env, seed: int) -> dict:
 
 
 def median_ratio(env: gym.Env, policy: Policy, seeds: list[int], baseline: dict[int, float]) -> tuple[float, float]:
-    """(median over ``seeds`` of τ/τ_pinv with failures as ∞, success rate)."""
-    ratios = []
+    """(median over the tasks of ``seeds`` pinv solves (``baseline``: {seed: pinv's torque}) of τ/τ_pinv,
+    success rate on them)."""
+    solved = {}
     for seed in seeds:
         info = rollout(env, policy, _task(env, seed))
-        ratios.append(info["episode_torque"] / baseline[seed] if info["success"] else np.inf)
-    return float(np.median(ratios)), float(np.mean(np.isfinite(ratios)))
+        if info["success"]:
+            solved[seed] = info["episode_torque"]
+    # failed="worst": the search picks gains, and a setting must not win by failing tasks.
+    summary = metrics.summarize(metrics.task_ratios(solved, baseline, tasks=seeds, failed="worst"))
+    return (math.nan, math.nan) if summary.median is None else (summary.median, summary.solved / summary.tasks)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,7 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     if not seeds or any(s not in VALIDATION_SEEDS for s in seeds):
         parser.error(f"--seeds must be validation seeds {VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}")
     env = gym.make("SpaceManipulator-v0", task="random")
-    baseline = {seed: rollout(env, PseudoInverse(), _task(env, seed))["episode_torque"] for seed in seeds}
+    baseline = {}
+    for seed in seeds:
+        info = rollout(env, PseudoInverse(), _task(env, seed))
+        if info["success"]:
+            baseline[seed] = info["episode_torque"]
     for cls, grid in (FAMILIES[name] for name in args.policies):
         best = None
         for values in itertools.product(*grid.values()):

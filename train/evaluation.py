@@ -3,8 +3,9 @@
 :class:`TorqueEvalCallback` is SB3's ``EvalCallback`` (deterministic episodes on ``run.eval_seeds``,
 ``evaluations.npz``, the mean return) plus the number every table of this project reports: the
 median over tasks of the agent's episode torque ∫Σ|τᵢ|dt over pinv's on the same task, measured in
-MuJoCo. A task the agent fails counts as an infinite ratio (so a median above 1 can mean that half
-the tasks failed); a task pinv fails is left out. ``evaluations.npz`` gains, per evaluation:
+MuJoCo, under ``envs.metrics``' ``"worst"`` rule: a task the agent fails counts as an infinite ratio
+(so a median above 1 can mean that half the tasks failed); a task pinv fails is left out.
+``evaluations.npz`` gains, per evaluation:
 
 * ``task_seeds`` [S] and ``pinv_torques`` [S] N·m·s: the eval seeds (sorted) and pinv's torque on each;
 * ``torques`` [E×S] N·m·s and ``task_success`` [E×S] bool: the agent's episode on each seed;
@@ -13,7 +14,7 @@ the tasks failed); a task pinv fails is left out. ``evaluations.npz`` gains, per
   algorithm's timesteps × the env steps one agent action holds, 10 in "null_knots" mode).
 
 With ``run.best_metric: median_ratio`` the run's ``best/`` is the agent with the lowest median ratio
-(ties: the earlier); with ``reward`` (the default) SB3's highest mean return, as before.
+(ties: the earlier); with ``reward`` (the default) SB3's highest mean return.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import EvalCallback
 
+from envs import metrics
 from policies import PseudoInverse
 from policies.base import rollout
 from train.config import BEST_METRICS
@@ -51,13 +53,12 @@ def pinv_torques(make_env: Callable[[], gym.Env], seeds: list[int]) -> np.ndarra
 
 
 def median_ratio(torques: np.ndarray, success: np.ndarray, pinv: np.ndarray) -> float:
-    """Median over tasks of torque / pinv's torque, [S] arrays; a failed task is +inf, a task pinv fails
-    (NaN) is left out (NaN if none is left)."""
-    keep = np.isfinite(pinv)
-    if not keep.any():
-        return float("nan")
-    ratio = np.where(success, torques / np.where(keep, pinv, 1.0), np.inf)[keep]
-    return float(np.median(ratio))
+    """Median over tasks of torque / pinv's torque, [S] arrays (``pinv`` NaN where pinv fails); NaN if pinv
+    solves no task."""
+    # A failed task counts as +inf so that a checkpoint cannot win by failing its hardest tasks.
+    ratios = metrics.paired_ratios(np.where(success, torques, np.nan), pinv, failed="worst")
+    value = metrics.median(ratios)
+    return float("nan") if value is None else value
 
 
 class EvalFromStart(EvalCallback):
@@ -191,7 +192,7 @@ class TorqueEvalCallback(EvalFromStart):
         self.evaluations_task_success = list(log["task_success"][keep])
         self.evaluations_median_ratio = log["median_ratio"][keep].tolist()
         self.evaluations_wall_seconds = log["wall_seconds"][keep].tolist()
-        env_steps = log["env_steps"] if "env_steps" in log else log["timesteps"] * self.hold  # an older log
+        env_steps = log["env_steps"] if "env_steps" in log else log["timesteps"] * self.hold  # a log without env_steps
         self.evaluations_env_steps = env_steps[keep].tolist()
         if self.evaluations_median_ratio:
             self.best_median_ratio = float(np.min(self.evaluations_median_ratio))
