@@ -3,8 +3,8 @@
 Grid search over the gains of :class:`policies.DMEGradient` and
 :class:`policies.ReactionNullSpace` on random tasks with validation seeds (default 0–19;
 evaluation seeds are refused). The score is the median over the tasks pinv solves of
-torque / pinv torque, counting a failed episode as ratio ∞ (``envs.metrics``' ``"worst"`` rule). Prints one line per setting and the best
-of each family. The DME law itself (``dme``, ``dme-hold``) is swept by
+torque / pinv torque, counting a failed episode as ratio ∞ (``envs.metrics``' ``"worst"`` rule).
+Prints one line per setting and the best of each family. The DME law itself (``dme``, ``dme-hold``) is swept by
 ``python -m studies.dme_sweep``.
 """
 

@@ -11,16 +11,7 @@ absolute numbers still move with the load; the ratios move less, since numerator
 the same machine a few seconds apart: throughputs are the best of several interleaved repeats (the
 least disturbed one), latencies the median of many single calls.
 
-| Figure                                  | Anchor                                                      |
-|-----------------------------------------|-------------------------------------------------------------|
-| env agent steps/s, zero / DME / random  | raw ``mj_step`` of the same MJCF at the same time step (the limit) |
-| env agent steps/s, random               | also Gymnasium ``Reacher-v5``, random actions               |
-| DME expert µs per action                | the same ν with ∂G from central differences of the kernel's G |
-| twin, one task: forward, forward + gradient | the goal (1 ms, 10 ms; 1 ms at the 50 ms tick)         |
-| twin vector env agent steps/s           | the MuJoCo env's agent steps/s, random actions, same run    |
-| twin vs MuJoCo, episode torque          | the goal, 1e-3 relative                                     |
-| PPO env steps/s, MuJoCo 1 / 2 workers, twin | the env alone (1 worker); 1 worker (2 workers)          |
-| solver: one task and 10 tasks from a fresh process, tasks/min | the goals (20 s, 60 s, 500/min on 2 cores) |
+Each figure's anchor is stated beside its measurement, in ``evaluate.benchmark.measurements.MEASUREMENTS``.
 
 The PPO and solver figures need more than one core to show a speed-up: for them (only) the
 affinity is widened to at most two of the cores the process started with.

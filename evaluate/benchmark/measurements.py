@@ -306,17 +306,21 @@ def solver_rows(ctx: Context) -> list[Figure]:
 
 #: The table, in the order it runs and prints; a new figure is one entry here.
 MEASUREMENTS: tuple[Measurement, ...] = (
-    Measurement("env throughput: raw mj_step, zero action, DME expert, random actions", "raw mj_step",
-                env_throughput),
+    Measurement("env throughput: raw mj_step, zero action, DME expert, random actions",
+                "raw mj_step of the same MJCF at the same time step (the limit)", env_throughput),
     Measurement("Reacher-v5", "Gymnasium Reacher-v5, random actions", reacher),
-    Measurement("DME expert latency", "the same ν with a finite-difference ∂G", dme_expert_latency),
-    Measurement("twin, one task", "the goals", twin_one_task),
+    Measurement("DME expert latency", "the same ν with ∂G from central differences of the kernel's G",
+                dme_expert_latency),
+    Measurement("twin, one task", "the goals (1 ms, 10 ms; 1 ms at the 50 ms tick)", twin_one_task),
     Measurement("twin vs MuJoCo", "the goal, 1e-3 relative", twin_accuracy),
-    Measurement("twin vector env", "the MuJoCo env's agent steps/s, random actions", twin_vector),
-    Measurement("mpc decision times", "the goals", mpc_decisions),
-    Measurement("ppo-checked's check", "the goal", checked_check),
-    Measurement("PPO training throughput", "the env alone; 1 worker", ppo_throughput),
-    Measurement("solver: tasks/min on 2 workers", "the goals", solver_rows, solver=True),
+    Measurement("twin vector env", "the MuJoCo env's agent steps/s, random actions, same run", twin_vector),
+    Measurement("mpc decision times", "the goals (1 s first, 20 ms median / 100 ms p99 later, 3 s an episode)",
+                mpc_decisions),
+    Measurement("ppo-checked's check", "the goal (5 ms)", checked_check),
+    Measurement("PPO training throughput", "the env alone (1 worker; the twin); 1 worker (2 workers)",
+                ppo_throughput),
+    Measurement("solver: tasks/min on 2 workers, fresh processes", "the goals (500/min on 2 cores, 20 s, 60 s)",
+                solver_rows, solver=True),
 )
 
 #: ``meta``'s measured entries, in the JSON's order (None where the measurement did not run).

@@ -329,7 +329,8 @@ def mpc_decision_times(seeds: list[int]) -> dict[str, float]:
     return {"first_median_ms": float(np.median(first)), "first_max_ms": float(np.max(first)),
             "later_median_ms": float(np.median(later)), "later_p99_ms": float(np.percentile(later, 99)),
             "later_max_ms": float(np.max(later)), "episode_median_ms": float(np.median(totals)),
-            "episode_max_ms": float(np.max(totals)), "median_to_pinv": metrics.median(metrics.paired_ratios(np.array(torque), np.array(pinv_torque))),
+            "episode_max_ms": float(np.max(totals)),
+            "median_to_pinv": metrics.median(metrics.paired_ratios(np.array(torque), np.array(pinv_torque))),
             "episodes": len(seeds)}
 
 

@@ -89,8 +89,8 @@ def comparisons(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Seq
                                           ("mpc_estimated_to_pinv", (v["estimated"], "mpc"))):
                 mine, base = _torques(rows, variant, label), _torques(rows, variant, BASELINE)
                 tasks = sorted(set(mine) | set(base))
-                entry[key] = metrics.ratio_of_medians(metrics.torque_array(mine, tasks), metrics.torque_array(base, tasks),
-                                                      paired=True)
+                entry[key] = metrics.ratio_of_medians(metrics.torque_array(mine, tasks),
+                                                      metrics.torque_array(base, tasks), paired=True)
         if "exact" in models:
             entry["infeasible"] = infeasible[payload]
             entry["pinv_exact_failures"] = sorted(set(seeds) - set(_torques(rows, v["exact"], BASELINE)))
