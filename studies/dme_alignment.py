@@ -181,7 +181,7 @@ def ratio_summary(rows: Sequence[dict[str, Any]], name: str) -> dict[str, float]
     ratio = metrics.paired_ratios(mine, pinv)
     rho = stats.spearmanr(dev, ratio).statistic
     low = ratio[dev < 30.0]
-    return {"tasks": len(ratio), "median": float(np.median(ratio)), "below_one": int(np.sum(ratio < 1.0)),
+    return {"tasks": len(ratio), "median": metrics.median(ratio), "below_one": int(np.sum(ratio < 1.0)),
             "min": float(ratio.min()), "spearman": float(rho), "low_deviation_tasks": len(low),
             "low_deviation_worse": int(np.sum(low > 1.0))}
 

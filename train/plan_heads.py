@@ -18,6 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
+from envs import metrics
 from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 
 PROG = "python -m train.plan_heads"
@@ -121,11 +122,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     heads = fit(train_set.seed, train_set.coefficients, args.heads, args.epochs, seed=args.seed)
     seconds = time.perf_counter() - started
     torque, head = best_of_heads(heads, validation.seed)
-    ratio = torque / validation.twin_torque
+    # failed="worst": a task no head solves counts as +inf, so that failing shows in the heads' score.
+    ratio = metrics.summarize(metrics.paired_ratios(np.where(np.isfinite(torque), torque, np.nan),
+                                                    validation.twin_torque, failed="worst"))
     report = {"tasks": len(train_set), "heads": args.heads, "epochs": args.epochs, "seed": args.seed,
               "fit_seconds": round(seconds, 1), "validation_tasks": len(validation),
-              "validation_best_to_optimum_median": float(np.median(ratio)),
-              "validation_best_to_optimum_p90": float(np.percentile(ratio, 90)),
+              "validation_best_to_optimum_median": ratio.median,
+              "validation_best_to_optimum_p90": ratio.p90,
               "validation_heads_used": np.bincount(head, minlength=args.heads).tolist()}
     heads.save(args.out)
     with open(args.out[:-len(".npz")] + ".json", "w") as f:
