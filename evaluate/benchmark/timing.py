@@ -15,7 +15,7 @@ import envs  # noqa: F401  (registers SpaceManipulator-v0)
 from envs import dme, kernel, metrics
 from envs.settings import DEFAULT_XML
 from envs.space_manipulator import SpaceManipulatorEnv
-from envs.seeds import TRAINING_SEED_START
+from envs.seeds import TRAINING_SEED_START, VALIDATION_SEEDS
 from policies.dme_expert import DMEExpert, DMEGradient
 
 
