@@ -17,9 +17,12 @@ import hashlib
 import os
 import sys
 
-#: The modules of ``envs`` with compiled code; their sources make the cache's digest.
-SOURCES = ("rules.py", "dme.py", "kernel.py", "estimator.py")
 _HERE = os.path.dirname(os.path.abspath(__file__))
+#: The modules with compiled code, relative to ``envs``: every source of the ``kernel`` package, the
+#: listed ``envs`` modules and the policies' compiled cores; their sources make the cache's digest.
+SOURCES = ("rules.py", "dme.py", os.path.join("..", "policies", "compiled.py"),
+           *sorted(os.path.join("kernel", name) for name in os.listdir(os.path.join(_HERE, "kernel"))
+                   if name.endswith(".py")))
 
 
 def cache_dir() -> str:
@@ -28,8 +31,10 @@ def cache_dir() -> str:
         return os.environ["NUMBA_CACHE_DIR"]
     digest = hashlib.sha256()
     for name in SOURCES:
-        with open(os.path.join(_HERE, name), "rb") as f:
-            digest.update(f.read())
+        path = os.path.join(_HERE, name)
+        if os.path.exists(path):  # ``policies`` is absent where ``envs`` is used on its own
+            with open(path, "rb") as f:
+                digest.update(name.encode() + f.read())
     import numba
 
     digest.update(numba.__version__.encode())

@@ -1,6 +1,6 @@
 """The MuJoCo env's inner loop: the paper's computed-torque control (§3, eqs. 22–29), one agent step of ticks.
 
-Each control tick the compiled kernel (``envs.kernel.control_tick``) reads MuJoCo's state (qpos,
+Each control tick the compiled kernel (``envs.kernel.tick.control_tick``) reads MuJoCo's state (qpos,
 qvel), computes J*, H*, c* of the controller's model at it, sets ``data.ctrl`` to the torque held
 for the next ``control_dt`` and advances the desired joint trajectory; MuJoCo then integrates the
 plant (``mj_step``) and stays the truth: the torque counted is MuJoCo's ``actuator_force``.
@@ -72,10 +72,10 @@ class ComputedTorqueController:
         loop: the loop's settings, ``envs.kernel.loop_vector``.
         n_substeps: MuJoCo steps per control tick.
         compiled: run the step's ticks and MuJoCo's steps in one compiled call
-            (``envs.kernel.run_control_step``, MuJoCo's own C ``mj_step``); False, or where MuJoCo's
+            (``envs.kernel.tick.run_control_step``, MuJoCo's own C ``mj_step``); False, or where MuJoCo's
             library or its objects' addresses cannot be found: a Python loop of the same calls.
         estimator: an ``envs.estimator.PayloadEstimator`` that measures MuJoCo's state at the end of
-            every tick (``envs.estimator.run_estimating_step``), or None.
+            every tick (the same compiled step, with the estimator's arrays), or None.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, chain: np.ndarray, loop: np.ndarray,
@@ -86,6 +86,9 @@ class ComputedTorqueController:
         self.estimator = estimator
         self.n_substeps = int(n_substeps)
         self.n_ticks = int(loop[kernel.LOOP_FIELDS.index("n_ticks")])
+        # the compiled step's estimator arguments when there is no estimator: no noise rows, no estimate
+        self._no_estimate = (np.zeros(kernel.MODEL_SIZE), np.zeros(1, dtype=payload_estimator.ESTIMATE_DTYPE),
+                             np.zeros((0, payload_estimator.N_VELOCITIES)), 0.0)
         self.state = np.zeros(1, dtype=kernel.CONTROL_DTYPE)
         self._scratch = np.zeros(kernel.T_VALUES)
         # views into data: they follow every mj_step
@@ -114,19 +117,13 @@ class ComputedTorqueController:
         """One agent step: ν ramps from the previous step's to ``nu`` [3, rad/s] over the ticks."""
         qpos, qvel, ctrl, force, warnings = self._arrays
         chain, loop, state, scratch, est = self.chain, self.loop, self.state, self._scratch, self.estimator
-        if est is not None:
-            noise = est.noise(self.n_ticks)
-            if self._addresses is not None:
-                ok = payload_estimator.run_estimating_step(chain, loop, state, qpos, qvel, ctrl, force, warnings,
-                                                           scratch, *self._addresses, self.n_substeps, step, nu,
-                                                           est.nominal, est.state, noise, est.sigma)
-            else:
-                ok = self._python_step(step, nu, noise)
-        elif self._addresses is not None:
+        noise = None if est is None else est.noise(self.n_ticks)
+        if self._addresses is not None:
+            estimating = self._no_estimate if est is None else (est.nominal, est.state, noise, est.sigma)
             ok = kernel.run_control_step(chain, loop, state, qpos, qvel, ctrl, force, warnings, scratch,
-                                         *self._addresses, self.n_substeps, step, nu)
+                                         *self._addresses, self.n_substeps, step, nu, *estimating)
         else:
-            ok = self._python_step(step, nu)
+            ok = self._python_step(step, nu, noise)
         c = state[0]
         return StepOutcome(float(c["torque"]), float(c["torque_l2"]), float(c["max_error"]), float(c["error"]),
                            not ok)

@@ -7,7 +7,7 @@ The robot's own bodies (the MJCF's, known) and a point mass m_p at the hand shar
 
 with M_r the robot's mass, v_c the velocity of the robot's centre of mass and v_h the hand's, both
 from the measured base velocity and attitude, joint angles and joint rates through the nominal
-chain's lengths (``envs.kernel.chain_model``'s C and B along the absolute link angles θ = P q̄):
+chain's lengths (``envs.kernel.chain.chain_model``'s C and B along the absolute link angles θ = P q̄):
 
     v_c = v_b + Σ_k C_k θ̇_k u_k^⊥,   v_h = v_b + Σ_k B_k θ̇_k u_k^⊥.
 
@@ -52,112 +52,12 @@ best explains the momentum the nominal robot cannot: an effective payload, not t
 
 from __future__ import annotations
 
-from envs import compiled
+import math
 
-compiled.configure()
+import numpy as np
 
-import math  # noqa: E402
-
-import numpy as np  # noqa: E402
-from numba import njit  # noqa: E402
-
-from envs import kernel, rules  # noqa: E402
-from envs.kernel import _call_mj_step  # noqa: E402  (MuJoCo's C mj_step, called from compiled code)
-
-#: The estimator's running sums (the module docstring's numerator [kg·m²/s²] and denominator [m²/s²],
-#: weighted, and Σ w_i ‖z_i‖² for the standard error), the estimate [kg] and the ticks observed.
-ESTIMATE_DTYPE = np.dtype([("num", "f8"), ("den", "f8"), ("zz", "f8"), ("estimate", "f8"), ("samples", "i8")])
-#: Velocities the estimator measures per tick: base x, y [m/s], attitude and joint rates [rad/s].
-N_VELOCITIES = 6
-#: v_res [m/s]: the velocity scale below which a tick's weight stops growing (module docstring); a
-#: millionth of the hand's typical 0.1–1 m/s, chosen on validation seeds.
-VELOCITY_RESOLUTION = 1e-6
-#: σ₀ [kg]: the prior's standard deviation on the payload (module docstring), the scale of what the robot
-#: is meant to carry; chosen on validation seeds.
-PRIOR_STD = 100.0
-
-
-@njit(cache=True)
-def rate_directions(m, qpos, out) -> None:
-    """D^C_j and D^B_j [m, inertial] into ``out`` [2 × 4 × 2]: how the rate of the attitude (j = 0) and of
-    joint j moves the chain's centre of mass (row 0) and its hand (row 1), Σ_{k≥j} C_k u_k^⊥ and
-    Σ_{k≥j} B_k u_k^⊥ along the absolute link angles of ``qpos`` [6]."""
-    theta = qpos[2]
-    angles = np.empty(4)
-    for k in range(4):
-        angles[k] = theta
-        if k < 3:
-            theta += qpos[3 + k]
-    for row in range(2):
-        x = y = 0.0
-        for k in range(3, -1, -1):
-            length = m[22 + k] if row == 0 else m[18 + k]  # C_k, B_k (envs.kernel.MODEL_FIELDS)
-            x -= length * math.sin(angles[k])
-            y += length * math.cos(angles[k])
-            out[row, k, 0], out[row, k, 1] = x, y
-
-
-@njit(cache=True)
-def observe_momentum(nominal, est, qpos, qvel, noise, sigma: float, zx: float, zy: float) -> None:
-    """Add one tick's momentum equations to the weighted instrumental least squares ``est`` (an
-    :data:`ESTIMATE_DTYPE` array of one) and update its estimate [kg] (the module docstring).
-
-    ``nominal`` is the MJCF robot's chain [MODEL_SIZE] (no payload), ``qpos`` [6] and ``qvel`` [6]
-    MuJoCo's state, ``noise`` [6] standard normal draws, each velocity measured as qvel_i (1 + σ noise_i),
-    and (zx, zy) [m/s] the instrument, the reference hand velocity at the tick.
-    """
-    w = np.empty(N_VELOCITIES)
-    for i in range(N_VELOCITIES):
-        w[i] = qvel[i] * (1.0 + sigma * noise[i])
-    D = np.empty((2, 4, 2))
-    rate_directions(nominal, qpos, D)
-    e = est[0]
-    mass, m_hat = nominal[kernel.MODEL_SIZE - 1], e.estimate  # the chain's last constant: its mass M_r
-    base2 = w[0] * w[0] + w[1] * w[1]
-    cx, cy, hx, hy = w[0], w[1], w[0], w[1]
-    spread = (mass + m_hat) * (mass + m_hat) * base2  # the residual's variance over σ²
-    for j in range(4):
-        r = w[2 + j]
-        cx, cy, hx, hy = cx + r * D[0, j, 0], cy + r * D[0, j, 1], hx + r * D[1, j, 0], hy + r * D[1, j, 1]
-        gx, gy = mass * D[0, j, 0] + m_hat * D[1, j, 0], mass * D[0, j, 1] + m_hat * D[1, j, 1]
-        spread += r * r * (gx * gx + gy * gy)
-    floor = mass * VELOCITY_RESOLUTION
-    weight = 1.0 / (sigma * sigma * spread + floor * floor)
-    e.num -= weight * mass * (zx * cx + zy * cy)
-    e.den += weight * (zx * hx + zy * hy)
-    e.zz += weight * (zx * zx + zy * zy)
-    e.samples += 1
-    if e.den > 0.0:
-        s2 = 0.5 * e.zz / (e.den * e.den)  # the ratio's variance
-        e.estimate = max(0.0, e.num / e.den * PRIOR_STD * PRIOR_STD / (PRIOR_STD * PRIOR_STD + s2))
-
-
-@njit(cache=True)
-def reference_velocity(loop, ctl, tick: int) -> tuple[float, float]:
-    """ṗ_ref [m/s] at the end of tick ``tick`` of the controller's step (``ctl`` a CONTROL_DTYPE array of one)."""
-    c = ctl[0]
-    _, ds = rules.min_jerk(rules.tick_time(c.step, tick, loop[1], loop[0]), loop[4])
-    return c.delta[0] * ds, c.delta[1] * ds
-
-
-@njit(cache=True)
-def run_estimating_step(m, loop, ctl, qpos, qvel, ctrl, force, warnings, T, mj_step, model, data, n_substeps: int,
-                        step: int, nu, nominal, est, noise, sigma: float) -> bool:
-    """``envs.kernel.run_control_step`` with the estimator observing MuJoCo's state at the end of every
-    tick (once the tick has been checked finite): :func:`observe_momentum` with ``noise`` [n_ticks × 6] and
-    the reference hand velocity at the tick."""
-    kernel.begin_control_step(ctl, step, nu, warnings)
-    n_ticks = int(loop[2])
-    for i in range(n_ticks + 1):
-        if not kernel.control_tick(m, loop, ctl, i, qpos, qvel, ctrl, force, warnings, T):
-            return False
-        if i > 0:
-            zx, zy = reference_velocity(loop, ctl, i)
-            observe_momentum(nominal, est, qpos, qvel, noise[i - 1], sigma, zx, zy)
-        if i < n_ticks:
-            for _ in range(n_substeps):
-                _call_mj_step(mj_step, model, data)
-    return True
+from envs.kernel.momentum import (ESTIMATE_DTYPE, N_VELOCITIES, PRIOR_STD, VELOCITY_RESOLUTION,  # noqa: F401
+                                  observe_momentum, rate_directions, reference_velocity)
 
 
 class PayloadEstimator:

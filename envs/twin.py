@@ -28,7 +28,7 @@ from typing import Any, Callable
 import mujoco
 import numpy as np
 
-from envs import kernel
+from envs import kernel, rules
 from envs.dynamics import chain_constants, robot_parameters
 from envs.settings import EnvSettings
 from envs.tasks import seeded_task
@@ -188,7 +188,7 @@ class Twin:
         """(the env's 31 observations [B×31] float64, |δ| [B] rad) of twin states; ``prev_actions``
         [B×3] defaults to the states' previous ν / ν_max."""
         prev = states["nu"] / self.settings.nu_max if prev_actions is None else np.asarray(prev_actions, float)
-        obs, deviation = np.zeros((len(states), kernel.rules.OBS_SIZE)), np.zeros(len(states))
+        obs, deviation = np.zeros((len(states), rules.OBS_SIZE)), np.zeros(len(states))
         kernel.observe_rows(self.chain, self.loop, tasks, states, np.ascontiguousarray(prev, dtype=float), obs,
                             deviation)
         return obs, deviation
@@ -242,12 +242,3 @@ class Twin:
                                   np.ascontiguousarray(basis, dtype=float), coefficients, np.asarray(weights, dtype=float),
                                   f, g)
         return f, (g if gradient else None), states
-
-    def reaction_null_space_speeds(self, tasks: np.ndarray, gain: float, damping: float, max_speed: float,
-                                   states: np.ndarray | None = None) -> np.ndarray:
-        """The null speeds [B × n_steps] (rad/s) the ``rns`` law commands along its own twin episodes."""
-        states = self.reset(tasks) if states is None else states.copy()
-        speeds = np.zeros((len(tasks), self.n_steps))
-        kernel.rollout_reaction_null_space(self.chain, self.loop, tasks, states, float(gain), float(damping),
-                                           float(max_speed), speeds)
-        return speeds

@@ -51,6 +51,7 @@ from envs import dme, kernel  # noqa: E402
 from envs.settings import DEFAULT_XML  # noqa: E402
 from envs.space_manipulator import SpaceManipulatorEnv  # noqa: E402
 from envs.seeds import EVALUATION_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS  # noqa: E402
+from policies import compiled as policies_compiled  # noqa: E402
 from policies.dme_expert import DMEExpert, DMEGradient  # noqa: E402
 from policies.mpc import MPCConfig  # noqa: E402
 
@@ -224,8 +225,8 @@ def dme_latency(calls: int) -> dict[str, float]:
 
     def fd_expert() -> np.ndarray:
         E = finite_difference_dme(env, expert.gap_damping)
-        kernel.dme_null_velocity(env.kernel_terms(), E, float(env.data.qpos[2]), vdx, vdy, ux, uy, expert.gain,
-                                 expert.h_damping, nu)
+        policies_compiled.dme_null_velocity(env.kernel_terms(), E, float(env.data.qpos[2]), vdx, vdy, ux, uy,
+                                            expert.gain, expert.h_damping, nu)
         return nu / env.settings.nu_max
 
     out["finite_difference"] = per_call_seconds(max(calls // 4, 50), lambda: (env.invalidate_caches(), fd_expert()))

@@ -103,7 +103,7 @@ class CheckedNetwork(Policy):
         network, _ = self.actor.rollout(twin, task, state.copy())
         rns = self.fallbacks["rns"]
         plans = {"pinv": np.zeros(twin.n_steps),
-                 "rns": twin.reaction_null_space_speeds(task, rns.gain, rns.damping, rns.max_speed, state)[0]}
+                 "rns": rns.twin_speeds(twin, task, state)[0]}
         if self.heads is not None:  # the plans ranked on the 50 ms twin, the best exact_heads kept
             coefficients = self.heads.coefficients(task["q_start"], task["delta"])[0]  # [K × n_coef]
             profiles = np.vstack([plans["pinv"], plans["rns"], coefficients @ self._basis.T])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs import kernel
+from policies import compiled
 from policies.base import Policy
 
 #: Shipped settings, chosen by ``python -m studies.dme_sweep`` (see :class:`DMEExpert`).
@@ -78,11 +78,12 @@ class DMEExpert(Policy):
         return -self.gain * delta
 
     def null_velocity(self) -> np.ndarray:
-        """ν [3, rad/s] from the bound env's current state (``envs.kernel.dme_null_velocity``)."""
+        """ν [3, rad/s] from the bound env's current state (``policies.compiled.dme_null_velocity``)."""
         env = self._bound_env()
         nu = np.empty(3)
-        kernel.dme_expert_velocity(env.controller_model, env.loop, env.kernel_task, env.data.qpos, env.step_count,
-                                   env.kernel_terms(), env.kernel_dme(self.gap_damping), self.gain, self.h_damping, nu)
+        compiled.dme_expert_velocity(env.controller_model, env.loop, env.kernel_task, env.data.qpos, env.step_count,
+                                     env.kernel_terms(), env.kernel_dme(self.gap_damping), self.gain, self.h_damping,
+                                     nu)
         return nu
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
@@ -142,12 +143,12 @@ class DMEGradient(Policy):
         self.gain = float(gain)
 
     def null_velocity(self) -> np.ndarray:
-        """ν [3, rad/s] from the bound env's current state (``envs.kernel.dme_gradient_velocity``)."""
+        """ν [3, rad/s] from the bound env's current state (``policies.compiled.dme_gradient_velocity``)."""
         env = self._bound_env()
         ux, uy = env.motion_direction()
         nu = np.empty(3)
-        kernel.dme_gradient_velocity(env.kernel_terms(), env.kernel_dme(), float(env.data.qpos[2]), ux, uy,
-                                     self.gain, nu)
+        compiled.dme_gradient_velocity(env.kernel_terms(), env.kernel_dme(), float(env.data.qpos[2]), ux, uy,
+                                       self.gain, nu)
         return nu
 
     def _action(self, observation: np.ndarray) -> np.ndarray:

@@ -8,17 +8,22 @@ zero for s = −F J*⁺ v_d / (F n). Damped and bounded:
 
     s = −gain · (F J*⁺ v_d)(F n) / ((F n)² + μ²),   |s| ≤ s_max,
 
-with n the unit null vector of J* (``envs.kernel.reaction_null_speed``, the one definition the
-twin's starts use too). Where F n → 0 the null motion cannot cancel the
+with n the unit null vector of J* (``policies.compiled.reaction_null_speed``, the one definition the
+twin's starts use too, :meth:`ReactionNullSpace.twin_speeds`). Where F n → 0 the null motion cannot cancel the
 reaction, and the damping lets the base turn instead of demanding unbounded speed.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from envs import kernel
+from policies import compiled
 from policies.base import Policy
+
+if TYPE_CHECKING:
+    from envs.twin import Twin
 
 
 class ReactionNullSpace(Policy):
@@ -45,9 +50,18 @@ class ReactionNullSpace(Policy):
         """s [rad/s] along the unit null vector at the bound env's state."""
         env = self._bound_env()
         vdx, vdy = env.desired_hand_velocity().tolist()
-        return kernel.reaction_null_speed(env.kernel_terms(), float(env.data.qpos[2]), vdx, vdy, self.gain,
-                                          self.damping, self.max_speed)
+        return compiled.reaction_null_speed(env.kernel_terms(), float(env.data.qpos[2]), vdx, vdy, self.gain,
+                                            self.damping, self.max_speed)
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
         env = self._bound_env()
         return self.null_speed() * env.null_vector() / env.settings.nu_max
+
+    def twin_speeds(self, twin: Twin, tasks: np.ndarray, states: np.ndarray | None = None) -> np.ndarray:
+        """The null speeds [B × n_steps] (rad/s) this law commands along its own episodes on ``twin``, from
+        ``states`` [B] (default: the tasks' starts; copied, not changed)."""
+        states = twin.reset(tasks) if states is None else states.copy()
+        speeds = np.zeros((len(tasks), twin.n_steps))
+        compiled.rollout_reaction_null_space(twin.chain, twin.loop, tasks, states, self.gain, self.damping,
+                                             self.max_speed, speeds)
+        return speeds

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from envs import kernel
 from envs.rules import OBS_NULL, OBS_SIZE
 from envs.twin import Twin
+from policies import compiled
 from policies.action_modes import ActionSpec, task_features
 
 
@@ -98,7 +98,7 @@ def require_twin_spec(spec: ActionSpec) -> None:
 
 @dataclass(frozen=True)
 class CompiledActor:
-    """An SB3 actor's deterministic action as arrays for ``envs.kernel.rollout_actors``: the whole twin
+    """An SB3 actor's deterministic action as arrays for ``policies.compiled.rollout_actors``: the whole twin
     episode, network included, in one compiled call (float64; the torch actor runs float32).
 
     ``weights`` / ``biases``: the layers [out × in] / [out], the action head last; ``keep`` [31] 0 where
@@ -146,8 +146,8 @@ class CompiledActor:
         else:
             layers, head, squash = list(policy.actor.latent_pi), policy.actor.mu, True
         linear = [layer for layer in layers if isinstance(layer, torch.nn.Linear)] + [head]
-        activation = (kernel.ACTIVATION_RELU if any(isinstance(layer, torch.nn.ReLU) for layer in layers)
-                      else kernel.ACTIVATION_TANH)
+        activation = (compiled.ACTIVATION_RELU if any(isinstance(layer, torch.nn.ReLU) for layer in layers)
+                      else compiled.ACTIVATION_TANH)
         weights = tuple(np.ascontiguousarray(layer.weight.detach().double().numpy()) for layer in linear)
         biases = tuple(np.ascontiguousarray(layer.bias.detach().double().numpy()) for layer in linear)
         keep = np.ones(OBS_SIZE)
@@ -159,8 +159,8 @@ class CompiledActor:
         """(``twin.outcome``, the null speeds [B × n_steps] rad/s) of the rows run to their ends."""
         states = twin.reset(tasks) if states is None else states
         speeds = np.zeros((len(tasks), twin.n_steps))
-        kernel.rollout_actors(twin.chain, twin.loop, tasks, states, self.weights, self.biases, self.activation,
-                              self.squash, self.keep, self.mean, self.std, self.clip, self.use_task, speeds)
+        compiled.rollout_actors(twin.chain, twin.loop, tasks, states, self.weights, self.biases, self.activation,
+                                self.squash, self.keep, self.mean, self.std, self.clip, self.use_task, speeds)
         return twin.outcome(states), speeds
 
 

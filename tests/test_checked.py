@@ -82,7 +82,7 @@ def test_the_check_never_picks_a_candidate_the_twin_scores_worse(seed, shipped):
                              state.copy(), keep_observations=True)
     rns = make_policy("rns")
     pinv = twin.rollout(task, np.zeros(twin.n_steps), state.copy())
-    rns_out = twin.rollout(task, twin.reaction_null_space_speeds(task, rns.gain, rns.damping, rns.max_speed, state),
+    rns_out = twin.rollout(task, rns.twin_speeds(twin, task, state),
                            state.copy())
     expected = {"network": network, "pinv": pinv, "rns": rns_out}
     for name in CANDIDATES:

@@ -108,7 +108,7 @@ def test_checked_with_heads_scores_the_best_ranked_plans_exactly_and_picks_the_l
     rns = make_policy("rns")
     heads = PlanHeads.load(heads_file)
     profiles = np.vstack([np.zeros(twin.n_steps),
-                          twin.reaction_null_space_speeds(task, rns.gain, rns.damping, rns.max_speed, state)[0],
+                          rns.twin_speeds(twin, task, state)[0],
                           heads.coefficients(task["q_start"], task["delta"])[0] @ agent_step_basis(12, twin.settings).T])
     coarse = twin.with_tick(0.05).rollout(np.repeat(task, len(profiles)), profiles, np.repeat(state, len(profiles)))
     order = np.argsort(np.where(coarse.success, coarse.torque, np.inf), kind="stable")[:2]

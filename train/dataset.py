@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from envs import kernel
+from envs import kernel, rules
 from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
 from envs.twin import Twin
 from policies import profile_set
@@ -64,7 +64,7 @@ def replay(profiles: profile_set.ProfileSet, twin: Twin | None = None) -> Trajec
     speeds = profiles.coefficients @ agent_step_basis(profiles.coefficients.shape[1], twin.settings).T  # rad/s
     tasks = twin.tasks_from_seeds([int(s) for s in profiles.seed])
     states = twin.reset(tasks)
-    observations = np.zeros((len(tasks), twin.n_steps, kernel.rules.OBS_SIZE))
+    observations = np.zeros((len(tasks), twin.n_steps, rules.OBS_SIZE))
     kernel.record_profiles(twin.chain, twin.loop, tasks, states, np.ascontiguousarray(speeds), observations)
     out = twin.outcome(states)
     return Trajectories(seed=profiles.seed.copy(), observations=observations.astype(np.float32),

@@ -119,7 +119,7 @@ class ProfileSolver:
         from policies.reaction_null_space import ReactionNullSpace
 
         law = ReactionNullSpace()
-        speeds = self.coarse.reaction_null_space_speeds(tasks, law.gain, law.damping, law.max_speed, states)
+        speeds = law.twin_speeds(self.coarse, tasks, states)
         basis = self.basis if basis is None else basis
         first = 0 if states is None else int(states["step"].min())
         return np.linalg.lstsq(basis[first:], speeds[:, first:].T, rcond=None)[0].T.copy()
