@@ -26,6 +26,7 @@ import numpy as np
 
 from envs import estimator as payload_estimator
 from envs import kernel
+from envs.kernel.layout import L_N_TICKS
 
 
 def mj_step_address() -> int | None:
@@ -85,7 +86,7 @@ class ComputedTorqueController:
         self.chain, self.loop = chain, loop
         self.estimator = estimator
         self.n_substeps = int(n_substeps)
-        self.n_ticks = int(loop[kernel.LOOP_FIELDS.index("n_ticks")])
+        self.n_ticks = int(loop[L_N_TICKS])
         # the compiled step's estimator arguments when there is no estimator: no noise rows, no estimate
         self._no_estimate = (np.zeros(kernel.MODEL_SIZE), np.zeros(1, dtype=payload_estimator.ESTIMATE_DTYPE),
                              np.zeros((0, payload_estimator.N_VELOCITIES)), 0.0)

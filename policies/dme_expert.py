@@ -37,7 +37,7 @@ class DMEExpert(Policy):
     H̃ has rank one (H = φ⊥hᵀ, I − J*⁺J* = nnᵀ), with singular value s = |h·n|, the axis
     turn per unit null motion [rad/rad]. The damped inverse keeps s²/(s² + μ²) of the
     undamped law, so μ must stay near or below the s of the states visited, or the law is
-    switched off: at the old default μ = 1.0 it kept about 0.7 % on the reference task.
+    switched off: at μ = 1.0 it keeps about 0.7 % on the reference task.
 
     The defaults come from ``python -m studies.dme_sweep`` on validation seeds 0–19 (never
     on evaluation seeds), by the rule: the lowest median torque ratio to pinv among the

@@ -15,9 +15,6 @@ F = −M̄_0q / M̄_00 (eq. 16), the reduced inertia is H* = M̄_qq − M̄_0q�
 
 Every constant comes from the MJCF (:func:`chain_model`, :data:`MODEL_FIELDS`); a terms vector
 holds the values and their Jacobians at the ``T_*`` offsets.
-
-:func:`terms` is one closed form longer than 100 lines: its derivative reuses the value's sines,
-inertia sums and F line by line, and splitting it would pass some forty intermediates between functions.
 """
 
 from __future__ import annotations
@@ -87,12 +84,9 @@ def _coriolis(D01, D02, D03, D12, D13, D23, s1, s2, s3, s12, s13, s23, p0, p1, p
 
 @njit(cache=True)
 def terms(m, q1: float, q2: float, q3: float, w1: float, w2: float, w3: float, out, jacobian: bool) -> None:
-    """J*_b, H*, F, the hand and c* at joint angles q and rates w (module docstring), into ``out``.
-
-    Base frame (attitude 0); ``out`` [T_VALUES, or T_SIZE with ``jacobian``] at the ``T_*`` offsets.
-    With ``jacobian`` also every value's derivative with respect to q (c* at fixed w) and c*'s with
-    respect to w: exact, hand-derived along the unit joint directions.
-    """
+    """J*_b, H*, F, the hand and c* at joint angles q and rates w (module docstring), base frame, into ``out``
+    [T_VALUES, or T_SIZE with ``jacobian``: also every value's derivative in q (c* at fixed w) and c*'s in w,
+    exact, along the unit joint directions] at the ``T_*`` offsets."""
     D00, D01, D02, D03, D11, D12, D13, D22, D23, D33 = m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9]
     I0, I1, I2, I3, W0, W1, W2, W3 = m[10], m[11], m[12], m[13], m[14], m[15], m[16], m[17]
     t1, t2 = q1, q1 + q2
