@@ -16,13 +16,13 @@ from numba import njit  # noqa: E402
 from envs.kernel.chain import T_C, T_H, pinv  # noqa: E402
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def ramp(previous: float, new: float, frac: float) -> float:
     """ν within an agent step: from the previous action's to this one's, ``frac`` of the way."""
     return previous + (new - previous) * frac
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def desired_hand_velocity(k_e: float, sx: float, sy: float, dx: float, dy: float, s: float, ds: float, hx: float,
                           hy: float) -> tuple[float, float]:
     """v_d = ṗ_ref + K_e (p_ref − p) [m/s] on the line p_ref = start + s·delta (start (sx, sy), delta (dx, dy)
@@ -30,7 +30,7 @@ def desired_hand_velocity(k_e: float, sx: float, sy: float, dx: float, dy: float
     return dx * ds + k_e * (sx + dx * s - hx), dy * ds + k_e * (sy + dy * s - hy)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def control_law(T, J, vdx: float, vdy: float, n1: float, n2: float, n3: float, qd1: float, qd2: float, qd3: float,
                 d1: float, d2: float, d3: float, q1: float, q2: float, q3: float, w1m: float, w2m: float, w3m: float,
                 k_p: float, k_v: float, dt: float):
