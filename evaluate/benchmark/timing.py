@@ -16,6 +16,7 @@ from envs import dme, kernel, metrics
 from envs.settings import DEFAULT_XML
 from envs.space_manipulator import SpaceManipulatorEnv
 from envs.seeds import TRAINING_SEED_START, VALIDATION_SEEDS
+from policies import compiled as policies_compiled
 from policies.dme_expert import DMEExpert, DMEGradient
 
 
@@ -154,8 +155,8 @@ def dme_latency(calls: int) -> dict[str, float]:
 
     def fd_expert() -> np.ndarray:
         E = finite_difference_dme(env, expert.gap_damping)
-        kernel.dme_null_velocity(env.kernel_terms(), E, float(env.data.qpos[2]), vdx, vdy, ux, uy, expert.gain,
-                                 expert.h_damping, nu)
+        policies_compiled.dme_null_velocity(env.kernel_terms(), E, float(env.data.qpos[2]), vdx, vdy, ux, uy,
+                                            expert.gain, expert.h_damping, nu)
         return nu / env.settings.nu_max
 
     out["finite_difference"] = per_call_seconds(max(calls // 4, 50), lambda: (env.invalidate_caches(), fd_expert()))
