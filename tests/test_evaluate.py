@@ -354,7 +354,7 @@ def test_seed_lists_and_the_help_shows_every_default(tmp_path):
         assert json.load(f)["metadata"]["seeds"] == {"random": [3, 5]}
     code, help_text, _ = _run_main(["--help"])
     assert code == 0
-    for default in ("(default: 100)", "(default: 1000)", "(default: results)", "(default: both)", "(default: 2)",
+    for default in ("(default: 100)", "(default: 1000)", "(default: results/ for the main job", "(default: both)", "(default: 2)",
                     "(default: reference)", "(default: pinv, dme, dme-hold, dme-gradient, rns, optimal, ppo"):
         assert default in " ".join(help_text.split()), default
 

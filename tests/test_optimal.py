@@ -288,7 +288,7 @@ def test_cache_run_and_report(tmp_path, capsys):
     with open(tmp_path / "old.json", "w") as f:
         json.dump(old, f)
     rc, out, _ = _main(["--report", "--cache", cache, "--compare", str(tmp_path / "old.json")], capsys)
-    assert rc == 0 and "1 shared tasks, torque ratio median 0.909 (min 0.909, max 0.909), 0 worse (0 by more than 0.1 %); 1/1 replays" in out
+    assert rc == 0 and "1 shared tasks (matched by seed), torque ratio median 0.909 (min 0.909, max 0.909), 0 worse (0 by more than 0.1 %); 1/1 replays" in out
     rc, _, err = _main(["--report", "--cache", cache, "--compare", str(tmp_path / "none.json")], capsys)
     assert rc == 2 and "--compare: no cache at" in err
 
