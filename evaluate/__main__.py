@@ -349,6 +349,66 @@ def _first_line(err: BaseException) -> str:
     return text.splitlines()[0] if text else ""
 
 
+def _write_board(out: str, rows: list[dict[str, Any]], aggregates: dict[str, Any], table: str,
+                 task_sets: dict[str, list[int | None]], figure_task: tuple[str, int | None],
+                 policy_meta: list[dict[str, Any]]) -> None:
+    """results.json, results.csv and scoreboard.txt: files that depend only on the tree and the packages."""
+    from evaluate import scoreboard
+
+    report = {
+        "metadata": {
+            "seeds": task_sets, "env": {task: _env_settings(task) for task in task_sets},
+            "baseline": BASELINE,
+            "figure_task": {"task": figure_task[0], "seed": figure_task[1]},
+            "definitions": {"episode_torque": "∫Σ|τᵢ|dt [N·m·s]", "episode_torque_l2": "∫‖τ‖₂dt [N·m·s]",
+                            "torque aggregates": "successful episodes only",
+                            "ratio_of_medians": "median(τ) / median(τ_pinv), pinv on the tasks the policy ran",
+                            "median_task_ratio": "median over tasks both solve of τ/τ_pinv",
+                            "angles": "rad unless the key ends in _deg", "lengths": "m unless the key ends in _mm"},
+            "run_metadata": f"{RUN_METADATA} (not committed: time, commit, platform, versions, timings)",
+        },
+        "policies": policy_meta,
+        "aggregates": aggregates,
+        "episodes": rows,
+    }
+    _write_json(os.path.join(out, "results.json"), report)
+    scoreboard.write_csv(os.path.join(out, "results.csv"), rows)
+    with open(os.path.join(out, "scoreboard.txt"), "w") as f:
+        f.write(table + "\n")
+
+
+def _gif_policy(args: argparse.Namespace, specs: Sequence[str], built: dict[str, Policy]
+                ) -> tuple[str, Policy] | None:
+    """The GIF's (label, policy), or None for no GIF; a GIF policy need not be scored.
+
+    Raises:
+        PolicySpecError: the GIF's policy cannot be built.
+    """
+    from evaluate.rollout import load_policy
+
+    if not (args.gif or (args.gif is None and (args.policy is None or args.gif_policy is not None))):
+        return None
+    wanted = _label(args.gif_policy) if args.gif_policy else (
+        "dme" if "dme" in built else _label(specs[0]))  # the first policy asked for
+    policy = built.get(wanted)
+    if policy is None:
+        gif_name = args.gif_policy.partition(":")[0].strip().lower()
+        policy = load_policy(args.gif_policy, **({"solve_missing": args.solve_missing} if gif_name == "optimal" else {}))
+    return wanted, policy
+
+
+def _announce(args: argparse.Namespace, out: str, chosen_out: bool, specs: Sequence[str],
+              task_sets: dict[str, list[int | None]]) -> None:
+    """Where a run that is not the main job writes, and a long run's size and time, before it starts."""
+    if not chosen_out and out != MAIN_OUT:
+        print(f"writing to {out} (not the committed {MAIN_OUT}/: this is not the main job; --out chooses)", flush=True)
+    episodes, seconds = run_estimate([spec.partition(":")[0].strip().lower() for spec in specs],
+                                     sum(len(v) for v in task_sets.values()), args.workers)
+    if seconds > LONG_RUN_SECONDS:
+        print(f"{episodes:,} episodes on {args.workers} workers: about {seconds / 3600:.1f} h "
+              f"({seconds / 60:,.0f} min); Ctrl-C stops it and writes the episodes finished so far", flush=True)
+
+
 def _write_partial(rows: list[dict[str, Any]], total: int, task_sets: dict[str, list[int | None]],
                    policy_meta: list[dict[str, Any]], out: str | None) -> int:
     """After Ctrl-C: the finished episodes as a partial board (never over the committed one); exit 130."""
@@ -394,7 +454,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         return refuse(PROG, str(err))
     from evaluate import scoreboard
-    from evaluate.rollout import PolicySpecError, load_policy
+    from evaluate.rollout import PolicySpecError
     from policies.optimal.cache import CacheError
 
     for model, skipped in ((SHIPPED_MODEL, ("ppo", "ppo-checked")), (SCRATCH_MODEL, ("ppo-scratch",))):
@@ -405,16 +465,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         add_baseline = BASELINE not in names
         entries, policy_meta, built = resolve_policies([BASELINE] * add_baseline + specs, args.solve_missing)
-        gif_policy = None
-        if args.gif or (args.gif is None and (args.policy is None or args.gif_policy is not None)):
-            wanted = _label(args.gif_policy) if args.gif_policy else (
-                "dme" if "dme" in built else _label(specs[0]))  # the first policy asked for
-            policy = built.get(wanted)
-            if policy is None:  # a GIF policy need not be scored
-                gif_name = args.gif_policy.partition(":")[0].strip().lower()
-                policy = load_policy(args.gif_policy, **({"solve_missing": args.solve_missing}
-                                                         if gif_name == "optimal" else {}))
-            gif_policy = (wanted, policy)
+        gif_policy = _gif_policy(args, specs, built)
     except (PolicySpecError, CacheError) as err:
         return refuse(PROG, str(err))
     if add_baseline:
@@ -431,13 +482,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.makedirs(out, exist_ok=True)
     except OSError as err:
         return refuse(PROG, f"cannot create --out {out!r}: {err.strerror or err}")
-    if not chosen_out and out != MAIN_OUT:
-        print(f"writing to {out} (not the committed {MAIN_OUT}/: this is not the main job; --out chooses)", flush=True)
-    episodes, seconds = run_estimate([e.spec.partition(":")[0].strip().lower() for e in entries],
-                                     sum(len(v) for v in task_sets.values()), args.workers)
-    if seconds > LONG_RUN_SECONDS:
-        print(f"{episodes:,} episodes on {args.workers} workers: about {seconds / 3600:.1f} h "
-              f"({seconds / 60:,.0f} min); Ctrl-C stops it and writes the episodes finished so far", flush=True)
+    _announce(args, out, chosen_out, [e.spec for e in entries], task_sets)
 
     outcome = scoreboard.run_board(entries, task_sets, workers=args.workers, progress=not args.quiet, built=built)
     rows = outcome.rows
@@ -460,26 +505,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     eval_seconds = time.perf_counter() - started
 
     # The results first, in files that depend only on the tree: a rerun rewrites the same bytes.
-    report = {
-        "metadata": {
-            "seeds": task_sets, "env": {task: _env_settings(task) for task in task_sets},
-            "baseline": BASELINE,
-            "figure_task": {"task": figure_task[0], "seed": figure_task[1]},
-            "definitions": {"episode_torque": "∫Σ|τᵢ|dt [N·m·s]", "episode_torque_l2": "∫‖τ‖₂dt [N·m·s]",
-                            "torque aggregates": "successful episodes only",
-                            "ratio_of_medians": "median(τ) / median(τ_pinv), pinv on the tasks the policy ran",
-                            "median_task_ratio": "median over tasks both solve of τ/τ_pinv",
-                            "angles": "rad unless the key ends in _deg", "lengths": "m unless the key ends in _mm"},
-            "run_metadata": f"{RUN_METADATA} (not committed: time, commit, platform, versions, timings)",
-        },
-        "policies": policy_meta,
-        "aggregates": aggregates,
-        "episodes": rows,
-    }
-    _write_json(os.path.join(out, "results.json"), report)
-    scoreboard.write_csv(os.path.join(out, "results.csv"), rows)
-    with open(os.path.join(out, "scoreboard.txt"), "w") as f:
-        f.write(table + "\n")
+    _write_board(out, rows, aggregates, table, task_sets, figure_task, policy_meta)
 
     outputs = _media(built, args.figures, gif_policy, figure_task, out)
     written = ["results.json", "results.csv", "scoreboard.txt", *outputs["figures"].values()]
