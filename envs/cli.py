@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import ast
-from typing import Any, NoReturn
+from typing import Any, NoReturn, Sequence
 
 
 class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -22,8 +22,17 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace | int:
+    """``parser``'s arguments, or the exit status where argparse has already answered (its one-line error:
+    2, or ``--help``: 0), for a command line's ``main`` to return."""
+    try:
+        return parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
 def refuse(prog: str, message: str) -> int:
-    """Print the house's one-line error (``prog: error: message``) on stderr; returns exit status 2, for a
+    """Print the one-line error (``prog: error: message``) on stderr; returns exit status 2, for a
     command line's ``main`` to return after argparse is done (bad values found later, missing files)."""
     import sys
 

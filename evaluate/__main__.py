@@ -34,7 +34,7 @@ import warnings
 from importlib import metadata
 from typing import TYPE_CHECKING, Any, Sequence
 
-from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from policies.registry import BASELINE, SCRATCH_MODEL, SHIPPED_MODEL, check_spec, spec_forms
 
@@ -434,11 +434,9 @@ def _write_partial(rows: list[dict[str, Any]], total: int, task_sets: dict[str, 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m evaluate`` / ``space-manipulator-evaluate``; the exit status."""
     single_threaded()
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse already printed its one line (or --help)
-        return int(exc.code or 0)
+    args = parse_args(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     started = time.perf_counter()
     try:
         seeds = random_seeds(args)

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
 from envs.seeds import SCOREBOARD_SEEDS, parse_seeds
 
 PROG = "python -m evaluate.mpc_budget"
@@ -93,10 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="results/mpc", help="output folder")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_args(parser, argv)
+    if isinstance(args, int):
+        return args
     try:
         budgets = [float(b) for b in args.budgets.split(",") if b.strip()]
         if not budgets or any(not np.isfinite(b) or b <= 0 for b in budgets):

@@ -39,7 +39,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, refuse, single_threaded
+from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, parse_args, refuse, single_threaded
 from envs.seeds import (EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS,
                         parse_seeds)
 from policies.optimal.cache import (
@@ -249,11 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     single_threaded()
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_args(build_parser(), argv)
+    if isinstance(args, int):
+        return args
 
 
     if args.report:

@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from envs import kernel, rules
-from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
 from envs.twin import Twin
 from policies import profile_set
 from policies.optimal import agent_step_basis
@@ -78,10 +78,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--dataset", default="train/data/optimal_profiles", help="a profile set folder")
     parser.add_argument("--out", required=True, help="output .npz of (observation, action) trajectories")
     parser.add_argument("--tasks", type=int, default=0, help="replay only the first N tasks (0: all)")
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_args(parser, argv)
+    if isinstance(args, int):
+        return args
     if args.tasks < 0:
         return refuse(PROG, "--tasks must be ≥ 0")
     out_folder = os.path.dirname(os.path.abspath(args.out))

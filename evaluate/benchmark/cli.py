@@ -38,7 +38,7 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from envs.cli import OneLineParser
+    from envs.cli import OneLineParser, parse_args
 
     parser = OneLineParser(prog="python -m evaluate.benchmark", description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs (seconds, noisier)")
@@ -52,10 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="PATH", help="write the results (figures, repeats, metadata) as JSON")
     parser.add_argument("--twin-envs", default="256", metavar="N[,N...]",
                         help="batch sizes of the twin vector env rows (default 256)")
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_args(parser, argv)
+    if isinstance(args, int):
+        return args
     try:
         twin_envs = tuple(int(n) for n in args.twin_envs.split(",") if n.strip())
         if not twin_envs or any(n < 1 for n in twin_envs):

@@ -9,7 +9,7 @@ import sys
 import time
 from typing import Any, Sequence
 
-from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
 from envs.settings import CONTROLLER_MODELS
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 from evaluate.robustness.aggregate import board_table, comparisons, infeasible_tasks
@@ -115,11 +115,9 @@ def _validated(args: Any) -> tuple[list[int], list[float], list[str], list[str]]
 
 def main(argv: Sequence[str] | None = None) -> int:
     single_threaded()
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_args(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     if args.aggregate_only:
         return aggregate_only(args.out)
     try:
