@@ -1,0 +1,246 @@
+"""The physical limit of a task: the least ∫Σ|τᵢ|dt any joint torque can achieve, as an OCP (CasADi + IPOPT).
+
+Direct multiple shooting on the full free-floating model (:mod:`policies.limit.model`):
+
+    minimize    Σ_k Δt Σ_i (s⁺_ki + s⁻_ki)                 (∫Σ|τᵢ|dt with L1 slacks, τ = s⁺ − s⁻)
+    subject to  x_0 = (q̃(0), 0)                          (the task's start at rest: zero momentum)
+                x_{k+1} = Φ(x_k, τ_k, a_k)                 (``substeps`` RK4 steps of Δt/substeps, τ held,
+                0 = M(q̃_kj) a_kj + h(q̃_kj, q̃̇_kj) − Bτ_k      lifted: each stage's acceleration a variable)
+                0 ≤ s⁺, s⁻ ≤ τ_max                         (so |τᵢ| ≤ τ_max)
+                tube = 0: p(q̃_k) = p_ref(t_k), k = 1 … N   (exact tracking at the nodes)
+                tube > 0: ‖p − p_ref‖ ≤ tube at every substep's end
+                ‖p(q̃_N) − target‖ ≤ final
+
+with N intervals of one torque each (N divides the agent steps, so that the torque changes only where an
+agent could change it). IPOPT (CasADi's bundled build, MUMPS) solves it with CasADi's exact Hessian. Warm
+starts are MuJoCo trajectories of env policies (``pinv``, and ``optimal``: the cached best null-speed
+profile); the better converged solution is kept. :func:`solve_task` replays the winner in MuJoCo
+(:func:`policies.limit.replay.replay_torques`): the reported torque is MuJoCo's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from policies.base import unwrap
+from policies.limit.model import N_Q, N_U, N_X, FreeFloatingModel
+from policies.limit.replay import ReplayResult, record_policy, replay_torques, ticks_per_interval
+
+#: Policies whose MuJoCo trajectory can warm-start the OCP (``policies.make_policy`` names).
+WARM_STARTS = ("pinv", "optimal")
+#: IPOPT's return statuses taken as converged.
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class LimitConfig:
+    """The limit OCP's options.
+
+    Attributes:
+        tube: m, the hand's allowed distance from the reference (0: exact tracking at the nodes).
+        final: m, the allowed final distance from the target.
+        torque_limit: N·m, |τᵢ| bound per joint (inf: none).
+        n_intervals: N, shooting intervals (one torque each; must divide the episode's agent steps).
+        substeps: RK4 substeps per interval.
+        warm_starts: policies whose MuJoCo trajectories start IPOPT (:data:`WARM_STARTS`).
+        tol, max_iter, print_level: IPOPT's ``tol``, ``max_iter``, ``print_level``.
+        ipopt: further IPOPT options (name → value), e.g. ``(("mu_strategy", "adaptive"),)``.
+    """
+
+    tube: float = 0.0
+    final: float = 0.009
+    torque_limit: float = math.inf
+    n_intervals: int = 100
+    substeps: int = 2
+    warm_starts: tuple[str, ...] = WARM_STARTS
+    tol: float = 1e-8
+    max_iter: int = 3000
+    print_level: int = 0
+    ipopt: tuple[tuple[str, Any], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        checks = (
+            (isinstance(self.tube, (int, float)) and math.isfinite(self.tube) and self.tube >= 0,
+             f"tube must be a finite distance ≥ 0 m, got {self.tube!r}"),
+            (isinstance(self.final, (int, float)) and math.isfinite(self.final) and self.final > 0,
+             f"final must be a finite distance > 0 m, got {self.final!r}"),
+            (isinstance(self.torque_limit, (int, float)) and not math.isnan(self.torque_limit)
+             and self.torque_limit > 0, f"torque_limit must be > 0 N·m (inf: none), got {self.torque_limit!r}"),
+            (isinstance(self.n_intervals, int) and self.n_intervals >= 1,
+             f"n_intervals must be an integer ≥ 1, got {self.n_intervals!r}"),
+            (isinstance(self.substeps, int) and self.substeps >= 1,
+             f"substeps must be an integer ≥ 1, got {self.substeps!r}"),
+            (len(self.warm_starts) > 0 and all(w in WARM_STARTS for w in self.warm_starts),
+             f"warm_starts must be a non-empty subset of {WARM_STARTS}, got {self.warm_starts!r}"),
+            (isinstance(self.tol, (int, float)) and self.tol > 0, f"tol must be > 0, got {self.tol!r}"),
+            (isinstance(self.max_iter, int) and self.max_iter >= 1, f"max_iter must be ≥ 1, got {self.max_iter!r}"),
+        )
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+    def ipopt_options(self) -> dict[str, Any]:
+        return {"tol": self.tol, "max_iter": self.max_iter, "print_level": self.print_level,
+                "sb": "yes", **dict(self.ipopt)}
+
+
+@dataclass(frozen=True)
+class OCPSolution:
+    """One IPOPT solve.
+
+    Attributes:
+        torques: [N, 3] N·m; states: [N + 1, 12] the OCP's (q̃, q̃̇) at the nodes.
+        objective: the OCP's ∫Σ|τᵢ|dt [N·m·s] of ``torques`` (its own model).
+        status: IPOPT's return status; converged: it is one of :data:`CONVERGED`.
+        iterations: IPOPT's iterations; solve_time: s of wall time in IPOPT (one core).
+        warm_start: the policy whose trajectory started it.
+    """
+
+    torques: np.ndarray
+    states: np.ndarray
+    objective: float
+    status: str
+    converged: bool
+    iterations: int
+    solve_time: float
+    warm_start: str
+
+
+class LimitOCP:
+    """The OCP of one task on one plant (the env's after ``reset``: its task and model).
+
+    Args:
+        env: a ``SpaceManipulator-v0`` after ``reset`` on the task.
+        config: the options.
+    """
+
+    def __init__(self, env: gym.Env, config: LimitConfig) -> None:
+        import casadi as ca
+
+        base = unwrap(env)
+        self.config = config
+        s = base.settings
+        ticks_per_interval(env, config.n_intervals)  # checks that N divides the agent steps
+        N, sub = config.n_intervals, config.substeps
+        self.dt = s.duration / N
+        self.model = FreeFloatingModel.from_model(base.model)
+        self.x0 = np.r_[base.data.qpos, np.zeros(N_Q)]
+        if np.any(base.data.qvel):
+            raise ValueError("the OCP starts at rest: reset the env first")
+        self.target = base.task.target.copy()
+        times = np.arange(1, N * sub + 1) * (self.dt / sub)  # every substep's end
+        ref = np.array([base.profile(t)[0] for t in times]).T  # [2, N·sub]
+
+        opti = ca.Opti()
+        X = opti.variable(N_X, N + 1)
+        Sp, Sm = opti.variable(N_U, N), opti.variable(N_U, N)
+        A = opti.variable(N_Q, 4 * sub * N)  # the RK4 stages' accelerations (lifted RK4)
+        tau = Sp - Sm
+        x_next, residual, hands = self.model.lifted_interval(self.dt / sub, sub).map(N)(X[:, :-1], tau, A)
+        opti.subject_to(X[:, 0] == self.x0)
+        opti.subject_to(ca.vec(X[:, 1:] - x_next) == 0)
+        opti.subject_to(ca.vec(residual) == 0)
+        opti.subject_to(opti.bounded(0, ca.vec(Sp), config.torque_limit) if math.isfinite(config.torque_limit)
+                        else ca.vec(Sp) >= 0)
+        opti.subject_to(opti.bounded(0, ca.vec(Sm), config.torque_limit) if math.isfinite(config.torque_limit)
+                        else ca.vec(Sm) >= 0)
+        if config.tube > 0:
+            d = hands - ref  # [2, N·sub]: every substep's end
+            opti.subject_to(ca.vec(ca.sum1(d * d)) / config.tube ** 2 <= 1)
+        else:
+            hands = self.model.hand.map(N)(X[:N_Q, 1:])  # [2, N]
+            opti.subject_to(ca.vec(hands - ref[:, sub - 1::sub]) == 0)
+        e = self.model.hand(X[:N_Q, N]) - self.target
+        opti.subject_to(ca.dot(e, e) / config.final ** 2 <= 1)
+        opti.minimize(self.dt * (ca.sum1(ca.sum2(Sp)) + ca.sum1(ca.sum2(Sm))))
+        opti.solver("ipopt", {"expand": False, "print_time": False}, config.ipopt_options())
+        self.opti, self.X, self.Sp, self.Sm, self.A = opti, X, Sp, Sm, A
+        self._stages = self.model.stage_accelerations(self.dt / sub, sub).map(N)
+
+    def warm_start_from(self, states: np.ndarray) -> None:
+        """Start IPOPT at MuJoCo states [n_steps + 1, 12] at the agent steps, subsampled at the nodes, and the
+        torques of eq. 1 between them (:meth:`FreeFloatingModel.inverse_torque`)."""
+        N = self.config.n_intervals
+        stride = (len(states) - 1) // N
+        nodes = np.asarray(states)[::stride][: N + 1]
+        taus = np.array([self.model.inverse_torque(nodes[k], nodes[k + 1], self.dt) for k in range(N)])
+        self.opti.set_initial(self.X, nodes.T)
+        self.opti.set_initial(self.Sp, np.maximum(taus, 0).T)
+        self.opti.set_initial(self.Sm, np.maximum(-taus, 0).T)
+        self.opti.set_initial(self.A, np.array(self._stages(nodes[:-1].T, taus.T)))
+
+    def solve(self, warm_start: str = "") -> OCPSolution:
+        """One IPOPT solve from the current initial guess (its failure is a solution with ``converged=False``)."""
+        start = time.perf_counter()
+        try:
+            sol = self.opti.solve()
+            value, stats = sol.value, sol.stats()
+        except RuntimeError:
+            value, stats = self.opti.debug.value, self.opti.stats()
+        elapsed = time.perf_counter() - start
+        tau = (np.atleast_2d(value(self.Sp)) - np.atleast_2d(value(self.Sm))).reshape(N_U, -1).T
+        states = np.atleast_2d(value(self.X)).reshape(N_X, -1).T
+        status = str(stats.get("return_status", "unknown"))
+        return OCPSolution(torques=tau, states=states, objective=float(np.abs(tau).sum() * self.dt), status=status,
+                           converged=status in CONVERGED, iterations=int(stats.get("iter_count", -1)),
+                           solve_time=elapsed, warm_start=warm_start)
+
+
+@dataclass(frozen=True)
+class LimitResult:
+    """A task's limit, measured in MuJoCo.
+
+    Attributes:
+        solution: the kept IPOPT solution; tried: every warm start's (objective, status, solve time, iterations).
+        replay: its MuJoCo replay; drift: replay torque / OCP objective − 1.
+        warm_torques: MuJoCo's ``episode_torque`` of each warm-start policy (name → N·m·s), e.g. pinv's.
+    """
+
+    solution: OCPSolution
+    tried: dict[str, dict[str, Any]]
+    replay: ReplayResult
+    drift: float
+    warm_torques: dict[str, float]
+
+    def summary(self) -> dict[str, Any]:
+        s = self.solution
+        return {"objective": s.objective, "status": s.status, "warm_start": s.warm_start,
+                "solve_time": s.solve_time, "iterations": s.iterations, "tried": self.tried,
+                "replay": self.replay.as_dict(), "drift": self.drift, "warm_torques": self.warm_torques}
+
+
+def solve_task(env: gym.Env, options: dict[str, Any], config: LimitConfig) -> LimitResult:
+    """The limit of the task ``options`` (``env.replay_options()`` form) on ``env``: every warm start
+    solved, the best converged solution (the best unconverged one if none converged) replayed in MuJoCo."""
+    from policies import make_policy
+
+    trajectories, warm_torques = {}, {}
+    for name in config.warm_starts:
+        states, info = record_policy(env, make_policy(name), options)
+        trajectories[name] = states
+        warm_torques[name] = float(info["episode_torque"])
+    env.reset(options=options)
+    ocp = LimitOCP(env, config)
+    solutions = []
+    for name, states in trajectories.items():
+        ocp.warm_start_from(states)
+        solutions.append(ocp.solve(name))
+    tried = {s.warm_start: {"objective": s.objective, "status": s.status, "solve_time": s.solve_time,
+                            "iterations": s.iterations} for s in solutions}
+    best = min(solutions, key=lambda s: (not s.converged, s.objective))
+    replay = replay_torques(env, best.torques, options)
+    return LimitResult(solution=best, tried=tried, replay=replay,
+                       drift=replay.episode_torque / best.objective - 1.0, warm_torques=warm_torques)
+
+
+def config_dict(config: LimitConfig) -> dict[str, Any]:
+    """The options as JSON-ready values (inf as the string "inf")."""
+    out = asdict(config)
+    out["torque_limit"] = "inf" if math.isinf(config.torque_limit) else config.torque_limit
+    return out
