@@ -86,7 +86,7 @@ class FreeFloatingModel:
         ``bias(q[6], qd[6]) → [6]`` h [N, N·m]; ``qacc(q, qd, tau[3]) → [6]`` q̃̈;
         ``f(x[12], tau[3]) → [12]`` ẋ; ``residual(q, qd, a[6], tau) → [6]`` M a + h − Bτ [N, N·m] in the
         virtual-work form (equal to the Lagrangian's; tests/test_limit.py); ``momentum(x[12]) → [3]`` (P_x, P_y [kg·m/s], L_z about the origin
-        [kg·m²/s]) = the generalized momentum of (x_b, y_b, q0), ∂T/∂(ẋ_b, ẏ_b, q̇0).
+        [kg·m²/s]) from the generalized momenta ∂T/∂(ẋ_b, ẏ_b, q̇0).
 
     Args:
         params: the constants (:meth:`ChainParameters.from_model`).
@@ -127,7 +127,9 @@ class FreeFloatingModel:
         self.bias = ca.Function("bias", [q, qd], [h], ["q", "qd"], ["h"])
         self.qacc = ca.Function("qacc", [q, qd, tau], [qdd], ["q", "qd", "tau"], ["qdd"])
         self.f = ca.Function("f", [x, tau], [ca.vertcat(qd, qdd)], ["x", "tau"], ["xdot"])
-        self.momentum = ca.Function("momentum", [x], [ca.gradient(T, qd)[0:3]], ["x"], ["p"])
+        pg = ca.gradient(T, qd)  # ∂T/∂q̇0 is the angular momentum about the base's centre of mass
+        self.momentum = ca.Function("momentum", [x], [ca.vertcat(pg[0], pg[1], pg[2] + q[0] * pg[1] - q[1] * pg[0])],
+                                    ["x"], ["p"])
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel) -> "FreeFloatingModel":

@@ -98,7 +98,8 @@ class OCPSolution:
         torques: [N, 3] N·m; states: [N + 1, 12] the OCP's (q̃, q̃̇) at the nodes.
         objective: the OCP's ∫Σ|τᵢ|dt [N·m·s] of ``torques`` (its own model).
         status: IPOPT's return status; converged: it is one of :data:`CONVERGED`.
-        iterations: IPOPT's iterations; solve_time: s of wall time in IPOPT (one core).
+        iterations: IPOPT's iterations; solve_time: s of wall time in IPOPT; cpu_time: s of this process's CPU
+            time in it (one core: the figure a loaded machine does not inflate).
         warm_start: the policy whose trajectory started it.
     """
 
@@ -109,6 +110,7 @@ class OCPSolution:
     converged: bool
     iterations: int
     solve_time: float
+    cpu_time: float
     warm_start: str
 
 
@@ -177,19 +179,19 @@ class LimitOCP:
 
     def solve(self, warm_start: str = "") -> OCPSolution:
         """One IPOPT solve from the current initial guess (its failure is a solution with ``converged=False``)."""
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         try:
             sol = self.opti.solve()
             value, stats = sol.value, sol.stats()
         except RuntimeError:
             value, stats = self.opti.debug.value, self.opti.stats()
-        elapsed = time.perf_counter() - start
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
         tau = (np.atleast_2d(value(self.Sp)) - np.atleast_2d(value(self.Sm))).reshape(N_U, -1).T
         states = np.atleast_2d(value(self.X)).reshape(N_X, -1).T
         status = str(stats.get("return_status", "unknown"))
         return OCPSolution(torques=tau, states=states, objective=float(np.abs(tau).sum() * self.dt), status=status,
                            converged=status in CONVERGED, iterations=int(stats.get("iter_count", -1)),
-                           solve_time=elapsed, warm_start=warm_start)
+                           solve_time=elapsed, cpu_time=cpu, warm_start=warm_start)
 
 
 @dataclass(frozen=True)
@@ -198,7 +200,9 @@ class LimitResult:
 
     Attributes:
         solution: the kept IPOPT solution; tried: every warm start's (objective, status, solve time, iterations).
-        replay: its MuJoCo replay; drift: replay torque / OCP objective − 1.
+        replay: its MuJoCo replay; drift: replay torque / OCP objective − 1 (the torque is replayed as
+            solved, so this is the torque's bookkeeping alone); state_drift: the largest |q̃| difference
+            [m, rad] between MuJoCo's states and the OCP's at the nodes (the model's and the substeps' error).
         warm_torques: MuJoCo's ``episode_torque`` of each warm-start policy (name → N·m·s), e.g. pinv's.
     """
 
@@ -206,13 +210,14 @@ class LimitResult:
     tried: dict[str, dict[str, Any]]
     replay: ReplayResult
     drift: float
+    state_drift: float
     warm_torques: dict[str, float]
 
     def summary(self) -> dict[str, Any]:
         s = self.solution
         return {"objective": s.objective, "status": s.status, "warm_start": s.warm_start,
-                "solve_time": s.solve_time, "iterations": s.iterations, "tried": self.tried,
-                "replay": self.replay.as_dict(), "drift": self.drift, "warm_torques": self.warm_torques}
+                "solve_time": s.solve_time, "cpu_time": s.cpu_time, "iterations": s.iterations, "tried": self.tried,
+                "replay": self.replay.as_dict(), "drift": self.drift, "state_drift": self.state_drift, "warm_torques": self.warm_torques}
 
 
 def solve_task(env: gym.Env, options: dict[str, Any], config: LimitConfig) -> LimitResult:
@@ -232,11 +237,13 @@ def solve_task(env: gym.Env, options: dict[str, Any], config: LimitConfig) -> Li
         ocp.warm_start_from(states)
         solutions.append(ocp.solve(name))
     tried = {s.warm_start: {"objective": s.objective, "status": s.status, "solve_time": s.solve_time,
-                            "iterations": s.iterations} for s in solutions}
+                            "cpu_time": s.cpu_time, "iterations": s.iterations} for s in solutions}
     best = min(solutions, key=lambda s: (not s.converged, s.objective))
     replay = replay_torques(env, best.torques, options)
-    return LimitResult(solution=best, tried=tried, replay=replay,
-                       drift=replay.episode_torque / best.objective - 1.0, warm_torques=warm_torques)
+    n = len(replay.states)
+    state_drift = float(np.abs(replay.states[:, :N_Q] - best.states[:n, :N_Q]).max())
+    return LimitResult(solution=best, tried=tried, replay=replay, drift=replay.episode_torque / best.objective - 1.0,
+                       state_drift=state_drift, warm_torques=warm_torques)
 
 
 def config_dict(config: LimitConfig) -> dict[str, Any]:
