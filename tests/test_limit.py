@@ -53,16 +53,20 @@ def test_rk4_tick_matches_mj_step(plant):
         np.testing.assert_allclose(np.array(step(np.r_[q, qd], tau)).ravel(), np.r_[data.qpos, data.qvel], atol=1e-10)
 
 
-def test_lifted_interval_is_the_explicit_step(plant):
+def test_rk4_stages_satisfy_the_lifted_constraints(plant):
+    """The OCP's lifted RK4 (stage accelerations bound by eq. 1's residual) holds at the explicit step's values."""
     _, _, fm = plant
-    h, sub = 0.05, 2
+    h = 0.05
     x = np.r_[0.1, -0.2, 0.3, 0.26, -0.79, -0.35, 0.01, 0.02, -0.03, 0.2, -0.1, 0.3]
     tau = np.array([20.0, -5.0, 8.0])
-    a = fm.stage_accelerations(h, sub)(x, tau)
-    x_next, residual, hands = fm.lifted_interval(h, sub)(x, tau, a)
-    assert np.abs(np.array(residual)).max() < 1e-9
-    np.testing.assert_allclose(np.array(x_next).ravel(), np.array(fm.step(h, sub)(x, tau)).ravel(), atol=1e-12)
-    np.testing.assert_allclose(np.array(hands)[:, -1], np.array(fm.hand(np.array(x_next)[:6])).ravel(), atol=1e-12)
+    x_next, states, acc = (np.array(v) for v in fm.rk4_stages(h)(x, tau))
+    np.testing.assert_allclose(x_next.ravel(), np.array(fm.step(h)(x, tau)).ravel(), atol=1e-13)
+    for j in range(4):
+        assert np.abs(np.array(fm.residual(states[:6, j], states[6:, j], acc[:, j], tau))).max() < 1e-9
+    k = [np.r_[states[6:, j], acc[:, j]] for j in range(4)]
+    for j, c in enumerate((0.5, 0.5, 1.0)):
+        np.testing.assert_allclose(states[:, j + 1], x + c * h * k[j], atol=1e-14)
+    np.testing.assert_allclose(x_next.ravel(), x + h / 6 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]), atol=1e-14)
 
 
 def test_momentum_is_mujocos(plant):

@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--final", type=float, default=0.009, help="m, allowed final distance from the target")
     p.add_argument("--torque-limit", type=float, default=math.inf, help="N·m per joint (inf: none)")
     p.add_argument("--intervals", type=int, default=100, help="shooting intervals (divides the agent steps)")
-    p.add_argument("--substeps", type=int, default=2, help="RK4 substeps per interval")
+    p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per interval")
     p.add_argument("--warm-starts", default="pinv,optimal", help="comma-separated policies that start IPOPT")
     p.add_argument("--allow-evaluation-seed", action="store_true",
                    help="solve an evaluation seed (1000-9999): for the final cache or solve times only")

@@ -143,53 +143,20 @@ class FreeFloatingModel:
             y = rk4_step(self.f, y, tau, h)
         return ca.Function("step", [x, tau], [y], ["x", "tau"], ["x_next"])
 
-    def substep_hands(self, h: float, substeps: int) -> ca.Function:
-        """``hands(x[12], tau[3]) → [2 × substeps]``: the hand [m] at the end of each RK4 substep."""
+    def rk4_stages(self, h: float) -> ca.Function:
+        """``stages(x[12], tau[3]) → (x_next[12], states[12 × 4], accelerations[6 × 4])``: one RK4 step of ``h``
+        [s] (:func:`rk4_step`) with its four stage states and their accelerations M⁻¹(Bτ − h): the values
+        that satisfy the OCP's lifted RK4 constraints (:mod:`policies.limit.ocp`), its warm start."""
         x, tau = ca.SX.sym("x", N_X), ca.SX.sym("tau", N_U)
-        y, out = x, []
-        for _ in range(int(substeps)):
-            y = rk4_step(self.f, y, tau, h)
-            out.append(self.hand(y[:N_Q]))
-        return ca.Function("hands", [x, tau], [ca.horzcat(*out)], ["x", "tau"], ["p"])
-
-    def lifted_interval(self, h: float, substeps: int) -> ca.Function:
-        """``interval(x[12], tau[3], a[6 × 4·substeps]) → (x_next[12], residual[6 × 4·substeps], hands[2 × substeps])``.
-
-        The RK4 steps of :meth:`step` with each stage's acceleration a_j a variable instead of M⁻¹(Bτ − h):
-        the stage states are linear in x and the a_j, ``residual`` = M(q̃_j) a_j + h(q̃_j, q̃̇_j) − Bτ (eq. 1 at
-        stage j, :attr:`residual`), and ``hands`` the hand [m] at each substep's end. Where the residual is zero, ``x_next`` is
-        :meth:`step`'s; the OCP keeps M's inverse out of its Hessian this way (lifted RK4).
-        """
-        x, tau = ca.SX.sym("x", N_X), ca.SX.sym("tau", N_U)
-        A = ca.SX.sym("a", N_Q, 4 * int(substeps))
-        q, qd = x[:N_Q], x[N_Q:]
-        residuals, hands = [], []
-        for i in range(int(substeps)):
-            a = [A[:, 4 * i + j] for j in range(4)]
-            stages = [(q, qd), (q + 0.5 * h * qd, qd + 0.5 * h * a[0])]
-            stages.append((q + 0.5 * h * stages[1][1], qd + 0.5 * h * a[1]))
-            stages.append((q + h * stages[2][1], qd + h * a[2]))
-            for (qj, qdj), aj in zip(stages, a):
-                residuals.append(self.residual(qj, qdj, aj, tau))
-            q, qd = (q + (h / 6.0) * (stages[0][1] + 2 * stages[1][1] + 2 * stages[2][1] + stages[3][1]),
-                     qd + (h / 6.0) * (a[0] + 2 * a[1] + 2 * a[2] + a[3]))
-            hands.append(self.hand(q))
-        return ca.Function("interval", [x, tau, A], [ca.vertcat(q, qd), ca.horzcat(*residuals), ca.horzcat(*hands)],
-                           ["x", "tau", "a"], ["x_next", "residual", "hands"])
-
-    def stage_accelerations(self, h: float, substeps: int) -> ca.Function:
-        """``stages(x[12], tau[3]) → a[6 × 4·substeps]``: the stage accelerations of :meth:`step` (explicit
-        RK4, M⁻¹ solved): the values that zero :meth:`lifted_interval`'s residual."""
-        x, tau = ca.SX.sym("x", N_X), ca.SX.sym("tau", N_U)
-        y, out = x, []
-        for _ in range(int(substeps)):
-            ks = []
-            for c in (0.0, 0.5, 0.5, 1.0):
-                k = self.f(y + c * h * ks[-1], tau) if ks else self.f(y, tau)
-                ks.append(k)
-                out.append(k[N_Q:])
-            y = y + (h / 6.0) * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
-        return ca.Function("stages", [x, tau], [ca.horzcat(*out)], ["x", "tau"], ["a"])
+        states, ks = [], []
+        for c in (0.0, 0.5, 0.5, 1.0):
+            y = x + c * h * ks[-1] if ks else x
+            states.append(y)
+            ks.append(self.f(y, tau))
+        x_next = x + (h / 6.0) * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
+        acc = ca.horzcat(*[k[N_Q:] for k in ks])
+        return ca.Function("stages", [x, tau], [x_next, ca.horzcat(*states), acc], ["x", "tau"],
+                           ["x_next", "states", "a"])
 
     def inverse_torque(self, x0: np.ndarray, x1: np.ndarray, dt: float) -> np.ndarray:
         """The torque [3, N·m] of eq. 1 at the midpoint of x0 → x1 [12] with q̃̈ ≈ Δq̃̇/dt: a warm start."""

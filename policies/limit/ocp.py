@@ -4,15 +4,17 @@ Direct multiple shooting on the full free-floating model (:mod:`policies.limit.m
 
     minimize    Σ_k Δt Σ_i (s⁺_ki + s⁻_ki)                 (∫Σ|τᵢ|dt with L1 slacks, τ = s⁺ − s⁻)
     subject to  x_0 = (q̃(0), 0)                          (the task's start at rest: zero momentum)
-                x_{k+1} = Φ(x_k, τ_k, a_k)                 (``substeps`` RK4 steps of Δt/substeps, τ held,
-                0 = M(q̃_kj) a_kj + h(q̃_kj, q̃̇_kj) − Bτ_k      lifted: each stage's acceleration a variable)
+                x_{k+1} = Φ(x_k, τ_k)                      (``substeps`` RK4 steps of Δt/substeps, τ held)
                 0 ≤ s⁺, s⁻ ≤ τ_max                         (so |τᵢ| ≤ τ_max)
                 tube = 0: p(q̃_k) = p_ref(t_k), k = 1 … N   (exact tracking at the nodes)
                 tube > 0: ‖p − p_ref‖ ≤ tube at every substep's end
                 ‖p(q̃_N) − target‖ ≤ final
 
-with N intervals of one torque each (N divides the agent steps, so that the torque changes only where an
-agent could change it). IPOPT (CasADi's bundled build, MUMPS) solves it with CasADi's exact Hessian. Warm
+Φ is lifted: every RK4 step's node, stage states and stage accelerations a_j are variables, bound by
+RK4's tableau (linear) and by eq. 1 at each stage, M(q̃_j) a_j + h(q̃_j, q̃̇_j) = Bτ (``FreeFloatingModel.
+residual``): at a solution the nodes are the explicit RK4 steps', and every nonlinear constraint involves
+one stage's 21 numbers, which keeps IPOPT's exact Hessian cheap. N intervals of one torque each (N divides
+the agent steps, so that the torque changes only where an agent could change it). IPOPT (CasADi's bundled build, MUMPS) solves it with CasADi's exact Hessian. Warm
 starts are MuJoCo trajectories of env policies (``pinv``, and ``optimal``: the cached best null-speed
 profile); the better converged solution is kept. :func:`solve_task` replays the winner in MuJoCo
 (:func:`policies.limit.replay.replay_torques`): the reported torque is MuJoCo's.
@@ -50,6 +52,9 @@ class LimitConfig:
         substeps: RK4 substeps per interval.
         warm_starts: policies whose MuJoCo trajectories start IPOPT (:data:`WARM_STARTS`).
         tol, max_iter, print_level: IPOPT's ``tol``, ``max_iter``, ``print_level``.
+        mu_init, bound_push: IPOPT's initial barrier parameter and its ``bound_push``/``bound_frac``: small,
+            so that the barrier keeps the warm start (at IPOPT's defaults, 0.1 and 0.01, the solve from the
+            cache's trajectory of the reference task ends in a failed restoration).
         ipopt: further IPOPT options (name → value), e.g. ``(("mu_strategy", "adaptive"),)``.
     """
 
@@ -57,11 +62,13 @@ class LimitConfig:
     final: float = 0.009
     torque_limit: float = math.inf
     n_intervals: int = 100
-    substeps: int = 2
+    substeps: int = 1
     warm_starts: tuple[str, ...] = WARM_STARTS
     tol: float = 1e-8
     max_iter: int = 3000
     print_level: int = 0
+    mu_init: float = 1e-4
+    bound_push: float = 1e-6
     ipopt: tuple[tuple[str, Any], ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -79,6 +86,9 @@ class LimitConfig:
             (len(self.warm_starts) > 0 and all(w in WARM_STARTS for w in self.warm_starts),
              f"warm_starts must be a non-empty subset of {WARM_STARTS}, got {self.warm_starts!r}"),
             (isinstance(self.tol, (int, float)) and self.tol > 0, f"tol must be > 0, got {self.tol!r}"),
+            (isinstance(self.mu_init, (int, float)) and self.mu_init > 0, f"mu_init must be > 0, got {self.mu_init!r}"),
+            (isinstance(self.bound_push, (int, float)) and 0 < self.bound_push < 0.5,
+             f"bound_push must be in (0, 0.5), got {self.bound_push!r}"),
             (isinstance(self.max_iter, int) and self.max_iter >= 1, f"max_iter must be ≥ 1, got {self.max_iter!r}"),
         )
         for ok, message in checks:
@@ -86,8 +96,9 @@ class LimitConfig:
                 raise ValueError(message)
 
     def ipopt_options(self) -> dict[str, Any]:
-        return {"tol": self.tol, "max_iter": self.max_iter, "print_level": self.print_level,
-                "sb": "yes", **dict(self.ipopt)}
+        return {"tol": self.tol, "max_iter": self.max_iter, "print_level": self.print_level, "sb": "yes",
+                "mu_init": self.mu_init, "bound_push": self.bound_push, "bound_frac": self.bound_push,
+                **dict(self.ipopt)}
 
 
 @dataclass(frozen=True)
@@ -139,43 +150,66 @@ class LimitOCP:
         times = np.arange(1, N * sub + 1) * (self.dt / sub)  # every substep's end
         ref = np.array([base.profile(t)[0] for t in times]).T  # [2, N·sub]
 
+        M = N * sub  # RK4 steps of h each: the shooting nodes are every substep's end
+        h = self.dt / sub
+        self._hold = np.kron(np.eye(N), np.ones((1, sub)))  # [N, M]: interval k's torque over its substeps
         opti = ca.Opti()
-        X = opti.variable(N_X, N + 1)
+        X = opti.variable(N_X, M + 1)
+        S = opti.variable(N_X, 3 * M)  # each RK4 step's stage states 2-4 (lifted RK4)
+        A = opti.variable(N_Q, 4 * M)  # and its four stages' accelerations
         Sp, Sm = opti.variable(N_U, N), opti.variable(N_U, N)
-        A = opti.variable(N_Q, 4 * sub * N)  # the RK4 stages' accelerations (lifted RK4)
         tau = Sp - Sm
-        x_next, residual, hands = self.model.lifted_interval(self.dt / sub, sub).map(N)(X[:, :-1], tau, A)
+        xi, stage = X[:, :-1], [X[:, :-1]] + [S[:, j::3] for j in range(3)]
+        acc = [A[:, j::4] for j in range(4)]
+        k = [ca.vertcat(stage[j][N_Q:, :], acc[j]) for j in range(4)]  # ẋ at each stage
         opti.subject_to(X[:, 0] == self.x0)
-        opti.subject_to(ca.vec(X[:, 1:] - x_next) == 0)
+        for j, c in enumerate((0.5, 0.5, 1.0)):  # x_j+1 = x + c h k_j: RK4's tableau, linear in the variables
+            opti.subject_to(ca.vec(stage[j + 1] - xi - c * h * k[j]) == 0)
+        opti.subject_to(ca.vec(X[:, 1:] - xi - (h / 6.0) * (k[0] + 2 * k[1] + 2 * k[2] + k[3])) == 0)
+        # eq. 1 at every stage: M(q̃_j) a_j + h(q̃_j, q̃̇_j) = Bτ (the only nonlinear dynamics, local to 21 numbers)
+        tau_m = ca.mtimes(tau, ca.sparsify(ca.DM(self._hold)))
+        residual = self.model.residual.map(4 * M)(ca.horzcat(*[st[:N_Q, :] for st in stage]),
+                                                  ca.horzcat(*[st[N_Q:, :] for st in stage]), ca.horzcat(*acc),
+                                                  ca.repmat(tau_m, 1, 4))
         opti.subject_to(ca.vec(residual) == 0)
-        opti.subject_to(opti.bounded(0, ca.vec(Sp), config.torque_limit) if math.isfinite(config.torque_limit)
-                        else ca.vec(Sp) >= 0)
-        opti.subject_to(opti.bounded(0, ca.vec(Sm), config.torque_limit) if math.isfinite(config.torque_limit)
-                        else ca.vec(Sm) >= 0)
+        bound = config.torque_limit
+        for var in (Sp, Sm):
+            opti.subject_to(opti.bounded(0, ca.vec(var), bound) if math.isfinite(bound) else ca.vec(var) >= 0)
+        hands = self.model.hand.map(M)(X[:N_Q, 1:])  # [2, M]: every substep's end
         if config.tube > 0:
-            d = hands - ref  # [2, N·sub]: every substep's end
+            d = hands - ref
             opti.subject_to(ca.vec(ca.sum1(d * d)) / config.tube ** 2 <= 1)
         else:
-            hands = self.model.hand.map(N)(X[:N_Q, 1:])  # [2, N]
-            opti.subject_to(ca.vec(hands - ref[:, sub - 1::sub]) == 0)
-        e = self.model.hand(X[:N_Q, N]) - self.target
+            opti.subject_to(ca.vec(hands[:, sub - 1::sub] - ref[:, sub - 1::sub]) == 0)
+        e = self.model.hand(X[:N_Q, M]) - self.target
         opti.subject_to(ca.dot(e, e) / config.final ** 2 <= 1)
         opti.minimize(self.dt * (ca.sum1(ca.sum2(Sp)) + ca.sum1(ca.sum2(Sm))))
         opti.solver("ipopt", {"expand": False, "print_time": False}, config.ipopt_options())
-        self.opti, self.X, self.Sp, self.Sm, self.A = opti, X, Sp, Sm, A
-        self._stages = self.model.stage_accelerations(self.dt / sub, sub).map(N)
+        self.opti, self.X, self.S, self.A, self.Sp, self.Sm = opti, X, S, A, Sp, Sm
+        self._stages = self.model.rk4_stages(h)
 
     def warm_start_from(self, states: np.ndarray) -> None:
-        """Start IPOPT at MuJoCo states [n_steps + 1, 12] at the agent steps, subsampled at the nodes, and the
-        torques of eq. 1 between them (:meth:`FreeFloatingModel.inverse_torque`)."""
-        N = self.config.n_intervals
+        """Start IPOPT at MuJoCo states [n_steps + 1, 12] at the agent steps, subsampled at the intervals'
+        ends, the torques of eq. 1 between them (:meth:`FreeFloatingModel.inverse_torque`) and, within each
+        interval, the explicit RK4 steps from its start with that torque (stage states and accelerations)."""
+        N, sub = self.config.n_intervals, self.config.substeps
         stride = (len(states) - 1) // N
         nodes = np.asarray(states)[::stride][: N + 1]
         taus = np.array([self.model.inverse_torque(nodes[k], nodes[k + 1], self.dt) for k in range(N)])
-        self.opti.set_initial(self.X, nodes.T)
+        X, S, A = [nodes[0]], [], []
+        for k in range(N):
+            x = nodes[k]
+            for i in range(sub):
+                x_next, st, a = (np.array(v) for v in self._stages(x, taus[k]))
+                S.append(st[:, 1:])
+                A.append(a)
+                x = nodes[k + 1] if i == sub - 1 else x_next.ravel()
+                X.append(x)
+        self.opti.set_initial(self.X, np.array(X).T)
+        self.opti.set_initial(self.S, np.hstack(S))
+        self.opti.set_initial(self.A, np.hstack(A))
         self.opti.set_initial(self.Sp, np.maximum(taus, 0).T)
         self.opti.set_initial(self.Sm, np.maximum(-taus, 0).T)
-        self.opti.set_initial(self.A, np.array(self._stages(nodes[:-1].T, taus.T)))
 
     def solve(self, warm_start: str = "") -> OCPSolution:
         """One IPOPT solve from the current initial guess (its failure is a solution with ``converged=False``)."""
@@ -187,7 +221,7 @@ class LimitOCP:
             value, stats = self.opti.debug.value, self.opti.stats()
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
         tau = (np.atleast_2d(value(self.Sp)) - np.atleast_2d(value(self.Sm))).reshape(N_U, -1).T
-        states = np.atleast_2d(value(self.X)).reshape(N_X, -1).T
+        states = np.atleast_2d(value(self.X)).reshape(N_X, -1).T[:: self.config.substeps]
         status = str(stats.get("return_status", "unknown"))
         return OCPSolution(torques=tau, states=states, objective=float(np.abs(tau).sum() * self.dt), status=status,
                            converged=status in CONVERGED, iterations=int(stats.get("iter_count", -1)),
