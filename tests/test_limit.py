@@ -98,7 +98,7 @@ def reference():
 def test_tube_limit_beats_the_cache_in_mujoco(reference):
     """A coarse (N = 20) 2 cm tube: MuJoCo's replay succeeds, costs less than the cache's optimum measured the
     same way, and its torque is the OCP's objective (τ replayed as solved); the states drift only by the
-    coarse substeps' RK4 error (0.25 s against MuJoCo's 5 ms ticks)."""
+    coarse RK4 steps' error (0.5 s against MuJoCo's 5 ms ticks)."""
     env, options = reference
     result = solve_task(env, options, LimitConfig(tube=0.02, n_intervals=20, warm_starts=("optimal",)))
     assert result.solution.converged
@@ -125,3 +125,24 @@ def test_replay_refuses_a_bad_sequence(reference):
         replay_torques(env, np.zeros((7, 3)), options)
     with pytest.raises(ValueError, match="finite"):
         replay_torques(env, np.full((10, 3), np.nan), options)
+
+
+def test_exact_tracking_limit_never_exceeds_the_cache(reference):
+    """Exact tracking with one torque per 0.2 s (N = 50): MuJoCo's replay costs no more than the cache's optimum,
+    the best null-speed profile, measured the same way (MuJoCo's episode torque); the hand stays on the
+    reference to the substeps' RK4 error."""
+    env, options = reference
+    result = solve_task(env, options, LimitConfig(tube=0.0, n_intervals=50, warm_starts=("optimal",)))
+    assert result.solution.converged
+    assert result.replay.success and result.replay.max_error < 1e-3
+    assert result.replay.episode_torque <= result.warm_torques["optimal"]
+
+
+@pytest.mark.parametrize("argv, match", [(["--tube", "-0.01"], "tube"), (["--torque-limit", "nan"], "torque_limit"),
+                                         (["--task", "1000"], "evaluation"), (["--task", "x"], "--task")])
+def test_command_line_refuses_bad_input(argv, match, capsys):
+    from policies.limit.__main__ import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert match in err and len(err.splitlines()) == 1

@@ -1,4 +1,4 @@
-"""``python -m policies.limit``: one task's physical limit, solved (CasADi + IPOPT) and replayed in MuJoCo.
+"""``python -m policies.limit``: a task's physical limit, solved (CasADi + IPOPT) and replayed in MuJoCo.
 
     python -m policies.limit --task reference --tube 0.045 --final 0.009 [--torque-limit 25] [--json OUT]
 
@@ -20,7 +20,8 @@ PROG = "python -m policies.limit"
 
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0], formatter_class=DefaultsFormatter)
-    p.add_argument("--task", default="reference", help="'reference', or a random task's seed (validation 0-999)")
+    p.add_argument("--task", default="reference", help="'reference', or random tasks' seeds, e.g. '0-4' "
+                   "(validation 0-999)")
     p.add_argument("--tube", type=float, default=0.0, help="m, allowed hand distance from the reference (0: exact)")
     p.add_argument("--final", type=float, default=0.009, help="m, allowed final distance from the target")
     p.add_argument("--torque-limit", type=float, default=math.inf, help="N·m per joint (inf: none)")
@@ -33,25 +34,50 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _solve_one(env, seed, config) -> dict:
+    """One task's limit, printed; its JSON entry."""
+    from policies.limit.ocp import solve_task
+    from policies.optimal.cache import task_key
+
+    env.reset(seed=seed)
+    options = env.unwrapped.replay_options()
+    key = task_key(env)
+    result = solve_task(env, options, config)
+    r, s = result.replay, result.solution
+    rows = [(name, torque) for name, torque in result.warm_torques.items()] + [("limit", r.episode_torque)]
+    pinv = result.warm_torques.get("pinv")
+    print(f"task {'reference' if seed is None else seed} ({key}): tube {config.tube} m, final {config.final} m, "
+          f"torque limit {config.torque_limit} N·m, N={config.n_intervals}, substeps={config.substeps}")
+    for name, torque in rows:
+        ratio = f"  {torque / pinv:.4f} × pinv" if pinv else ""
+        print(f"  {name:8s} {torque:10.3f} N·m·s{ratio}")
+    print(f"  limit: IPOPT {s.status} from {s.warm_start}, {s.iterations} iterations, {s.solve_time:.1f} s wall, "
+          f"{s.cpu_time:.1f} s CPU; MuJoCo replay: max error {r.max_error * 100:.3f} cm, final "
+          f"{r.final_error * 100:.3f} cm, peak |τ| {r.peak_torque:.1f} N·m, success {r.success}; OCP objective "
+          f"{s.objective:.3f} (replay − OCP: {result.drift:+.2e}), node-state drift {result.state_drift:.2e}")
+    for name, t in result.tried.items():
+        print(f"    from {name}: objective {t['objective']:.3f}, {t['status']}, {t['iterations']} it, "
+              f"{t['solve_time']:.1f} s wall, {t['cpu_time']:.1f} s CPU")
+    return {"task_key": key, "seed": seed, **result.summary(), "torques": s.torques.tolist(),
+            "ratios": {name: torque / pinv for name, torque in rows} if pinv else {}}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     single_threaded()
-    from envs.seeds import require_not_evaluation
+    from envs.seeds import parse_seeds, require_not_evaluation
     from policies.limit.ocp import LimitConfig, config_dict
 
-    seed = None
+    seeds: list[int | None] = [None]
     if args.task != "reference":
         try:
-            seed = int(args.task)
-        except ValueError:
-            return refuse(PROG, f"--task must be 'reference' or a seed, got {args.task!r}")
-        if seed < 0:
-            return refuse(PROG, f"--task seed must be ≥ 0, got {seed}")
-        if not args.allow_evaluation_seed:
-            try:
-                require_not_evaluation([seed], "--task")
-            except ValueError as err:
-                return refuse(PROG, f"{err} (pass --allow-evaluation-seed for the final cache)")
+            seeds = list(parse_seeds(args.task))
+            if not seeds:
+                raise ValueError(f"bad seed list {args.task!r}: no seed")
+            if not args.allow_evaluation_seed:
+                require_not_evaluation(seeds, "--task")
+        except ValueError as err:
+            return refuse(PROG, f"--task: {err} (or 'reference'; --allow-evaluation-seed for the final cache)")
     try:
         config = LimitConfig(tube=args.tube, final=args.final, torque_limit=args.torque_limit,
                              n_intervals=args.intervals, substeps=args.substeps,
@@ -60,37 +86,25 @@ def main(argv: list[str] | None = None) -> int:
         return refuse(PROG, str(err))
 
     import gymnasium as gym
+    import numpy as np
 
     import envs  # noqa: F401
-    from policies.limit.ocp import solve_task
 
-    env = gym.make("envs:SpaceManipulator-v0", task="reference" if seed is None else "random")
-    env.reset(seed=seed)
-    options = env.unwrapped.replay_options()
+    env = gym.make("envs:SpaceManipulator-v0", task="reference" if seeds == [None] else "random")
+    entries = []
     try:
-        result = solve_task(env, options, config)
+        for seed in seeds:
+            entries.append(_solve_one(env, seed, config))
     except ValueError as err:
         return refuse(PROG, str(err))
-    r, s = result.replay, result.solution
-    rows = [(name, torque) for name, torque in result.warm_torques.items()] + [("limit", r.episode_torque)]
-    pinv = result.warm_torques.get("pinv")
-    print(f"task {args.task}: tube {config.tube} m, final {config.final} m, torque limit {config.torque_limit} N·m, "
-          f"N={config.n_intervals}, substeps={config.substeps}")
-    for name, torque in rows:
-        ratio = f"  {torque / pinv:.4f} × pinv" if pinv else ""
-        print(f"  {name:8s} {torque:10.3f} N·m·s{ratio}")
-    print(f"  limit: IPOPT {s.status} from {s.warm_start}, {s.iterations} iterations, {s.solve_time:.1f} s wall, "
-          f"{s.cpu_time:.1f} s CPU; MuJoCo replay: max error {r.max_error * 100:.3f} cm, final {r.final_error * 100:.3f} cm, "
-          f"peak |τ| {r.peak_torque:.1f} N·m, success {r.success}; OCP objective {s.objective:.3f} "
-          f"(replay − OCP: {result.drift:+.2e}), node-state drift {result.state_drift:.2e}")
-    for name, t in result.tried.items():
-        print(f"    from {name}: objective {t['objective']:.3f}, {t['status']}, {t['iterations']} it, "
-              f"{t['solve_time']:.1f} s wall, {t['cpu_time']:.1f} s CPU")
+    if len(entries) > 1:
+        limit = [e["ratios"].get("limit", np.nan) for e in entries]
+        cpu = [e["cpu_time"] for e in entries]
+        print(f"{len(entries)} tasks: median limit {np.median(limit):.4f} × pinv, median CPU time {np.median(cpu):.1f} s "
+              f"(max {max(cpu):.1f} s), {sum(e['replay']['success'] for e in entries)} succeed in MuJoCo")
     if args.json:
-        out = {"task": args.task, "config": config_dict(config), **result.summary(),
-               "ratios": {name: torque / pinv for name, torque in rows} if pinv else {}}
         with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+            json.dump({"config": config_dict(config), "tasks": {e["task_key"]: e for e in entries}}, f, indent=1)
             f.write("\n")
     return 0
 
