@@ -100,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     if len(entries) > 1:
         limit = [e["ratios"].get("limit", np.nan) for e in entries]
         cpu = [e["cpu_time"] for e in entries]
-        print(f"{len(entries)} tasks: median limit {np.median(limit):.4f} × pinv, median CPU time {np.median(cpu):.1f} s "
+        print(f"{len(entries)} tasks: median limit {np.median(limit):.4f} × pinv, median CPU time "
+              f"{np.median(cpu):.1f} s "
               f"(max {max(cpu):.1f} s), {sum(e['replay']['success'] for e in entries)} succeed in MuJoCo")
     if args.json:
         with open(args.json, "w") as f:

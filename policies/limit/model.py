@@ -85,7 +85,8 @@ class FreeFloatingModel:
         ``hand(q[6]) → [2]`` the hand [m]; ``mass(q[6]) → [6×6]`` M [kg, kg·m, kg·m²];
         ``bias(q[6], qd[6]) → [6]`` h [N, N·m]; ``qacc(q, qd, tau[3]) → [6]`` q̃̈;
         ``f(x[12], tau[3]) → [12]`` ẋ; ``residual(q, qd, a[6], tau) → [6]`` M a + h − Bτ [N, N·m] in the
-        virtual-work form (equal to the Lagrangian's; tests/test_limit.py); ``momentum(x[12]) → [3]`` (P_x, P_y [kg·m/s], L_z about the origin
+        virtual-work form (equal to the Lagrangian's; tests/test_limit.py);
+        ``momentum(x[12]) → [3]`` (P_x, P_y [kg·m/s], L_z about the origin
         [kg·m²/s]) from the generalized momenta ∂T/∂(ẋ_b, ẏ_b, q̇0).
 
     Args:

@@ -14,9 +14,11 @@ Direct multiple shooting on the full free-floating model (:mod:`policies.limit.m
 RK4's tableau (linear) and by eq. 1 at each stage, M(q̃_j) a_j + h(q̃_j, q̃̇_j) = Bτ (``FreeFloatingModel.
 residual``): at a solution the nodes are the explicit RK4 steps', and every nonlinear constraint involves
 one stage's 21 numbers, which keeps IPOPT's exact Hessian cheap. N intervals of one torque each (N divides
-the agent steps, so that the torque changes only where an agent could change it). IPOPT (CasADi's bundled build, MUMPS) solves it with CasADi's exact Hessian. Warm
-starts are MuJoCo trajectories of env policies (``pinv``, and ``optimal``: the cached best null-speed
-profile); the better converged solution is kept. :func:`solve_task` replays the winner in MuJoCo
+the agent steps, so that the torque changes only where an agent could change it). IPOPT (CasADi's bundled
+build, MUMPS) solves it with CasADi's exact Hessian. Warm starts are MuJoCo trajectories of env policies
+(``pinv``, and ``optimal``: the cached best null-speed profile); the better converged solution is kept.
+The tube binds at the nodes only: between them MuJoCo's ticks may stray past it by the motion within a
+step (0.08 mm for the reference task's 5 mm tube), so keep a margin to the env's rule. :func:`solve_task` replays the winner in MuJoCo
 (:func:`policies.limit.replay.replay_torques`): the reported torque is MuJoCo's.
 """
 
@@ -166,7 +168,7 @@ class LimitOCP:
         for j, c in enumerate((0.5, 0.5, 1.0)):  # x_j+1 = x + c h k_j: RK4's tableau, linear in the variables
             opti.subject_to(ca.vec(stage[j + 1] - xi - c * h * k[j]) == 0)
         opti.subject_to(ca.vec(X[:, 1:] - xi - (h / 6.0) * (k[0] + 2 * k[1] + 2 * k[2] + k[3])) == 0)
-        # eq. 1 at every stage: M(q̃_j) a_j + h(q̃_j, q̃̇_j) = Bτ (the only nonlinear dynamics, local to 21 numbers)
+        # eq. 1 at every stage: M(q̃_j) a_j + h(q̃_j, q̃̇_j) = Bτ (the only nonlinear dynamics; 21 numbers each)
         tau_m = ca.mtimes(tau, ca.sparsify(ca.DM(self._hold)))
         residual = self.model.residual.map(4 * M)(ca.horzcat(*[st[:N_Q, :] for st in stage]),
                                                   ca.horzcat(*[st[N_Q:, :] for st in stage]), ca.horzcat(*acc),
@@ -251,7 +253,8 @@ class LimitResult:
         s = self.solution
         return {"objective": s.objective, "status": s.status, "warm_start": s.warm_start,
                 "solve_time": s.solve_time, "cpu_time": s.cpu_time, "iterations": s.iterations, "tried": self.tried,
-                "replay": self.replay.as_dict(), "drift": self.drift, "state_drift": self.state_drift, "warm_torques": self.warm_torques}
+                "replay": self.replay.as_dict(), "drift": self.drift, "state_drift": self.state_drift,
+                "warm_torques": self.warm_torques}
 
 
 def solve_task(env: gym.Env, options: dict[str, Any], config: LimitConfig) -> LimitResult:
