@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-limit", type=float, default=math.inf, help="N·m per joint (inf: none)")
     p.add_argument("--intervals", type=int, default=100, help="shooting intervals (divides the agent steps)")
     p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per interval")
+    p.add_argument("--max-iter", type=int, default=3000, help="IPOPT's iteration limit per solve")
     p.add_argument("--warm-starts", default="pinv,optimal", help="comma-separated policies that start IPOPT")
     p.add_argument("--allow-evaluation-seed", action="store_true",
                    help="solve an evaluation seed (1000-9999): for the final cache or solve times only")
@@ -80,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             return refuse(PROG, f"--task: {err} (or 'reference'; --allow-evaluation-seed for the final cache)")
     try:
         config = LimitConfig(tube=args.tube, final=args.final, torque_limit=args.torque_limit,
-                             n_intervals=args.intervals, substeps=args.substeps,
+                             n_intervals=args.intervals, substeps=args.substeps, max_iter=args.max_iter,
                              warm_starts=tuple(w.strip() for w in args.warm_starts.split(",") if w.strip()))
     except ValueError as err:
         return refuse(PROG, str(err))
@@ -95,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for seed in seeds:
             entries.append(_solve_one(env, seed, config))
+            if args.json:  # after every task, so that a long batch keeps what it solved
+                _write(args.json, config_dict(config), entries)
     except ValueError as err:
         return refuse(PROG, str(err))
     if len(entries) > 1:
@@ -103,11 +106,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(entries)} tasks: median limit {np.median(limit):.4f} × pinv, median CPU time "
               f"{np.median(cpu):.1f} s "
               f"(max {max(cpu):.1f} s), {sum(e['replay']['success'] for e in entries)} succeed in MuJoCo")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"config": config_dict(config), "tasks": {e["task_key"]: e for e in entries}}, f, indent=1)
-            f.write("\n")
     return 0
+
+
+def _write(path: str, config: dict, entries: list[dict]) -> None:
+    """The JSON file: the options and every task's entry, keyed by ``policies.optimal.cache.task_key``."""
+    with open(path, "w") as f:
+        json.dump({"config": config, "tasks": {e["task_key"]: e for e in entries}}, f, indent=1)
+        f.write("\n")
 
 
 if __name__ == "__main__":
