@@ -54,6 +54,9 @@ class StepOutcome:
         max_error: the largest hand error at the ticks' ends [m]; error: the last one [m].
         diverged: a non-finite state, a MuJoCo warning (it resets an unstable simulation) or a hand
             error past ``divergence_error`` stopped the step at that tick.
+        peak_torque: the largest |τᵢ| MuJoCo applied over the step's ticks [N·m].
+        saturated_ticks: the ticks with a joint at its torque limit (|τᵢ| = ``torque_limit``).
+        ticks: the ticks MuJoCo integrated (n_ticks, fewer where the step diverged).
     """
 
     torque: float
@@ -61,6 +64,9 @@ class StepOutcome:
     max_error: float
     error: float
     diverged: bool
+    peak_torque: float = 0.0
+    saturated_ticks: int = 0
+    ticks: int = 0
 
 
 class ComputedTorqueController:
@@ -127,7 +133,7 @@ class ComputedTorqueController:
             ok = self._python_step(step, nu, noise)
         c = state[0]
         return StepOutcome(float(c["torque"]), float(c["torque_l2"]), float(c["max_error"]), float(c["error"]),
-                           not ok)
+                           not ok, float(c["peak"]), int(c["saturated"]), int(c["ticks"]))
 
     def _python_step(self, step: int, nu: np.ndarray, noise: np.ndarray | None = None) -> bool:
         """:meth:`run_step`'s ticks as a Python loop of ``kernel.control_tick`` and ``mujoco.mj_step`` (and the

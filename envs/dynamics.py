@@ -90,8 +90,9 @@ def validate_model(model: mujoco.MjModel) -> None:
     _require(not np.any(model.jnt_limited), "joint limits break momentum conservation")
     for i, jname in enumerate(ARM_JOINTS):
         _require(model.actuator_trnid[i, 0] == 3 + i, f"actuator {i} must drive joint {jname!r}")
-        _require(not model.actuator_ctrllimited[i] and not model.actuator_forcelimited[i],
-                 f"actuator {i} must not clip the controller")
+        low, high = model.actuator_forcerange[i]
+        _require(not model.actuator_ctrllimited[i] and (not model.actuator_forcelimited[i] or low == -high < 0),
+                 f"actuator {i} must not clip the controller (a torque limit is symmetric: the env's torque_limit)")
     hand = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, HAND_SITE)
     _require(hand >= 0, "site 'hand' missing")
     for name in ROBOT_BODIES:

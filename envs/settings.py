@@ -62,6 +62,20 @@ def _ratio_range(name: str, value: Any) -> str | None:
     return None
 
 
+def _torque_limit(name: str, value: Any) -> str | None:
+    """One limit for every joint or a per-joint triple, each positive (inf: none); no nan, no string."""
+    values = list(value) if isinstance(value, (tuple, list)) else [value]
+    if (isinstance(value, (tuple, list)) and len(values) != 3) or not all(
+            _real(v) and not math.isnan(v) and v > 0 for v in values):
+        return f"{name} must be a positive number of N·m (inf: no limit) or three of them, one per joint, got {value!r}"
+    return None
+
+
+def torque_limits(value: "float | tuple[float, float, float]") -> tuple[float, float, float]:
+    """The per-joint limits [3, N·m] of a ``torque_limit`` setting (one value or three)."""
+    return tuple(float(v) for v in value) if isinstance(value, (tuple, list)) else (float(value),) * 3
+
+
 def _real(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -116,6 +130,10 @@ class EnvSettings:
     velocity_noise: float = setting(0.0, "", "relative std of the Gaussian noise on each base and joint velocity "
                                     "the payload estimator measures (seeded by reset)", _non_negative,
                                     model_error=True)
+    torque_limit: float | tuple[float, float, float] = setting(
+        math.inf, "N·m", "the joints' torque limit |τᵢ| ≤ limit (one value, or one per joint): the controller "
+        "saturates at it and MuJoCo's actuators cannot exceed it (their ``forcerange``); inf: none, as the MJCF",
+        _torque_limit, model_error=True)
     xml_file: str = setting(DEFAULT_XML, "", "the MJCF of the robot (every physical parameter)", _path)
 
     def __post_init__(self) -> None:
@@ -125,8 +143,10 @@ class EnvSettings:
                 raise ValueError(message)
             if f.metadata["model_error"] and isinstance(f.default, (float, tuple)):  # 100 and 100.0 key alike;
                 value = getattr(self, f.name)  # a list (command line, JSON) is a tuple: hashable, as the default
-                object.__setattr__(self, f.name, float(value) if isinstance(f.default, float) else
-                                   tuple(float(v) for v in value))
+                value = tuple(float(v) for v in value) if isinstance(value, (tuple, list)) else float(value)
+                if f.name == "torque_limit" and isinstance(value, tuple) and len(set(value)) == 1:
+                    value = value[0]  # three equal limits are one
+                object.__setattr__(self, f.name, value)
         _multiple("agent_dt", self.agent_dt, "control_dt", self.control_dt)
         _multiple("duration", self.duration, "agent_dt", self.agent_dt)
 
@@ -185,7 +205,8 @@ class EnvSettings:
         return {name: getattr(self, name) for name in self.names()}
 
     def nominal(self) -> "EnvSettings":
-        """These settings without model error: the MJCF's robot, unloaded, and a controller that knows it."""
+        """These settings without model error: the MJCF's robot, unloaded and without a torque limit, and a
+        controller that knows it."""
         return self.replace(**{f.name: f.default for f in dataclasses.fields(self) if f.metadata["model_error"]})
 
     def rollout_dict(self) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from envs.dynamics import (
     robot_parameters,
 )
 from envs.estimator import PayloadEstimator
-from envs.settings import EnvSettings
+from envs.settings import EnvSettings, torque_limits
 from envs.tasks import MinimumJerkProfile, Task, draw_task, line_is_reachable
 
 OBS_SIZE = rules.OBS_SIZE
@@ -113,6 +113,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     so the sum is the exact integral. At the episode's end
     ``info["episode_torque"]`` is the paper's accumulated total torque and
     ``info["episode_torque_l2"]`` = ∫‖τ‖₂dt. Torque counts only on successful episodes.
+    ``info["peak_torque"]`` is the step's largest |τᵢ| over its ticks [N·m] and ``info["saturated_ticks"]``
+    how many of its ticks had a joint at ``torque_limit``; the episode's end adds ``episode_peak_torque``
+    [N·m] and ``saturated_fraction`` (of the episode's ticks), all of MuJoCo's ``actuator_force``.
 
     ## Starting State and Tasks
     The base is at rest at the origin with attitude 0. ``task="reference"`` is the
@@ -184,6 +187,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
       Model error (a payload at the hand, mass and inertia ratios, ``controller_model``,
       ``velocity_noise``) added as settings and reset options; at their defaults the env is the
       same bit for bit (``tests/test_payload.py``).
+      ``torque_limit`` [N·m] added (one value or one per joint; default inf, the same bit for bit): the
+      controller saturates τᵢ at it and MuJoCo's actuators cannot exceed it (``forcerange``); ``info`` gains
+      ``peak_torque`` (the step's largest |τᵢ| of any tick [N·m]) and ``saturated_ticks`` (its ticks with a
+      joint at the limit), and the episode's end ``episode_peak_torque`` [N·m] and ``saturated_fraction``
+      (of its ticks) (``tests/test_torque_limit.py``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
@@ -199,6 +207,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         probe = compile_plant(s.xml_file)
         self.n_substeps = _ratio("control_dt", s.control_dt, "the MJCF time step", probe.opt.timestep)
         chain_constants(probe)  # the structure the kernel models, checked before MujocoEnv opens anything
+        if np.any(probe.actuator_forcelimited):
+            raise ValueError(f"the MJCF {s.xml_file!r} limits its actuators' force; a torque limit is the "
+                             f"torque_limit setting (the controller saturates at it)")
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / s.agent_dt))}
         obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_SIZE,), dtype=np.float32)
         MujocoEnv.__init__(self, os.path.abspath(os.path.expanduser(str(s.xml_file))), self.n_substeps * s.n_ticks,
@@ -209,6 +220,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self.params = robot_parameters(self.model)
         self.nominal_chain = chain_constants(self.model)
         self.nominal_chain.flags.writeable = False
+        #: The joints' torque limits [3, N·m] (``torque_limit``; inf: none): MuJoCo's actuators cannot exceed them.
+        self.torque_limits = np.array(torque_limits(s.torque_limit))
+        limited = np.isfinite(self.torque_limits)
+        self.model.actuator_forcelimited[:] = limited
+        self.model.actuator_forcerange[limited] = np.stack([-self.torque_limits, self.torque_limits], 1)[limited]
         #: The plant MuJoCo integrates: the MJCF's robot with the episode's payload and ratios.
         self.plant = Plant(self.model)
         self.plant.apply(PlantError(payload_mass=s.payload_mass), self.data)  # the ratios are drawn at reset
@@ -295,6 +311,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self.prev_action = np.zeros(N_ARM)
         self.episode_torque = 0.0
         self.episode_torque_l2 = 0.0
+        self.episode_peak_torque = 0.0
+        self.episode_saturated_ticks = 0
+        self.episode_ticks = 0
         self.max_hand_error = 0.0
         self.dme_deviation_sum = 0.0
         self.last_tau = np.zeros(N_ARM)
@@ -484,6 +503,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self.t = self._step_count * self.settings.agent_dt  # on the agent grid, free of the ticks' rounding
         self.episode_torque += outcome.torque
         self.episode_torque_l2 += outcome.torque_l2
+        self.episode_peak_torque = max(self.episode_peak_torque, outcome.peak_torque)
+        self.episode_saturated_ticks += outcome.saturated_ticks
+        self.episode_ticks += outcome.ticks
         self.max_hand_error = max(self.max_hand_error, outcome.max_error)
         s = self.settings
         diverged = outcome.diverged
@@ -504,6 +526,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             "torque_integral": outcome.torque,
             "torque_l2_integral": outcome.torque_l2,
             "tau": self.last_tau.copy(),
+            "peak_torque": outcome.peak_torque,
+            "saturated_ticks": outcome.saturated_ticks,
             "hand_error": hand_error,
             "max_hand_error_step": outcome.max_error,
             "dme_deviation": deviation,
@@ -542,6 +566,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         return {
             "episode_torque": self.episode_torque,
             "episode_torque_l2": self.episode_torque_l2,
+            "episode_peak_torque": self.episode_peak_torque,
+            "saturated_fraction": self.episode_saturated_ticks / max(self.episode_ticks, 1),
             "success": bool(success),
             "final_hand_error": final_error,
             "max_hand_error": self.max_hand_error,

@@ -31,22 +31,34 @@ def desired_hand_velocity(k_e: float, sx: float, sy: float, dx: float, dy: float
 
 
 @njit(cache=True, inline="always")
+def saturate(tau: float, limit: float) -> float:
+    """τ [N·m] clipped to [−limit, limit]; exact (every bit of τ, NaN included) where |τ| ≤ limit, so inf changes
+    nothing."""
+    if tau > limit:
+        return limit
+    if tau < -limit:
+        return -limit
+    return tau
+
+
+@njit(cache=True, inline="always")
 def control_law(T, J, vdx: float, vdy: float, n1: float, n2: float, n3: float, qd1: float, qd2: float, qd3: float,
                 d1: float, d2: float, d3: float, q1: float, q2: float, q3: float, w1m: float, w2m: float, w3m: float,
-                k_p: float, k_v: float, dt: float):
+                k_p: float, k_v: float, dt: float, lim1: float, lim2: float, lim3: float):
     """One tick of the computed-torque law (§3, eqs. 22–29).
 
     * w = J*⁺(v_d − J*ν) + ν = J*⁺v_d + (I − J*⁺J*)ν (eqs. 22/27), J*⁺ damped (:func:`pinv`);
     * q̈_d = (w − q̇_d)/Δt, so that q̇_d reaches w at the tick's end;
-    * u = q̈_d + K_v (q̇_d − q̇) + K_p (q_d − q) (eqs. 26/29) and τ = H* u + c* (eqs. 24/28).
+    * u = q̈_d + K_v (q̇_d − q̇) + K_p (q_d − q) (eqs. 26/29) and τ = H* u + c* (eqs. 24/28);
+    * τᵢ saturates at the joint's limit (``torque_limit``): |τᵢ| ≤ limᵢ, the torque the actuator can apply.
 
     Args:
         T: the terms at the measured (q, q̇) (``T_H``, ``T_C`` read); J: J* [6, row-major], inertial.
         vdx, vdy: v_d [m/s]; n1 … n3: ν [rad/s]; qd*: q_d; d*: q̇_d; q*: the measured q; w*m: the measured q̇.
-        k_p, k_v: the joint gains; dt: Δt_c [s].
+        k_p, k_v: the joint gains; dt: Δt_c [s]; lim1 … lim3: the joints' torque limits [N·m] (inf: none).
 
     Returns:
-        (w [3], q̈_d [3], τ [3], J*⁺ [6], ``pinv``'s gram (ia, ib, ic, μ²), the hand rate's residual
+        (w [3], q̈_d [3], τ [3] (saturated), J*⁺ [6], ``pinv``'s gram (ia, ib, ic, μ²), the hand rate's residual
         v_d − J*ν [2]).
     """
     ex, ey = vdx - (J[0] * n1 + J[1] * n2 + J[2] * n3), vdy - (J[3] * n1 + J[4] * n2 + J[5] * n3)
@@ -60,4 +72,5 @@ def control_law(T, J, vdx: float, vdy: float, n1: float, n2: float, n3: float, q
     tau1 = H11 * u1 + H12 * u2 + H13 * u3 + T[T_C]  # eq. 24: τ = H* u + c*
     tau2 = H12 * u1 + H22 * u2 + H23 * u3 + T[T_C + 1]
     tau3 = H13 * u1 + H23 * u2 + H33 * u3 + T[T_C + 2]
+    tau1, tau2, tau3 = saturate(tau1, lim1), saturate(tau2, lim2), saturate(tau3, lim3)
     return (w1, w2, w3), (a1, a2, a3), (tau1, tau2, tau3), P, gram, (ex, ey)

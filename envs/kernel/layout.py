@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.settings import EnvSettings
+from envs.settings import EnvSettings, torque_limits
 
 #: The loop's settings (:func:`loop_vector`), float64; counts stored as floats.
 LOOP_FIELDS = ("control_dt", "agent_dt", "n_ticks", "n_steps", "duration", "k_e", "k_p", "k_v", "nu_max",
                "divergence_error", "success_final_error", "success_max_error", "smooth_eps", "torque_weight",
-               "tracking_weight", "failure_penalty")
+               "tracking_weight", "failure_penalty", "torque_limit_1", "torque_limit_2", "torque_limit_3")
 # Indices into the settings vector, by name (module-level ints: numba folds them as constants).
 L_CONTROL_DT = LOOP_FIELDS.index("control_dt")  # Δt_c [s], one control tick
 L_AGENT_DT = LOOP_FIELDS.index("agent_dt")  # [s], one agent step
@@ -32,6 +32,7 @@ L_SMOOTH_EPS = LOOP_FIELDS.index("smooth_eps")  # [N·m]
 L_TORQUE_WEIGHT = LOOP_FIELDS.index("torque_weight")
 L_TRACKING_WEIGHT = LOOP_FIELDS.index("tracking_weight")
 L_FAILURE_PENALTY = LOOP_FIELDS.index("failure_penalty")
+L_TORQUE_LIMIT = LOOP_FIELDS.index("torque_limit_1")  # [N·m], joint i's |τᵢ| limit at L_TORQUE_LIMIT + i (inf: none)
 #: ε [N·m] of the smooth |τ| ≈ √(τ² + ε²) − ε that the solver and ``mpc`` minimize.
 SMOOTH_EPS = 0.05
 
@@ -40,6 +41,7 @@ def loop_vector(settings: EnvSettings, smooth_eps: float = SMOOTH_EPS) -> np.nda
     """The settings the compiled loop reads [len(LOOP_FIELDS)], in :data:`LOOP_FIELDS` order."""
     values = {name: getattr(settings, name) for name in LOOP_FIELDS if hasattr(settings, name)}
     values.update(n_ticks=settings.n_ticks, n_steps=settings.n_steps, smooth_eps=smooth_eps)
+    values.update(zip(LOOP_FIELDS[L_TORQUE_LIMIT:L_TORQUE_LIMIT + 3], torque_limits(settings.torque_limit)))
     return np.array([float(values[name]) for name in LOOP_FIELDS])
 
 

@@ -24,17 +24,18 @@ from envs import rules  # noqa: E402
 from envs.kernel.chain import hand_from_base, rotated_jacobian, terms  # noqa: E402
 from envs.kernel.control import control_law, desired_hand_velocity, ramp  # noqa: E402
 from envs.kernel.layout import (L_AGENT_DT, L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P,  # noqa: E402
-                                L_K_V, L_N_TICKS)
+                                L_K_V, L_N_TICKS, L_TORQUE_LIMIT)
 from envs.kernel.momentum import observe_momentum, reference_velocity  # noqa: E402
 
 CONTROL_DTYPE = np.dtype([("q_d", "f8", (3,)), ("qdot_d", "f8", (3,)), ("nu_prev", "f8", (3,)),
                           ("nu_new", "f8", (3,)), ("start", "f8", (2,)), ("delta", "f8", (2,)), ("step", "i8"),
                           ("warnings", "i8"), ("torque", "f8"), ("torque_l2", "f8"), ("max_error", "f8"),
-                          ("error", "f8")])
+                          ("error", "f8"), ("peak", "f8"), ("saturated", "i8"), ("ticks", "i8")])
 """The MuJoCo env's controller between ticks: the desired joint angles [rad] and rates [rad/s], the ν
 [rad/s] the step ramps from and to, the task's line (start, target − start) [m], the agent step,
 MuJoCo's warning count at the step's start, and the step's ∫Σ|τ|dt, ∫‖τ‖dt [N·m·s], largest and last
-hand error [m]."""
+hand error [m], the largest |τᵢ| of its ticks [N·m], how many of its ticks had a joint at its torque limit and how many
+ticks MuJoCo integrated."""
 
 
 @njit(cache=True)
@@ -50,17 +51,22 @@ def begin_control_step(ctl, step: int, nu, warnings) -> None:
     for i in range(warnings.shape[0]):
         total += warnings[i]
     c.warnings = total
-    c.torque = c.torque_l2 = c.max_error = 0.0
+    c.torque = c.torque_l2 = c.max_error = c.peak = 0.0
+    c.saturated = c.ticks = 0
 
 
 @njit(cache=True)
 def _account_tick(loop, c, qpos, qvel, force, warnings, error: float) -> bool:
     """The tick MuJoCo just integrated (τ was held over it): its torque (``force`` [3]) into the step's sums,
-    and whether it stayed finite, raised no new MuJoCo warning and did not diverge (hand ``error`` [m])."""
+    its peak |τᵢ| and whether a joint was at its limit (|τᵢ| ≥ limᵢ), and whether it stayed finite, raised no new MuJoCo warning and did not diverge (hand ``error`` [m])."""
     dt = loop[L_CONTROL_DT]
     f1, f2, f3 = force[0], force[1], force[2]
     c.torque += (abs(f1) + abs(f2) + abs(f3)) * dt
     c.torque_l2 += math.sqrt(f1 * f1 + f2 * f2 + f3 * f3) * dt
+    c.ticks += 1
+    c.peak = max(c.peak, abs(f1), abs(f2), abs(f3))
+    if abs(f1) >= loop[L_TORQUE_LIMIT] or abs(f2) >= loop[L_TORQUE_LIMIT + 1] or abs(f3) >= loop[L_TORQUE_LIMIT + 2]:
+        c.saturated += 1
     total = 0.0
     for i in range(qpos.shape[0]):
         total += qpos[i]
@@ -109,7 +115,8 @@ def control_tick(m, loop, ctl, tick: int, qpos, qvel, ctrl, force, warnings, T) 
         c.nu_prev[2], c.nu_new[2], frac)
     d1, d2, d3 = c.qdot_d[0], c.qdot_d[1], c.qdot_d[2]
     w, a, tau, _, _, _ = control_law(T, J, vdx, vdy, n1, n2, n3, c.q_d[0], c.q_d[1], c.q_d[2], d1, d2, d3, q1, q2,
-                                     q3, qvel[3], qvel[4], qvel[5], loop[L_K_P], loop[L_K_V], dt)
+                                     q3, qvel[3], qvel[4], qvel[5], loop[L_K_P], loop[L_K_V], dt,
+                                     loop[L_TORQUE_LIMIT], loop[L_TORQUE_LIMIT + 1], loop[L_TORQUE_LIMIT + 2])
     ctrl[0], ctrl[1], ctrl[2] = tau[0], tau[1], tau[2]
     half = 0.5 * dt * dt
     c.q_d[0] += d1 * dt + a[0] * half  # the exact integral of the linear q̇_d

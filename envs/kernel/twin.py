@@ -24,19 +24,20 @@ from envs.kernel.chain import (T_C, T_DCDW, T_F, T_H, T_HAND, T_J, T_SIZE, along
 from envs.kernel.control import control_law, desired_hand_velocity, ramp  # noqa: E402
 from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, L_AGENT_DT,  # noqa: E402
                                 L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P, L_K_V, L_N_STEPS,
-                                L_N_TICKS, L_SMOOTH_EPS, S_ERROR, S_MAX_ERROR, S_SMOOTH, S_TAU, S_TORQUE)
+                                L_N_TICKS, L_SMOOTH_EPS, L_TORQUE_LIMIT, S_ERROR, S_MAX_ERROR, S_SMOOTH, S_TAU, S_TORQUE)
 
 
 @njit(cache=True)
 def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0, rot1, hand1, com, miss,
-                   err: float, max_error: float, k_e: float, dt: float, tan, dnu_new, lanes: int) -> None:
+                   err: float, max_error: float, k_e: float, dt: float, lim, tan, dnu_new, lanes: int) -> None:
     """One tick of :func:`twin_step` differentiated along the first ``lanes`` directions of ``tan``, in place.
 
     ``T0``/``T1`` are the terms with their Jacobian at the tick's start and end; J, P (J*⁺), ``gram`` and
     ``e`` (v_d − J*ν) the control law's; ``n`` ν, ``frac`` the ramp's position, ``a`` q̈_d, ``d`` q̇_d at the
     start, ``w`` at the end, ``tau`` τ and ``r`` √(τ² + ε²); ``rot0``/``rot1`` (cos, sin) of the attitude and
     ``hand0``/``hand1`` the hand at the start and end, ``com`` the system's CoM, ``miss`` p_ref − p at the
-    end and ``err`` its norm, ``max_error`` the largest error before this tick.
+    end and ``err`` its norm, ``max_error`` the largest error before this tick; ``lim`` the joints' torque
+    limits [3, N·m]: a saturated τᵢ does not move with the state.
     """
     cos0, sin0 = rot0
     cos1, sin1 = rot1
@@ -89,6 +90,12 @@ def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0,
         dt1 = dH[0] * a1 + dH[1] * a2 + dH[2] * a3 + H11 * da1 + H12 * da2 + H13 * da3 + dc[0]
         dt2 = dH[1] * a1 + dH[3] * a2 + dH[4] * a3 + H12 * da1 + H22 * da2 + H23 * da3 + dc[1]
         dt3 = dH[2] * a1 + dH[4] * a2 + dH[5] * a3 + H13 * da1 + H23 * da2 + H33 * da3 + dc[2]
+        if abs(tau[0]) >= lim[0]:
+            dt1 = 0.0
+        if abs(tau[1]) >= lim[1]:
+            dt2 = 0.0
+        if abs(tau[2]) >= lim[2]:
+            dt3 = 0.0
         tan[D_SMOOTH, l] += (tau[0] * dt1 / r[0] + tau[1] * dt2 / r[1] + tau[2] * dt3 / r[2]) * dt
         du1, du2, du3 = dq1 + dd1 * dt + da1 * half, dq2 + dd2 * dt + da2 * half, dq3 + dd3 * dt + da3 * half
         dG1, dG2, dG3 = along(T1, T_F, du1, du2, du3), along(T1, T_F + 1, du1, du2, du3), along(
@@ -118,6 +125,10 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     q̇0 = F q̇ (eq. 16, trapezoidal over the tick). Everything else is the env's: the ν ramp, v_d, the
     exact integral of q̇_d, the divergence rule. A diverged row keeps its last finite state.
 
+    Under a torque limit τ saturates as the env's (``control_law``) and the twin counts the saturated τ, but
+    its joints stay on q_d: a saturated plant lags q_d, which the twin does not model, so where τ saturates
+    the twin's torque is not MuJoCo's (``tests/test_torque_limit.py`` measures how far).
+
     Args:
         m, loop: the chain's constants and the loop's settings.
         task: a ``TASK_DTYPE`` record; st: a ``STATE_DTYPE`` record, advanced in place.
@@ -132,6 +143,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     """
     dt, agent_dt, n_ticks, duration = loop[L_CONTROL_DT], loop[L_AGENT_DT], int(loop[L_N_TICKS]), loop[L_DURATION]
     k_e, k_p, k_v, div, eps = loop[L_K_E], loop[L_K_P], loop[L_K_V], loop[L_DIVERGENCE_ERROR], loop[L_SMOOTH_EPS]
+    lim = (loop[L_TORQUE_LIMIT], loop[L_TORQUE_LIMIT + 1], loop[L_TORQUE_LIMIT + 2])
     out[S_TORQUE] = out[S_SMOOTH] = out[S_MAX_ERROR] = 0.0
     out[S_ERROR] = st.error
     if not st.alive or st.step >= int(loop[L_N_STEPS]):
@@ -158,7 +170,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         hx, hy = cx + cos0 * hbx - sin0 * hby, cy + sin0 * hbx + cos0 * hby
         vdx, vdy = desired_hand_velocity(k_e, sx, sy, dx, dy, s, ds, hx, hy)
         w, a, tau, P, gram, e = control_law(T0, J, vdx, vdy, n1, n2, n3, q1, q2, q3, d1, d2, d3, q1, q2, q3, d1, d2,
-                                            d3, k_p, k_v, dt)  # the joints on q_d: u = q̈_d
+                                            d3, k_p, k_v, dt, lim[0], lim[1], lim[2])  # joints on q_d: u = q̈_d
         torque += (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) * dt
         r = (math.sqrt(tau[0] * tau[0] + eps * eps), math.sqrt(tau[1] * tau[1] + eps * eps),
              math.sqrt(tau[2] * tau[2] + eps * eps))
@@ -174,8 +186,8 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         err = math.sqrt(fx * fx + fy * fy)
         if lanes > 0:
             _tick_tangents(T0, T1, J, P, gram, e, (n1, n2, n3), frac, a, (d1, d2, d3), w, tau, r, (cos0, sin0),
-                           (hx, hy), (cos1, sin1), (gx, gy), (cx, cy), (fx, fy), err, max_error, k_e, dt, tan,
-                           dnu_new, lanes)
+                           (hx, hy), (cos1, sin1), (gx, gy), (cx, cy), (fx, fy), err, max_error, k_e, dt, lim,
+                           tan, dnu_new, lanes)
         error = err
         step_max = max(step_max, err)
         max_error = max(max_error, err)
