@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import gymnasium as gym
 import mujoco
@@ -28,6 +28,8 @@ from policies.registry import check_spec
 #: Final-info keys copied into a scoreboard row (units as in the env's info).
 SUMMARY_KEYS = ("episode_torque", "episode_torque_l2", "success", "final_hand_error", "max_hand_error",
                 "base_attitude_change", "mean_dme_deviation")
+#: The torque limit's episode keys (``torque_limit``): the peak |τᵢ| per tick [N·m], the saturated ticks' fraction.
+LIMIT_KEYS = ("episode_peak_torque", "saturated_fraction")
 
 
 @dataclass
@@ -94,11 +96,12 @@ class EpisodeResult:
     q_final: np.ndarray | None = None
     trace: EpisodeTrace | None = None
 
-    def row(self) -> dict[str, Any]:
-        """Flat, JSON-ready summary (floats, bools, ints; NaN as None)."""
+    def row(self, extra: Sequence[str] = ()) -> dict[str, Any]:
+        """Flat, JSON-ready summary (floats, bools, ints; NaN as None), with the info's ``extra`` keys
+        (e.g. :data:`LIMIT_KEYS`) after :data:`SUMMARY_KEYS`."""
         out: dict[str, Any] = {"task": self.task, "seed": self.seed, "steps": self.steps,
                                "diverged": bool(self.info.get("diverged", False))}
-        for key in SUMMARY_KEYS:
+        for key in (*SUMMARY_KEYS, *extra):
             value = self.info.get(key, float("nan"))
             out[key] = bool(value) if key == "success" else _finite_or_none(value)
         dev = out["mean_dme_deviation"]

@@ -22,7 +22,7 @@ import numpy as np
 from envs import metrics
 from envs.seeds import EVALUATION_SEEDS, VALIDATION_SEEDS
 from evaluate.pool import PoolOutcome, run_jobs, run_serial
-from evaluate.rollout import load_policy, make_env, run_episode
+from evaluate.rollout import LIMIT_KEYS, load_policy, make_env, run_episode
 from policies import OptimalControl, Policy
 from policies.optimal.cache import silence_warnings
 from policies.registry import BASELINE
@@ -137,7 +137,8 @@ def run_job(job: Job) -> dict[str, Any]:
         row.update(status="skipped", reason=reason, task=job.task, seed=job.seed)
         return row
     row.update(status="ok", reason="")
-    row.update(result.row())
+    # a variant that sets a torque limit reports the episode's peak torque and saturation too
+    row.update(result.row(LIMIT_KEYS if "torque_limit" in _VARIANTS[job.variant] else ()))
     if decisions is not None and len(decisions) > decided:
         row[DECISION_MS] = [1000.0 * d for d in decisions[decided:]]  # timings: kept out of results.json
     return row
