@@ -8,10 +8,11 @@ to ``--out``. Per limit and policy: successes, the median ∫Σ|τᵢ|dt of the 
 median per-task ratio to pinv at the same limit (``envs.metrics``' default rule: tasks both solve), the worst
 hand error [mm] and the largest |τᵢ| of any tick [N·m], all MuJoCo's (``data.actuator_force``).
 
-Why 50, 30 and 20 N·m: pinv, the norm-minimizing baseline, peaks at 17–30 N·m per tick on the reference
-task and seeds 1000–1019 (25.0 N·m on the reference task; the board's ``inf`` rows measure it), while the
-best profiles open with impulses of ~200 N·m. 50 N·m leaves pinv free and cuts only those impulses; 30 N·m
-sits at pinv's largest peaks, 20 N·m below most of them.
+Why 50, 30 and 20 N·m: pinv, the norm-minimizing baseline, peaks at 2.6–34.0 N·m per tick over the reference
+task and seeds 1000–1019 (median 14.0; 25.0 on the reference task; 6 of the 21 above 20 N·m, 2 above 30:
+the ``inf`` rows of ``results/torque_limits``), while the best profiles (optimal, ppo, mpc) open with impulses
+of 180–280 N·m. 50 N·m leaves pinv free and cuts only those impulses; 30 N·m sits at pinv's largest peaks and
+20 N·m inside its range.
 
 ``optimal`` replays the cached profile of the MJCF's robot, solved without a limit (``plan="nominal"``): under
 a limit its replay saturates, and the board reports it as measured (nothing is re-solved).
