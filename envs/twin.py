@@ -7,7 +7,9 @@ as in the env: the ν ramp within an agent step, v_d = ṗ_ref + K_e(p_ref − p
 J*⁺, q̈_d = (w − q̇_d)/Δt_c, q_d the exact integral of the piecewise-linear q̇_d, the success and
 divergence rules (``envs.rules``). The equations are the kernel's (``envs.kernel.twin_step``), the
 same the env's controller computes; tests keep the twin within 1e-3 of the env's
-``episode_torque``.
+``episode_torque``. Under a ``torque_limit`` the twin saturates τ as the env's controller does but keeps
+ideal tracking, which a saturated plant does not have: where τ saturates the twin is not the env (pinv on
+the reference task at 24 N·m: 184.1 N·m·s on the twin, 457.6 N·m·s and a failure in MuJoCo).
 
 States and tasks are NumPy record arrays (``envs.kernel.STATE_DTYPE``, ``TASK_DTYPE``), one row per
 task, advanced in place by the kernel::

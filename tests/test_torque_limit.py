@@ -131,3 +131,20 @@ def test_the_twin_clips_as_the_env_but_keeps_ideal_tracking():
         clipped += int((np.abs(free.tau) > 20.0).any())
         np.testing.assert_array_equal(states[0]["q"], states[1]["q"])
     assert clipped > 0
+
+
+def test_the_board_pairs_each_limit_with_pinv_at_that_limit():
+    from evaluate.torque_limits import aggregate
+
+    def row(variant, policy, seed, torque, success=True, peak=10.0):
+        return {"variant": variant, "policy": policy, "task": "random", "seed": seed, "status": "ok",
+                "success": success, "episode_torque": torque, "max_hand_error": 1e-4, "episode_peak_torque": peak,
+                "saturated_fraction": 0.0}
+
+    rows = [row("inf", "pinv", 1, 100.0), row("inf", "pinv", 2, 200.0), row("inf", "rns", 1, 50.0),
+            row("inf", "rns", 2, 100.0, peak=40.0), row("20N·m", "pinv", 1, 80.0, success=False),
+            row("20N·m", "pinv", 2, 160.0), row("20N·m", "rns", 1, 60.0), row("20N·m", "rns", 2, 120.0)]
+    table = {(r["variant"], r["policy"]): r for r in aggregate(rows, ["pinv", "rns"], [math.inf, 20.0])}
+    assert table["inf", "rns"]["ratio_to_pinv"] == 0.5 and table["inf", "rns"]["peak_torque"] == 40.0
+    assert table["20N·m", "rns"]["ratio_to_pinv"] == 0.75 and table["20N·m", "rns"]["paired_tasks"] == 1
+    assert table["20N·m", "pinv"]["successes"] == 1 and table["20N·m", "rns"]["torque_median"] == 90.0
