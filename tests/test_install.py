@@ -77,8 +77,11 @@ def test_ctrl_c_stops_a_two_worker_run_and_writes_the_partial_board(tmp_path):
     out = tmp_path / "board"
     command = [sys.executable, "-m", "evaluate", "--policy", "pinv", "--policy", "rns", "--task", "random",
                "--seeds", "0-199", "--workers", "2", "--no-figures", "--out", str(out)]
+    # SIGINT's default action in the child, as a terminal's foreground job has it (a shell's background
+    # job, or a CI runner, may start the tests with SIGINT ignored, which the child would inherit)
     process = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True, env={**os.environ, "PYTHONPATH": REPO})
+                               start_new_session=True, env={**os.environ, "PYTHONPATH": REPO},
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 240
     seen = ""
     while time.monotonic() < deadline:  # wait until episodes finish (the workers have started)
