@@ -16,7 +16,7 @@ class DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse with the house's one-line errors: ``prog: error: …`` on stderr, exit status 2."""
+    """argparse with the project's one-line errors: ``prog: error: …`` on stderr, exit status 2."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
@@ -69,10 +69,10 @@ class KeyValueAction(argparse.Action):
 def single_threaded() -> None:
     """One CPU thread for torch and the BLAS/OpenMP libraries in this process (every command line calls it).
 
-    The project's networks are small (256×256 MLPs) and its batches modest: on the 2-core machines this
-    project runs on, torch's intra-op threads made a 256×256 layer's batch-1 forward 70× and a batch-2560
-    forward and backward 10× slower than one thread (``evaluate.benchmark``'s machine notes). Work is
-    spread over processes instead (``--workers``). A value the user set in the environment is kept.
+    The project's networks are small (256×256 MLPs) and its batches modest: on a 2-core machine, torch's
+    intra-op threads make a 256×256 layer's batch-1 forward 70× and a batch-2560 forward and backward 10×
+    slower than one thread (``evaluate.benchmark``'s machine notes). Work is spread over processes instead
+    (``--workers``). A value the user set in the environment is kept.
     """
     import os
     import sys
