@@ -8,11 +8,11 @@ to ``--out``. Per limit and policy: successes, the median ∫Σ|τᵢ|dt of the 
 median per-task ratio to pinv at the same limit (``envs.metrics``' default rule: tasks both solve), the worst
 hand error [mm] and the largest |τᵢ| of any tick [N·m], all MuJoCo's (``data.actuator_force``).
 
-Why 50, 30 and 20 N·m: pinv, the norm-minimizing baseline, peaks at 2.6–34.0 N·m per tick over the reference
-task and seeds 1000–1019 (median 14.0; 25.0 on the reference task; 6 of the 21 above 20 N·m, 2 above 30:
-the ``inf`` rows of ``results/torque_limits``), while the best profiles (optimal, ppo, mpc) open with impulses
-of 180–280 N·m. 50 N·m leaves pinv free and cuts only those impulses; 30 N·m sits at pinv's largest peaks and
-20 N·m inside its range.
+Why 50, 30 and 20 N·m: pinv, the norm-minimizing baseline, peaks at 2.0–47.3 N·m per tick over the reference
+task and seeds 1000–1099 (median 13.5; 25.0 on the reference task; 27 of the 101 above 20 N·m, 12 above 30,
+none above 50: the ``inf`` rows of ``results/torque_limits``), while the best profiles (optimal, ppo, mpc) open
+with impulses of a few hundred N·m. 50 N·m leaves pinv free and cuts only those impulses; 30 N·m sits among
+pinv's larger peaks and 20 N·m inside its range.
 
 ``optimal`` replays the cached profile of the MJCF's robot, solved without a limit (``plan="nominal"``): under
 a limit its replay saturates, and the board reports it as measured (nothing is re-solved).
