@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from envs import metrics
-from envs.cli import DefaultsFormatter, OneLineParser, refuse, single_threaded
+from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 
 PROG = "python -m evaluate.torque_limits"
@@ -210,11 +210,9 @@ def aggregate_only(out: str) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     single_threaded()
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_args(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     if args.aggregate_only:
         return aggregate_only(args.out)
     try:
