@@ -135,6 +135,27 @@ class ComputedTorqueController:
         return StepOutcome(float(c["torque"]), float(c["torque_l2"]), float(c["max_error"]), float(c["error"]),
                            not ok, float(c["peak"]), int(c["saturated"]), int(c["ticks"]))
 
+    def run_torque_step(self, step: int, tau: np.ndarray) -> StepOutcome:
+        """One agent step of the ``torque`` action mode: ``tau`` [3, N·m] held over the ticks, open loop
+        (``envs.kernel.tick.run_torque_step``); the same bookkeeping as :meth:`run_step`."""
+        qpos, qvel, ctrl, force, warnings = self._arrays
+        chain, loop, state = self.chain, self.loop, self.state
+        if self._addresses is not None:
+            ok = kernel.run_torque_step(chain, loop, state, qpos, qvel, ctrl, force, warnings, *self._addresses,
+                                        self.n_substeps, step, tau)
+        else:
+            kernel.begin_control_step(state, step, state[0]["nu_new"], warnings)
+            ok = True
+            for i in range(self.n_ticks + 1):
+                if not kernel.torque_tick(chain, loop, state, i, tau, qpos, qvel, ctrl, force, warnings):
+                    ok = False
+                    break
+                if i < self.n_ticks:
+                    mujoco.mj_step(self.model, self.data, self.n_substeps)
+        c = state[0]
+        return StepOutcome(float(c["torque"]), float(c["torque_l2"]), float(c["max_error"]), float(c["error"]),
+                           not ok, float(c["peak"]), int(c["saturated"]), int(c["ticks"]))
+
     def _python_step(self, step: int, nu: np.ndarray, noise: np.ndarray | None = None) -> bool:
         """:meth:`run_step`'s ticks as a Python loop of ``kernel.control_tick`` and ``mujoco.mj_step`` (and the
         estimator's tick, with its ``noise`` [n_ticks × 6])."""

@@ -26,6 +26,8 @@ DEFAULT_XML = os.path.join(os.path.dirname(__file__), "assets", "space_manipulat
 TASKS = ("reference", "random")
 #: What the computed-torque controller's model of the robot is (``controller_model``).
 CONTROLLER_MODELS = ("exact", "nominal", "estimated")
+#: What the agent's action is (``action_mode``): the card's null-space joint velocity, or the joint torques.
+ACTION_MODES = ("null_speed", "torque")
 
 # Checks, one per kind of value (each returns an error message or None).
 Check = Callable[[str, Any], "str | None"]
@@ -49,6 +51,10 @@ def _task(name: str, value: Any) -> str | None:
 
 def _path(name: str, value: Any) -> str | None:
     return None if isinstance(value, (str, os.PathLike)) else f"{name} must be a path, got {value!r}"
+
+
+def _action_mode(name: str, value: Any) -> str | None:
+    return None if value in ACTION_MODES else f"unknown {name} {value!r}; expected one of {ACTION_MODES}"
 
 
 def _controller_model(name: str, value: Any) -> str | None:
@@ -80,17 +86,19 @@ def _real(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def setting(default: Any, unit: str, doc: str, check: Check, rollout: bool = True, model_error: bool = False) -> Any:
+def setting(default: Any, unit: str, doc: str, check: Check, rollout: bool = True, model_error: bool = False,
+            sparse: bool = False) -> Any:
     """A field of :class:`EnvSettings`: its default, unit, one-line description and check.
 
     ``rollout`` says whether the value changes what a fixed profile of actions does to the
     robot (the solver's task key covers those); the reward weights, for instance, do not.
     ``model_error`` marks what makes the plant or the controller's model differ from the MJCF's
     robot (:meth:`EnvSettings.nominal` resets them); at their defaults (none) they are left out of
-    :meth:`EnvSettings.rollout_dict`, so a nominal robot's task keys do not depend on them.
+    :meth:`EnvSettings.rollout_dict`, so a nominal robot's task keys do not depend on them; ``sparse`` does
+    the same for a setting that is not model error (the action mode).
     """
     return field(default=default, metadata={"unit": unit, "doc": doc, "check": check, "rollout": rollout,
-                                            "model_error": model_error})
+                                            "model_error": model_error, "sparse": sparse or model_error})
 
 
 @dataclass(frozen=True)
@@ -134,6 +142,13 @@ class EnvSettings:
         math.inf, "N·m", "the joints' torque limit |τᵢ| ≤ limit (one value, or one per joint): the controller "
         "saturates at it and MuJoCo's actuators cannot exceed it (their ``forcerange``); inf: none, as the MJCF",
         _torque_limit, model_error=True)
+    action_mode: str = setting("null_speed", "", '"null_speed" (the action is the null-space joint velocity '
+                               "added to J*⁺v_d, the computed-torque loop tracking the reference) or \"torque\" "
+                               "(the action is the joint torque, held over the agent step, open loop)",
+                               _action_mode, sparse=True)
+    torque_scale: float = setting(1000.0, "N·m", "the ``torque`` mode's torque per unit action where "
+                                  "``torque_limit`` is inf (with a limit, one unit is the limit)", _positive,
+                                  sparse=True)
     xml_file: str = setting(DEFAULT_XML, "", "the MJCF of the robot (every physical parameter)", _path)
 
     def __post_init__(self) -> None:
@@ -214,7 +229,7 @@ class EnvSettings:
         ones only where they are not at their defaults; the MJCF as its path relative to the package when
         it is the bundled one."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.metadata["rollout"]
-               and not (f.metadata["model_error"] and getattr(self, f.name) == f.default)}
+               and not (f.metadata["sparse"] and getattr(self, f.name) == f.default)}
         out["xml_file"] = "bundled" if os.path.abspath(self.xml_file) == DEFAULT_XML else os.path.abspath(
             os.path.expanduser(str(self.xml_file)))
         return out

@@ -90,6 +90,20 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     piecewise linear between ticks: ``q̈_d = (w − q̇_d)/Δt_c`` reaches the new target
     ``w = J*⁺v_d + Nν`` at the end of the tick, and ``q_d`` is its exact integral.
 
+    ``action_mode="torque"`` (opt-in, as Reacher's action) makes the action the joint torque,
+    ``τ = scale · action`` [N·m], held over the agent step's ticks with no controller: MuJoCo
+    integrates it open loop, and the hand's reference, the success rules, the torque metric and
+    the observation are the same as the default mode's (``info["nu"]`` is zero). The scale is
+    ``torque_limit`` where one is set (action ±1 is the limit), else ``torque_scale`` (1000 N·m,
+    above the physical limit's peaks, ``policies.limit``). The ``limit`` policy replays the
+    optimal-control limit's torques through this mode.
+
+    | Num | Action (``torque`` mode)  | Min | Max | Unit (after scaling) |
+    |-----|---------------------------|-----|-----|----------------------|
+    | 0   | torque of joint 1         | -1  | 1   | N·m × scale          |
+    | 1   | torque of joint 2         | -1  | 1   | N·m × scale          |
+    | 2   | torque of joint 3         | -1  | 1   | N·m × scale          |
+
     ## Observation Space
     ``Box(-100, 100, (31,), float32)`` (values clipped to the box), inertial frame
     (``envs.rules.write_observation``; zeros after a divergence):
@@ -192,6 +206,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
       ``peak_torque`` (the step's largest |τᵢ| of any tick [N·m]) and ``saturated_ticks`` (its ticks with a
       joint at the limit), and the episode's end ``episode_peak_torque`` [N·m] and ``saturated_fraction``
       (of its ticks) (``tests/test_torque_limit.py``).
+      ``action_mode="torque"`` added (the joint torque as the action, open loop; default ``"null_speed"``, the
+      same bit for bit) with ``torque_scale`` (``tests/test_torque_mode.py``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
@@ -216,6 +232,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
                            observation_space=obs_space, render_mode=render_mode, width=width, height=height,
                            camera_name="top", **kwargs)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(N_ARM,), dtype=np.float32)
+        #: Whether the action is the joint torque (``action_mode="torque"``) rather than the null-space velocity.
+        self.torque_mode = s.action_mode == "torque"
+        if self.torque_mode and s.controller_model == "estimated":
+            raise ValueError('action_mode="torque" has no controller, so no payload to estimate: '
+                             'controller_model="estimated" needs action_mode="null_speed"')
         #: The MJCF's robot, unloaded: its parameters and its chain (``envs.kernel.chain_model`` constants).
         self.params = robot_parameters(self.model)
         self.nominal_chain = chain_constants(self.model)
@@ -223,6 +244,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         #: The joints' torque limits [3, N·m] (``torque_limit``; inf: none): MuJoCo's actuators cannot exceed them.
         self.torque_limits = np.array(torque_limits(s.torque_limit))
         limited = np.isfinite(self.torque_limits)
+        #: The ``torque`` mode's torque per unit action [3, N·m]: the limit where there is one, else ``torque_scale``.
+        self.torque_scales = np.where(limited, self.torque_limits, s.torque_scale)
         self.model.actuator_forcelimited[:] = limited
         self.model.actuator_forcerange[limited] = np.stack([-self.torque_limits, self.torque_limits], 1)[limited]
         #: The plant MuJoCo integrates: the MJCF's robot with the episode's payload and ratios.
@@ -491,7 +514,11 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     # ------------------------------------------------------------------------ step
     def step(self, action: np.ndarray):
         nu_new, clipped, action_clipped = self._checked_action(action)
-        outcome = self.controller.run_step(self._step_count, nu_new)
+        if self.torque_mode:  # the joint torque, held over the step's ticks, open loop
+            outcome = self.controller.run_torque_step(self._step_count, clipped * self.torque_scales)
+            nu_new = np.zeros(N_ARM)
+        else:
+            outcome = self.controller.run_step(self._step_count, nu_new)
         if self.estimator is not None:  # the controller's model follows the estimate, step by step
             np.copyto(self.controller_model, self._controller_chain())
         mujoco.mj_forward(self.model, self.data)  # data consistent for policies, rendering and momentum

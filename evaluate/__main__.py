@@ -2,8 +2,9 @@
 
 With no arguments it is the README's main job: every policy of ``DEFAULT_POLICIES`` (pinv,
 the DME laws, rns, optimal from its cache, the shipped agent pure and checked, the shipped
-from-scratch agent, and mpc; a shipped agent that is missing is skipped with a warning) on the
-reference task and the 100 held-out random tasks of the scoreboard (seeds 1000–1099), the table on
+from-scratch agent, mpc, and the physical limit from its cache; a shipped agent that is missing
+is skipped with a warning) on the reference task and the 100 held-out random tasks of the
+scoreboard (seeds 1000–1099), the table on
 stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in ``results/``.
 
 The results are written first, then the figures and the GIF; a rendering failure costs
@@ -44,7 +45,7 @@ if TYPE_CHECKING:  # the heavy modules load after the arguments are checked (a r
 
 PROG = "python -m evaluate"
 DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-checked", "ppo-scratch",
-                    "mpc")
+                    "mpc", "limit")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
@@ -200,7 +201,7 @@ def resolve_policies(specs: Sequence[str], solve_missing: bool
     built: dict[str, Policy] = {}
     for spec in dict.fromkeys(s.strip() for s in specs):
         name = spec.partition(":")[0].strip().lower()
-        kwargs: dict[str, Any] = {"solve_missing": solve_missing} if name == "optimal" else {}
+        kwargs: dict[str, Any] = {"solve_missing": solve_missing} if name in ("optimal", "limit") else {}
         policy = load_policy(spec, **kwargs)
         label = _label(spec)
         while label in built:
@@ -285,16 +286,15 @@ def _figure_rollouts(policies: dict[str, Policy], task: str, seed: int | None) -
     """Recorded episodes {label: EpisodeResult} on the figure task (optimal skipped if not cached)."""
     from evaluate.rollout import make_env, run_episode
 
-    env = make_env(task)
     results = {}
-    try:
-        for label, policy in policies.items():
-            try:
-                results[label] = run_episode(policy, env, seed=seed, record=True)
-            except KeyError as err:
-                _warn(f"figures: {label} skipped ({str(err).strip(chr(39))})")
-    finally:
-        env.close()
+    for label, policy in policies.items():
+        env = make_env(task, policy=policy)
+        try:
+            results[label] = run_episode(policy, env, seed=seed, record=True)
+        except KeyError as err:
+            _warn(f"figures: {label} skipped ({str(err).strip(chr(39))})")
+        finally:
+            env.close()
     return results
 
 
@@ -393,7 +393,7 @@ def _gif_policy(args: argparse.Namespace, specs: Sequence[str], built: dict[str,
     policy = built.get(wanted)
     if policy is None:
         gif_name = args.gif_policy.partition(":")[0].strip().lower()
-        policy = load_policy(args.gif_policy, **({"solve_missing": args.solve_missing} if gif_name == "optimal" else {}))
+        policy = load_policy(args.gif_policy, **({"solve_missing": args.solve_missing} if gif_name in ("optimal", "limit") else {}))
     return wanted, policy
 
 
@@ -489,8 +489,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for label in dict.fromkeys(r["policy"] for r in rows):
         skipped = [r for r in rows if r["policy"] == label and r["status"] == "skipped"]
         if skipped:
+            which = "limit" if label.partition(":")[0] == "limit" else "optimal-control"
             _warn(f"{label}: {len(skipped)} of {sum(r['policy'] == label for r in rows)} tasks skipped "
-                  f"(not in the optimal-control cache; --solve-missing solves them)")
+                  f"(not in the {which} cache; --solve-missing solves them)")
     decision_ms = scoreboard.decision_times(rows)  # timings go to run_metadata.json only
     aggregates = scoreboard.aggregate(rows)
     table = scoreboard.format_scoreboard(aggregates, task_sets)

@@ -65,7 +65,7 @@ def write_gif(policy: Policy, path: str, task: str = "reference", seed: int | No
     ``label`` (default ``policy.name``) and the time. Returns the episode's result (its
     trace holds the raw frames [H, W, 3] uint8).
     """
-    env = make_env(task, render_mode="rgb_array", width=size, height=size, **env_kwargs)
+    env = make_env(task, policy, render_mode="rgb_array", width=size, height=size, **env_kwargs)
     try:
         result = run_episode(policy, env, seed=seed, record=True, render_every=every)
         frame_ms = 1000.0 * every * env.unwrapped.settings.agent_dt

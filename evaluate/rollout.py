@@ -241,6 +241,7 @@ def load_policy(spec: str, **kwargs: Any) -> Policy:
         raise PolicySpecError(f"policy {spec!r}: {err}") from None
 
 
-def make_env(task: str = "reference", **kwargs: Any) -> gym.Env:
-    """``gym.make("SpaceManipulator-v0", task=task, **kwargs)``."""
-    return gym.make(envs.ENV_ID, task=task, **kwargs)
+def make_env(task: str = "reference", policy: Policy | None = None, **kwargs: Any) -> gym.Env:
+    """``gym.make("SpaceManipulator-v0", task=task, **kwargs)``, in the settings ``policy`` acts in (its
+    ``env_kwargs``: the limit's torque mode) where one is given."""
+    return gym.make(envs.ENV_ID, task=task, **kwargs, **getattr(policy, "env_kwargs", {}))

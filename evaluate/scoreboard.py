@@ -23,9 +23,9 @@ from envs import metrics
 from envs.seeds import EVALUATION_SEEDS, VALIDATION_SEEDS
 from evaluate.pool import PoolOutcome, run_jobs, run_serial
 from evaluate.rollout import LIMIT_KEYS, load_policy, make_env, run_episode
-from policies import OptimalControl, Policy
+from policies import LimitPolicy, OptimalControl, Policy
 from policies.optimal.cache import silence_warnings
-from policies.registry import BASELINE
+from policies.registry import BASELINE, LIMIT
 
 TASK_SETS = ("reference", "random")
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -119,9 +119,10 @@ def run_job(job: Job) -> dict[str, Any]:
     policy = _POLICIES.get(job.label)
     if policy is None:
         policy = _POLICIES[job.label] = entry.build()
-    env = _ENVS.get((job.task, job.variant))
-    if env is None:
-        env = _ENVS[job.task, job.variant] = make_env(job.task, **_VARIANTS[job.variant])
+    env_key = (job.task, job.variant, tuple(sorted(getattr(policy, "env_kwargs", {}).items())))
+    env = _ENVS.get(env_key)
+    if env is None:  # in the settings the policy acts in (the limit's torque mode)
+        env = _ENVS[env_key] = make_env(job.task, policy, **_VARIANTS[job.variant])
     row: dict[str, Any] = {"index": job.index, "policy": job.label, "spec": entry.spec}
     if job.variant:
         row["variant"] = job.variant
@@ -130,15 +131,15 @@ def run_job(job: Job) -> dict[str, Any]:
     try:
         result = run_episode(policy, env, seed=job.seed)
     except KeyError as err:
-        if not isinstance(policy, OptimalControl):
+        if not isinstance(policy, (OptimalControl, LimitPolicy)):
             raise
-        # Task not in the optimal-control cache and solving (minutes) was not requested.
+        # Task not in the optimal-control or limit cache and solving (minutes) was not requested.
         reason = str(err).strip("'\"").replace(REPO_ROOT + os.sep, "")  # committed rows hold no absolute path
         row.update(status="skipped", reason=reason, task=job.task, seed=job.seed)
         return row
     row.update(status="ok", reason="")
-    # a variant that sets a torque limit reports the episode's peak torque and saturation too
-    row.update(result.row(LIMIT_KEYS if "torque_limit" in _VARIANTS[job.variant] else ()))
+    # every row reports the episode's peak |τᵢ| of any tick; a variant that sets a torque limit its saturation too
+    row.update(result.row(LIMIT_KEYS if "torque_limit" in _VARIANTS[job.variant] else LIMIT_KEYS[:1]))
     if decisions is not None and len(decisions) > decided:
         row[DECISION_MS] = [1000.0 * d for d in decisions[decided:]]  # timings: kept out of results.json
     return row
@@ -218,7 +219,8 @@ def _mean(values: Iterable[float]) -> float | None:
     return statistics.fmean(values) if values else None
 
 
-def aggregate(rows: Sequence[dict[str, Any]], baseline: str = BASELINE) -> dict[str, dict[str, dict[str, Any]]]:
+def aggregate(rows: Sequence[dict[str, Any]], baseline: str = BASELINE,
+              limit: str = LIMIT) -> dict[str, dict[str, dict[str, Any]]]:
     """Aggregates per task set and policy: {task: {label: {metric: value}}}.
 
     Metrics (None where undefined):
@@ -229,6 +231,9 @@ def aggregate(rows: Sequence[dict[str, Any]], baseline: str = BASELINE) -> dict[
             (non-skipped) tasks;
         median_task_ratio: median over tasks both solve of torque / baseline torque;
         paired_tasks: how many tasks entered median_task_ratio;
+        limit_task_ratio, limit_paired_tasks: the same against the physical limit (the ``limit`` row), where
+            the board has one;
+        peak_torque_median: median over the episodes that ran of the episode's largest |τᵢ| of any tick [N·m];
         final_hand_error_median_mm, max_hand_error_median_mm: over non-diverged episodes;
         base_attitude_change_abs_mean_deg: mean |Δ base yaw| [deg];
         mean_dme_deviation_mean_deg: mean over episodes of the episode's mean deviation [deg].
@@ -261,11 +266,18 @@ def aggregate(rows: Sequence[dict[str, Any]], baseline: str = BASELINE) -> dict[
                                                            if r["base_attitude_change_deg"] is not None),
                 "mean_dme_deviation_mean_deg": _mean(r["mean_dme_deviation_deg"] for r in ran
                                                      if r["mean_dme_deviation_deg"] is not None),
+                "peak_torque_median": _median(r["episode_peak_torque"] for r in ran
+                                              if r.get("episode_peak_torque") is not None),
                 "ratio_of_medians": None, "median_task_ratio": None, "paired_tasks": 0,
+                "limit_task_ratio": None, "limit_paired_tasks": 0,
             }
+            attempted = sorted({r["seed"] for r in ran}, key=str)
+            if limit in solved:  # against the physical limit, on the tasks both solve (envs.metrics)
+                ratios = metrics.paired_ratios(*(metrics.torque_array(solved[k], attempted) for k in (label, limit)))
+                agg["limit_task_ratio"] = metrics.median(ratios)
+                agg["limit_paired_tasks"] = len(ratios)
             if baseline in solved:
                 # Over the tasks this policy ran (skipped tasks excluded); the failed-task rule: envs.metrics.
-                attempted = sorted({r["seed"] for r in ran}, key=str)
                 mine, base = (metrics.torque_array(solved[k], attempted) for k in (label, baseline))
                 agg["ratio_of_medians"] = metrics.ratio_of_medians(mine, base)
                 ratios = metrics.paired_ratios(mine, base)
@@ -284,6 +296,8 @@ _COLUMNS = (
     ("torque median", "[N·m·s]", "torque_median", ".2f"),
     ("ratio of medians", "med/med_pinv", "ratio_of_medians", ".3f"),
     ("median task ratio", "med(τ/τ_pinv)", "median_task_ratio", ".3f"),
+    ("ratio to limit", "med(τ/τ_limit)", "limit_task_ratio", ".3f"),
+    ("peak |τ|", "med [N·m]", "peak_torque_median", ".1f"),
     ("∫‖τ‖dt median", "[N·m·s]", "torque_l2_median", ".2f"),
     ("final err med", "[mm]", "final_hand_error_median_mm", ".3f"),
     ("|Δ base att|", "mean [deg]", "base_attitude_change_abs_mean_deg", ".2f"),
@@ -292,7 +306,9 @@ _COLUMNS = (
 
 TABLE_NOTE = ("torque = ∫Σ|τᵢ|dt, successful episodes only; ratio of medians = median(τ)/median(τ_pinv) "
               "on the tasks the policy ran;\nmedian task ratio = median over tasks both solve of τ/τ_pinv "
-              "(n = paired tasks); skipped = task not in the optimal-control cache.")
+              "(n = paired tasks); ratio to limit = the same against the limit (the least torque within the "
+              "success rules, an OCP\nreplayed open loop in MuJoCo: policies.limit); peak |τ| = the episode's "
+              "largest |τᵢ| of any 5 ms tick; skipped = task not in the optimal-control or limit cache.")
 
 
 def format_table(title: str, aggregates: dict[str, dict[str, Any]]) -> str:
@@ -311,6 +327,8 @@ def format_table(title: str, aggregates: dict[str, dict[str, Any]]) -> str:
                 text = "–" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, fmt)
                 if key == "median_task_ratio" and value is not None:
                     text += f" (n={agg['paired_tasks']})"
+                if key == "limit_task_ratio" and value is not None:
+                    text += f" (n={agg['limit_paired_tasks']})"
                 cells.append(text)
         body.append(cells)
     head1 = [c[0] for c in _COLUMNS]
@@ -347,7 +365,7 @@ def format_scoreboard(aggregates: dict[str, dict[str, dict[str, Any]]], task_set
 
 # -------------------------------------------------------------------------- files
 CSV_COLUMNS = ("policy", "spec", "task", "seed", "status", "success", "diverged", "episode_torque",
-               "episode_torque_l2", "final_hand_error", "max_hand_error", "base_attitude_change",
+               "episode_torque_l2", "episode_peak_torque", "final_hand_error", "max_hand_error", "base_attitude_change",
                "base_attitude_change_deg", "mean_dme_deviation", "mean_dme_deviation_deg", "steps",
                "clipped_actions", "q0_1", "q0_2", "q0_3", "q_end_1", "q_end_2", "q_end_3", "start_x", "start_y", "target_x", "target_y", "reason")
 

@@ -15,7 +15,9 @@ with impulses of a few hundred N·m. 50 N·m leaves pinv free and cuts only thos
 pinv's larger peaks and 20 N·m inside its range.
 
 ``optimal`` replays the cached profile of the MJCF's robot, solved without a limit (``plan="nominal"``): under
-a limit its replay saturates, and the board reports it as measured (nothing is re-solved).
+a limit its replay saturates, and the board reports it as measured (nothing is re-solved). ``limit`` replays,
+in the env's ``torque`` mode, the OCP solved under the same limit (the limit cache's ``tube@L``), and every
+policy's ratio to it is the last column.
 """
 
 from __future__ import annotations
@@ -34,11 +36,14 @@ from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, singl
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 
 PROG = "python -m evaluate.torque_limits"
-POLICIES = ("pinv", "dme", "rns", "optimal", "ppo", "ppo-checked", "mpc")
+POLICIES = ("pinv", "dme", "rns", "optimal", "ppo", "ppo-checked", "mpc", "limit")
 DEFAULT_LIMITS = (math.inf, 50.0, 30.0, 20.0)
 BASELINE = "pinv"
+LIMIT = "limit"
 DEFINITIONS = {"torque_median": "median ∫Σ|τᵢ|dt [N·m·s] over the successful episodes, MuJoCo",
                "ratio_to_pinv": "median over the tasks both solve of τ/τ_pinv at the same limit (envs.metrics)",
+               "ratio_to_limit": "median over the tasks both solve of τ/τ_limit, the OCP's limit at the same "
+                                 "torque limit (policies.limit: tube@L)",
                "worst_hand_error_mm": "max over episodes of the largest tracking error [mm] (diverged: none)",
                "peak_torque": "max over episodes of the largest |τᵢ| of any control tick [N·m]",
                "saturated_fraction_median": "median over episodes of the fraction of ticks with a joint at the limit"}
@@ -92,10 +97,12 @@ def aggregate(rows: Sequence[dict[str, Any]], labels: Sequence[str], limits: Seq
             saturated = [r["saturated_fraction"] for r in ran if r.get("saturated_fraction") is not None]
             ratios = metrics.paired_ratios(metrics.torque_array(solved[label], tasks),
                                            metrics.torque_array(solved.get(BASELINE, {}), tasks))
+            to_limit = metrics.paired_ratios(metrics.torque_array(solved[label], tasks),
+                                             metrics.torque_array(solved.get(LIMIT, {}), tasks))
             table.append({"limit": limit if math.isfinite(limit) else None, "variant": name, "policy": label,
                           "episodes": len(ran), "skipped": len(mine) - len(ran), "successes": len(torque),
                           "torque_median": metrics.median(torque), "ratio_to_pinv": metrics.median(ratios),
-                          "paired_tasks": len(ratios),
+                          "paired_tasks": len(ratios), "ratio_to_limit": metrics.median(to_limit),
                           "worst_hand_error_mm": 1e3 * max(errors) if errors else None,
                           "peak_torque": max(peaks) if peaks else None,
                           "peak_torque_min": min(peaks) if peaks else None,
@@ -111,16 +118,19 @@ def format_board(table: Sequence[dict[str, Any]], n_tasks: int, seeds: Sequence[
     seed_text = f"seeds {seeds[0]}–{seeds[-1]}" if seeds else "no seeds"
     lines = [f"Torque-limit board: {n_tasks} tasks (the reference task and {seed_text}); MuJoCo, "
              "torque ∫Σ|τᵢ|dt [N·m·s] of successful episodes",
-             "ratio = median over tasks both solve of τ/τ_pinv at the same limit; peak = largest |τᵢ| of any tick; "
-             "optimal replays the unlimited optimum", "",
-             f"{'limit':>8} {'policy':<12} {'success':>8} {'torque med':>11} {'ratio':>7} {'worst err':>10} "
-             f"{'peak |τ|':>9} {'sat. ticks':>10}",
-             f"{'[N·m]':>8} {'':<12} {'':>8} {'[N·m·s]':>11} {'/pinv':>7} {'[mm]':>10} {'[N·m]':>9} {'median':>10}"]
+             "ratio = median over tasks both solve of τ/τ_pinv (τ/τ_limit) at the same limit; peak = largest |τᵢ| "
+             "of any tick;", "optimal replays the unlimited optimum; limit replays the OCP solved at that torque "
+             "limit (tube@L), open loop in torque mode", "",
+             f"{'limit':>8} {'policy':<12} {'success':>8} {'torque med':>11} {'ratio':>7} {'ratio':>7} "
+             f"{'worst err':>10} {'peak |τ|':>9} {'sat. ticks':>10}",
+             f"{'[N·m]':>8} {'':<12} {'':>8} {'[N·m·s]':>11} {'/pinv':>7} {'/limit':>7} {'[mm]':>10} {'[N·m]':>9} "
+             f"{'median':>10}"]
     for r in table:
         limit = "inf" if r["limit"] is None else f"{r['limit']:g}"
         skipped = f" ({r['skipped']} skipped)" if r["skipped"] else ""
         lines.append(f"{limit:>8} {r['policy']:<12} {r['successes']:>4}/{r['episodes']:<3} "
                      f"{cell(r['torque_median'], '.1f'):>11} {cell(r['ratio_to_pinv'], '.3f'):>7} "
+                     f"{cell(r.get('ratio_to_limit'), '.3f'):>7} "
                      f"{cell(r['worst_hand_error_mm'], '.1f'):>10} {cell(r['peak_torque'], '.1f'):>9} "
                      f"{cell(r['saturated_fraction_median'], '.3f'):>10}{skipped}")
     return "\n".join(lines)
@@ -171,7 +181,8 @@ def write_outputs(out: str, meta: dict[str, Any], rows: list[dict[str, Any]]) ->
         json.dump({"metadata": {**meta, "definitions": DEFINITIONS}, "table": table, "episodes": rows}, f,
                   indent=1, allow_nan=False)
         f.write("\n")
-    scoreboard.write_csv(os.path.join(out, "board.csv"), rows, ("variant",) + scoreboard.CSV_COLUMNS + LIMIT_KEYS)
+    scoreboard.write_csv(os.path.join(out, "board.csv"), rows, ("variant",) + scoreboard.CSV_COLUMNS
+                         + tuple(k for k in LIMIT_KEYS if k not in scoreboard.CSV_COLUMNS))
     with open(os.path.join(out, "board.txt"), "w") as f:
         f.write(text + "\n")
     draw(table, meta["policies"], os.path.join(out, "torque_limits.png"))

@@ -14,6 +14,7 @@
 | `ppo-checked[:PATH]` | :class:`CheckedNetwork`: the model, checked on the twin against pinv and rns at the start |
 | `ppo-scratch`   | :class:`LearnedPolicy`: the shipped agent of RL alone, from scratch (no imitation) |
 | `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
+| `limit[:PROBLEM]` | :class:`LimitPolicy`: the task's physical limit (OCP torques), in ``action_mode="torque"`` |
 
 The classes load on first use (``from policies import DMEExpert`` imports MuJoCo and the kernel;
 ``import policies`` alone does not).
@@ -35,7 +36,8 @@ _LAZY = {"Policy": "policies.base", "unwrap": "policies.base", "DEFAULT_MODEL_DI
          "DMEGradient": "policies.dme_expert", "DMEHold": "policies.dme_expert", "LearnedPolicy": "policies.learned",
          "ModelLoadError": "policies.learned", "OptimalControl": "policies.optimal",
          "PseudoInverse": "policies.pinv", "ReactionNullSpace": "policies.reaction_null_space",
-         "CheckedNetwork": "policies.checked", "MPC": "policies.mpc"}
+         "CheckedNetwork": "policies.checked", "MPC": "policies.mpc",
+         "LimitPolicy": "policies.limit.policy"}
 #: Policy name → (module, class) of the policies that take no options.
 _PLAIN = {"pinv": ("policies.pinv", "PseudoInverse"), "dme": ("policies.dme_expert", "DMEExpert"),
           "dme-hold": ("policies.dme_expert", "DMEHold"), "dme-gradient": ("policies.dme_expert", "DMEGradient"),
@@ -74,6 +76,10 @@ def make_policy(spec: str, **kwargs: Any) -> "Policy":
         from policies.mpc import MPC, MPCConfig
 
         return MPC(MPCConfig.parse(path), **kwargs)
+    if name == "limit":
+        from policies.limit.policy import LimitPolicy
+
+        return LimitPolicy(problem=path or None, **kwargs)
     module, cls = _PLAIN[name]
     policy_class = getattr(importlib.import_module(module), cls)
     if name == "optimal" and path:
@@ -84,5 +90,5 @@ def make_policy(spec: str, **kwargs: Any) -> "Policy":
 
 
 __all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "DMEHold", "CheckedNetwork", "LearnedPolicy", "MPC",
-           "ModelLoadError", "OptimalControl", "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy",
+           "LimitPolicy", "ModelLoadError", "OptimalControl", "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy",
            "unwrap"]

@@ -7,6 +7,8 @@ import os
 
 #: The policy every torque ratio on the scoreboard is relative to.
 BASELINE = "pinv"
+#: The policy every ratio to the physical limit is relative to (the least torque within the success rules).
+LIMIT = "limit"
 #: A trained agent's folder holds its SB3 model in this file (``policies.learned``).
 MODEL_FILE = "model.zip"
 #: The shipped agent (``ppo`` with no path) and its model file.
@@ -29,6 +31,8 @@ POLICIES: dict[str, tuple[str, str]] = {
     "ppo-checked": ("PATH", "a trained model checked on the twin against pinv and rns at the episode's start"),
     "ppo-scratch": ("", "the shipped agent of reinforcement learning alone, from scratch (no imitation)"),
     "mpc": ("K=V,...", "receding-horizon control on the twin (options: policies.mpc.MPCConfig)"),
+    "limit": ("PROBLEM", "the physical limit per task: its OCP torques replayed open loop in the env's torque mode "
+              "(problems: policies.limit.cache; default tube, at the env's torque limit)"),
 }
 POLICY_NAMES = tuple(POLICIES)
 

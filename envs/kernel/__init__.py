@@ -33,7 +33,8 @@ from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_S
                                 loop_vector)
 from envs.kernel.objective import (null_speed_action, profile_objective, profile_objectives, rollout_profile,
                                    rollout_profiles)
-from envs.kernel.tick import CONTROL_DTYPE, begin_control_step, control_tick, run_control_step
+from envs.kernel.tick import (CONTROL_DTYPE, begin_control_step, control_tick, run_control_step, run_torque_step,
+                              torque_tick)
 from envs.kernel.twin import is_done, state_terms, step_rows, twin_desired_hand_velocity, twin_hand, twin_step
 from envs.kernel.vector import (V_CLIPPED, V_DEVIATION, V_DIVERGED, V_ERROR, V_MAX_ERROR, V_REWARDS, V_SIZE,
                                 V_SUCCESS, V_TAU, V_TORQUE, checked_action, env_desired_hand_velocity, env_observe,
@@ -49,6 +50,6 @@ __all__ = [
     "env_desired_hand_velocity", "env_observe", "hand_from_base", "is_done", "loop_vector", "null_speed_action",
     "null_vector", "null_vector_tangent", "observe", "observe_rows", "pinv", "pinv_tangent", "profile_objective",
     "profile_objectives", "ramp", "record_profiles", "rollout_profile", "rollout_profiles", "rotated_jacobian",
-    "run_control_step", "state_terms", "step_rows", "terms", "twin_desired_hand_velocity", "twin_hand", "twin_step",
+    "run_control_step", "run_torque_step", "state_terms", "step_rows", "terms", "torque_tick", "twin_desired_hand_velocity", "twin_hand", "twin_step",
     "vector_step",
 ]

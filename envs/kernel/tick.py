@@ -3,6 +3,8 @@
 :func:`control_tick` is the paper's computed-torque loop (§3) on the measured MuJoCo state, through the one
 control law (``envs.kernel.control``). :func:`run_control_step` runs an agent step of it; with the payload
 estimator's arrays it also feeds the estimator every tick (``envs.kernel.momentum``), the same loop.
+:func:`torque_tick` and :func:`run_torque_step` are the ``torque`` action mode's: the agent's joint torque
+held over the step's ticks, with the same bookkeeping (torque, hand error, divergence) as the controller's.
 
 Angles [rad], rates [rad/s], lengths [m], times [s], torques [N·m].
 """
@@ -126,6 +128,24 @@ def control_tick(m, loop, ctl, tick: int, qpos, qvel, ctrl, force, warnings, T) 
     return True
 
 
+@njit(cache=True)
+def torque_tick(m, loop, ctl, tick: int, tau, qpos, qvel, ctrl, force, warnings) -> bool:
+    """The ``torque`` action mode's tick: ``tick`` 1 … n_ticks accounts for the tick MuJoCo just integrated
+    as :func:`control_tick` does (its torque, a finite state, no new warning, the hand error against the
+    reference); ``tick`` 0 … n_ticks − 1 sets ``ctrl`` to the agent's ``tau`` [3, N·m] (MuJoCo's actuators
+    clamp it to their ``forcerange``, the torque limit). False if diverged."""
+    c = ctl[0]
+    if tick > 0:
+        hx, hy = hand_from_base(m, qpos[0], qpos[1], qpos[2], qpos[3], qpos[4], qpos[5])
+        s, _ = rules.min_jerk(rules.tick_time(c.step, tick, loop[L_AGENT_DT], loop[L_CONTROL_DT]), loop[L_DURATION])
+        rx, ry = c.start[0] + c.delta[0] * s, c.start[1] + c.delta[1] * s
+        if not _account_tick(loop, c, qpos, qvel, force, warnings, math.hypot(rx - hx, ry - hy)):
+            return False
+    if tick < int(loop[L_N_TICKS]):
+        ctrl[0], ctrl[1], ctrl[2] = tau[0], tau[1], tau[2]
+    return True
+
+
 @intrinsic
 def _call_mj_step(typingctx, function, model, data):
     """Call ``void mj_step(const mjModel*, mjData*)`` at the address ``function`` on the model and data at
@@ -165,6 +185,23 @@ def run_control_step(m, loop, ctl, qpos, qvel, ctrl, force, warnings, T, mj_step
         if estimating and i > 0:
             zx, zy = reference_velocity(loop, ctl, i)
             observe_momentum(nominal, est, qpos, qvel, noise[i - 1], sigma, zx, zy)
+        if i < n_ticks:
+            for _ in range(n_substeps):
+                _call_mj_step(mj_step, model, data)
+    return True
+
+
+@njit(cache=True)
+def run_torque_step(m, loop, ctl, qpos, qvel, ctrl, force, warnings, mj_step, model, data, n_substeps: int,
+                    step: int, tau) -> bool:
+    """One agent step of the ``torque`` action mode: ``tau`` [3, N·m] held over the step's ticks
+    (:func:`torque_tick`) and MuJoCo's ``mj_step`` (``n_substeps`` per tick), in one call; addresses as in
+    :func:`run_control_step`. The controller's desired trajectory is not advanced. False if diverged."""
+    begin_control_step(ctl, step, ctl[0].nu_new, warnings)
+    n_ticks = int(loop[L_N_TICKS])
+    for i in range(n_ticks + 1):
+        if not torque_tick(m, loop, ctl, i, tau, qpos, qvel, ctrl, force, warnings):
+            return False
         if i < n_ticks:
             for _ in range(n_substeps):
                 _call_mj_step(mj_step, model, data)

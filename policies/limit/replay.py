@@ -1,14 +1,10 @@
 """Torques replayed open loop in ``SpaceManipulator-v0``'s MuJoCo model, measured by the env's own rules.
 
-Every torque the limit reports is MuJoCo's: :func:`replay_torques` holds τ_k [N·m] over the ticks of
-interval k, lets MuJoCo integrate each tick (``mj_step``, the MJCF's RK4), and counts the torque MuJoCo
-applied (``data.actuator_force``) and the hand error at every tick's end against the env's reference
-(``env.profile``), as the env's controller does; success is ``envs.rules.is_success`` with the env's
-settings, divergence ``envs.rules.is_diverged``.
-
-The replay drives the env's ``model``/``data`` directly after ``env.reset`` (the env's task, plant and
-reference); the env's null-speed action is untouched. Its bookkeeping (``t``, ``episode_torque``) is not
-advanced: reset the env before stepping it again.
+Every torque the limit reports is MuJoCo's: :func:`replay_torques` steps the env in its ``torque``
+action mode, which holds τ_k [N·m] over the ticks of interval k, lets MuJoCo integrate each tick
+(``mj_step``, the MJCF's RK4), and counts the torque MuJoCo applied (``data.actuator_force``) and the hand
+error at every tick's end against the env's reference, as the env's controller does; success and
+divergence are the env's (``envs.rules``).
 
 :func:`record_policy` runs a policy through the env and keeps MuJoCo's state at every agent step: the
 OCP's warm starts.
@@ -16,15 +12,12 @@ OCP's warm starts.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 
-from envs import rules
 from policies.base import Policy, unwrap
 
 
@@ -67,46 +60,48 @@ def ticks_per_interval(env: gym.Env, n_intervals: int) -> int:
     return (n_steps // n_intervals) * base.settings.n_ticks
 
 
-def replay_torques(env: gym.Env, torques: np.ndarray, options: dict[str, Any]) -> ReplayResult:
-    """Reset ``env`` to the task ``options`` and apply ``torques`` [N, 3] (N·m) open loop, τ_k held over
-    interval k (``duration / N``); the episode measured in MuJoCo by the env's rules."""
+_TORQUE_ENVS: dict[Any, gym.Env] = {}
+
+
+def torque_env(env: gym.Env) -> gym.Env:
+    """A ``SpaceManipulator-v0`` of ``env``'s settings in ``action_mode="torque"`` (``env`` itself if it is one),
+    one per settings and process."""
     base = unwrap(env)
+    if base.torque_mode:
+        return env
+    settings = base.settings.replace(action_mode="torque")
+    if settings not in _TORQUE_ENVS:
+        import envs
+
+        _TORQUE_ENVS[settings] = gym.make(envs.ENV_ID, settings=settings)
+    return _TORQUE_ENVS[settings]
+
+
+def replay_torques(env: gym.Env, torques: np.ndarray, options: dict[str, Any]) -> ReplayResult:
+    """Apply ``torques`` [N, 3] (N·m) open loop on the task ``options``, τ_k held over interval k
+    (``duration / N``), through the env's ``torque`` action mode (:func:`torque_env`); the episode measured
+    by the env (its ``episode_torque``, errors and success)."""
     torques = np.asarray(torques, dtype=float)
     if torques.ndim != 2 or torques.shape[1] != 3 or not np.all(np.isfinite(torques)):
         raise ValueError(f"torques must be a finite [N, 3] array, got shape {torques.shape}")
-    env.reset(options=options)
-    s = base.settings
-    model, data = base.model, base.data
-    n_ticks = ticks_per_interval(env, len(torques))
-    dt = s.control_dt
-    warnings0 = int(data.warning.number.sum())
-    total = peak = max_error = error = 0.0
-    diverged = False
-    states = [np.r_[data.qpos, data.qvel]]
-    tick = 0
+    steps_per_interval = ticks_per_interval(env, len(torques)) // unwrap(env).settings.n_ticks
+    replay = torque_env(env)
+    base = unwrap(replay)
+    replay.reset(options=options)
+    states = [np.r_[base.data.qpos, base.data.qvel]]
+    info: dict[str, Any] = {}
     for tau in torques:
-        data.ctrl[:] = tau
-        for _ in range(n_ticks):
-            mujoco.mj_step(model, data, base.n_substeps)
-            tick += 1
-            force = data.actuator_force
-            total += float(np.abs(force).sum()) * dt
-            peak = max(peak, float(np.abs(force).max()))
-            rx, ry, _, _ = base.profile.at(tick * dt)
-            hx, hy = data.site_xpos[base.hand_site, :2]
-            error = math.hypot(rx - hx, ry - hy)
-            max_error = max(max_error, error)
-            if (rules.is_diverged(error, s.divergence_error) or int(data.warning.number.sum()) != warnings0
-                    or not np.all(np.isfinite(data.qvel))):
-                diverged = True
+        for _ in range(steps_per_interval):
+            _, _, terminated, truncated, info = replay.step(tau / base.torque_scales)
+            if terminated:
                 break
-        states.append(np.r_[data.qpos, data.qvel])
-        if diverged:
+        states.append(np.r_[base.data.qpos, base.data.qvel])
+        if terminated:
             break
-    base.invalidate_caches()
-    success = rules.is_success(not diverged, error, max_error, s.success_final_error, s.success_max_error)
-    return ReplayResult(episode_torque=total, peak_torque=peak, max_error=max_error, final_error=error,
-                        success=bool(success), diverged=diverged, states=np.array(states))
+    diverged = bool(info["diverged"])
+    return ReplayResult(episode_torque=float(base.episode_torque), peak_torque=float(base.episode_peak_torque),
+                        max_error=float(base.max_hand_error), final_error=float(info["hand_error"]),
+                        success=bool(info.get("success", False)), diverged=diverged, states=np.array(states))
 
 
 def record_policy(env: gym.Env, policy: Policy, options: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:

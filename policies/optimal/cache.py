@@ -49,6 +49,8 @@ def task_key(env: gym.Env, plan: str = "controller") -> str:
     base = unwrap(env)
     settings = (base.settings if plan == "controller" else base.settings.nominal()).rollout_dict()
     settings.pop("xml_file")  # the plant enters through its parameters and time step, not its path
+    for name in ("action_mode", "torque_scale"):  # a task's optimum and limit do not depend on the action's form
+        settings.pop(name, None)
     for name in _PLANT_SETTINGS:
         settings.pop(name, None)
     payload = {
