@@ -114,8 +114,12 @@ def cache_summary(problems: dict[str, dict[str, Any]]) -> dict[str, Any]:
     (median, range) to pinv and to the cache, the exact limit's gap to the cache, drift, solve times."""
     import numpy as np
 
+    from policies.limit.cache import shipped_problems
+
     out: dict[str, Any] = {}
-    for name, problem in problems.items():
+    order = [n for n in shipped_problems() if n in problems] + [n for n in problems if n not in shipped_problems()]
+    for name in order:
+        problem = problems[name]
         entries = [e for e in problem["tasks"].values() if e["seed"] is not None]
         ref = [e for e in problem["tasks"].values() if e["seed"] is None]
         if not entries:

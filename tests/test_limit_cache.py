@@ -34,8 +34,7 @@ def test_every_replay_succeeds_within_one_percent_of_its_objective(name):
     """MuJoCo's open-loop replay of every stored solution meets the env's success rules, and its torque is the
     OCP's objective to 1 %; a torque-limited problem's replay never passes its limit."""
     entries = _entries(name)
-    if not entries:
-        pytest.skip(f"the shipped cache holds no {name!r} problem")
+    assert entries, f"the shipped cache holds no {name!r} problem"
     bound = limit_cache.problem_config(name).torque_limit
     for e in entries:
         assert e["replay"]["success"], (name, e["seed"])

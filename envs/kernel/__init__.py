@@ -50,6 +50,7 @@ __all__ = [
     "env_desired_hand_velocity", "env_observe", "hand_from_base", "is_done", "loop_vector", "null_speed_action",
     "null_vector", "null_vector_tangent", "observe", "observe_rows", "pinv", "pinv_tangent", "profile_objective",
     "profile_objectives", "ramp", "record_profiles", "rollout_profile", "rollout_profiles", "rotated_jacobian",
-    "run_control_step", "run_torque_step", "state_terms", "step_rows", "terms", "torque_tick", "twin_desired_hand_velocity", "twin_hand", "twin_step",
+    "run_control_step", "run_torque_step", "state_terms", "step_rows", "terms", "torque_tick",
+    "twin_desired_hand_velocity", "twin_hand", "twin_step",
     "vector_step",
 ]
