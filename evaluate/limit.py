@@ -68,15 +68,10 @@ def solve_sweep(path: str, tubes: Sequence[float], solve: bool) -> dict[str, dic
         if not solve:
             held.pop(key, None)
             continue
-        import gymnasium as gym
+        from policies.limit.build import solve_entry
 
-        import envs
-        from policies.limit.build import solve_task_entry
-
-        env = gym.make(envs.ENV_ID, task="reference")
-        env.reset()
         print(f"solving the reference task's limit in a {tube * 100:g} cm tube …", flush=True)
-        held[key] = {"config": config_dict(config), **solve_task_entry(config, env.unwrapped.replay_options())}
+        held[key] = {"config": config_dict(config), **solve_entry(config, None)}
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         with open(path, "w") as f:
             json.dump(dict(sorted(held.items(), key=lambda kv: float(kv[0]))), f, indent=None, separators=(",", ":"))
@@ -112,9 +107,7 @@ def _label(tube: str) -> str:
 def cache_summary(problems: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per problem, over the shipped cache's random tasks (1000–1099) and the reference task: counts, ratios
     (median, range) to pinv and to the cache, the exact limit's gap to the cache, drift, solve times."""
-    import numpy as np
-
-    from policies.limit.cache import shipped_problems
+    from policies.limit.cache import entries_summary, shipped_problems
 
     out: dict[str, Any] = {}
     order = [n for n in shipped_problems() if n in problems] + [n for n in problems if n not in shipped_problems()]
@@ -124,31 +117,9 @@ def cache_summary(problems: dict[str, dict[str, Any]]) -> dict[str, Any]:
         ref = [e for e in problem["tasks"].values() if e["seed"] is None]
         if not entries:
             continue
-        ok = [e for e in entries if e["replay"]["success"]]
-        pinv = np.array([e["episode_torque"] / e["pinv_torque"] for e in ok])
-        cache = np.array([e["episode_torque"] / e["optimal_torque"] for e in ok])
-        drift = np.array([abs(e["drift"]) for e in entries])
-        cpu = np.array([e["cpu_time"] for e in entries])
-        per_solve = np.array([t["cpu_time"] for e in entries for t in e["tried"].values()])
-        out[name] = {
-            "tasks": len(entries), "successes": len(ok), "converged": sum(e["converged"] for e in entries),
-            "limit_over_pinv": _spread(pinv), "limit_over_cache": _spread(cache),
-            "above_cache": int((cache > 1).sum()), "max_abs_drift": float(drift.max()),
-            "max_error_max_mm": 1e3 * max(e["replay"]["max_error"] for e in entries),
-            "final_error_max_mm": 1e3 * max(e["replay"]["final_error"] for e in entries),
-            "peak_torque": _spread(np.array([e["replay"]["peak_torque"] for e in entries])),
-            "cpu_per_task_s": _spread(cpu), "cpu_per_solve_s": _spread(per_solve),
-            "cpu_total_min": float(cpu.sum() / 60), "solves_over_60s": int((per_solve > 60).sum()),
-            "reference_over_pinv": ref[0]["episode_torque"] / ref[0]["pinv_torque"] if ref else None,
-        }
+        out[name] = {**entries_summary(entries),
+                     "reference_over_pinv": ref[0]["episode_torque"] / ref[0]["pinv_torque"] if ref else None}
     return out
-
-
-def _spread(values) -> dict[str, float]:
-    import numpy as np
-
-    return {"median": float(np.median(values)), "min": float(np.min(values)), "max": float(np.max(values)),
-            "p90": float(np.percentile(values, 90))}
 
 
 def format_summary(reference: dict[str, Any], sweep: dict[str, Any], cache: dict[str, Any]) -> str:

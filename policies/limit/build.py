@@ -40,13 +40,14 @@ def _env(settings: Any) -> Any:
     return _ENVS[settings]
 
 
-def solve_entry(name: str, seed: int | None) -> dict[str, Any]:
-    """Problem ``name`` on task ``seed`` (None: the reference task) of the default env: the cache's entry."""
+def solve_entry(problem: Any, seed: int | None) -> dict[str, Any]:
+    """``problem`` (a name or a ``LimitConfig``, as :func:`solve_task_entry`'s) on task ``seed`` (None: the
+    reference task) of the default env: the cache's entry."""
     from envs.settings import EnvSettings
 
     env = _env(EnvSettings(task="reference" if seed is None else "random"))
     env.reset(seed=seed)
-    return solve_task_entry(name, env.unwrapped.replay_options(), seed)
+    return solve_task_entry(problem, env.unwrapped.replay_options(), seed)
 
 
 def solve_task_entry(problem: Any, options: dict[str, Any], seed: int | None = None, settings: Any = None
@@ -113,25 +114,22 @@ def run_jobs(jobs: Sequence[Job], workers: int, ray_address: str | None) -> Iter
 
 
 def report(problems: dict[str, dict[str, Any]]) -> str:
-    """Per problem: tasks, successes, limit / pinv and limit / cache (median, range), CPU time per task."""
-    import numpy as np
+    """Per problem, over every task it holds: tasks, successes, limit / pinv and limit / cache (median, range),
+    drift, CPU time per task (``policies.limit.cache.entries_summary``)."""
+    from policies.limit.cache import entries_summary
 
     lines = []
     for name, problem in problems.items():
-        entries = list(problem["tasks"].values())
-        if not entries:
+        if not problem["tasks"]:
             continue
-        ok = [e for e in entries if e["replay"]["success"]]
-        pinv = np.array([e["episode_torque"] / e["pinv_torque"] for e in ok])
-        cache = np.array([e["episode_torque"] / e["optimal_torque"] for e in ok])
-        cpu = np.array([e["cpu_time"] for e in entries])
-        drift = np.array([abs(e["drift"]) for e in entries])
+        c = entries_summary(list(problem["tasks"].values()))
+        p, k, cpu = c["limit_over_pinv"], c["limit_over_cache"], c["cpu_per_task_s"]
         lines.append(
-            f"{name:9s} {len(entries):3d} tasks, {len(ok)} succeed in MuJoCo; limit/pinv median {np.median(pinv):.4f} "
-            f"({pinv.min():.4f}–{pinv.max():.4f}); limit/cache median {np.median(cache):.4f} "
-            f"({cache.min():.4f}–{cache.max():.4f}, {int((cache > 1).sum())} above 1); |replay/OCP − 1| max "
-            f"{drift.max():.1e}; CPU s per task median {np.median(cpu):.1f}, max {cpu.max():.1f}, "
-            f"total {cpu.sum() / 60:.1f} min; {sum(not e['converged'] for e in entries)} not converged")
+            f"{name:9s} {c['tasks']:3d} tasks, {c['successes']} succeed in MuJoCo; limit/pinv median {p['median']:.4f} "
+            f"({p['min']:.4f}–{p['max']:.4f}); limit/cache median {k['median']:.4f} ({k['min']:.4f}–{k['max']:.4f}, "
+            f"{c['above_cache']} above 1); |replay/OCP − 1| max {c['max_abs_drift']:.1e}; CPU s per task median "
+            f"{cpu['median']:.1f}, max {cpu['max']:.1f}, total {c['cpu_total_min']:.1f} min; "
+            f"{c['tasks'] - c['converged']} not converged")
     return "\n".join(lines) if lines else "the cache holds no task"
 
 

@@ -157,3 +157,34 @@ def lookup(name: str, key: str, paths: tuple[str, ...]) -> dict[str, Any] | None
         if problem and key in problem["tasks"]:
             return problem["tasks"][key]
     return None
+
+
+def entries_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """The statistics of cache entries (one problem's): counts, limit / pinv and limit / the cache over the
+    successful replays, |replay / objective − 1|, the replays' worst errors [mm] and peak |τ| [N·m], and IPOPT's
+    CPU seconds per task (its warm starts together) and per solve; each spread is median, min, max and p90."""
+    import numpy as np
+
+    ok = [e for e in entries if e["replay"]["success"]]
+    cache = np.array([e["episode_torque"] / e["optimal_torque"] for e in ok])
+    cpu = np.array([e["cpu_time"] for e in entries])
+    per_solve = np.array([t["cpu_time"] for e in entries for t in e["tried"].values()])
+    return {
+        "tasks": len(entries), "successes": len(ok), "converged": sum(e["converged"] for e in entries),
+        "limit_over_pinv": _spread([e["episode_torque"] / e["pinv_torque"] for e in ok]),
+        "limit_over_cache": _spread(cache), "above_cache": int((cache > 1).sum()),
+        "max_abs_drift": max(abs(e["drift"]) for e in entries),
+        "max_error_max_mm": 1e3 * max(e["replay"]["max_error"] for e in entries),
+        "final_error_max_mm": 1e3 * max(e["replay"]["final_error"] for e in entries),
+        "peak_torque": _spread([e["replay"]["peak_torque"] for e in entries]),
+        "cpu_per_task_s": _spread(cpu), "cpu_per_solve_s": _spread(per_solve),
+        "cpu_total_min": float(cpu.sum() / 60), "solves_over_60s": int((per_solve > 60).sum()),
+    }
+
+
+def _spread(values: Any) -> dict[str, float]:
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    return {"median": float(np.median(values)), "min": float(values.min()), "max": float(values.max()),
+            "p90": float(np.percentile(values, 90))}

@@ -107,9 +107,10 @@ class LimitPolicy(Policy):
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """The action [3] as float64, clipped to [−1, 1] (see the class docstring)."""
-        action = np.clip(self._action(observation), -1.0, 1.0)
+        raw = self._action(observation)
+        action = np.clip(raw, -1.0, 1.0)
         if not np.all(np.isfinite(action)):
             raise FloatingPointError(f"{self.name} produced a non-finite action {action.tolist()}")
         self.action_count += 1
-        self.clip_count += int(np.any(action != self._action(observation)))
+        self.clip_count += int(np.any(action != raw))
         return action, state
