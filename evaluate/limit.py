@@ -107,7 +107,7 @@ def _label(tube: str) -> str:
 def cache_summary(problems: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per problem, over the shipped cache's random tasks (1000–1099) and the reference task: counts, ratios
     (median, range) to pinv and to the cache, the exact limit's gap to the cache, drift, solve times."""
-    from policies.limit.cache import entries_summary, shipped_problems
+    from policies.limit.cache import _spread, entries_summary, shipped_problems
 
     out: dict[str, Any] = {}
     order = [n for n in shipped_problems() if n in problems] + [n for n in problems if n not in shipped_problems()]
@@ -119,6 +119,12 @@ def cache_summary(problems: dict[str, dict[str, Any]]) -> dict[str, Any]:
             continue
         out[name] = {**entries_summary(entries),
                      "reference_over_pinv": ref[0]["episode_torque"] / ref[0]["pinv_torque"] if ref else None}
+        base, _, limit = name.partition("@")
+        if limit and base in problems:  # what the torque limit costs: over the tasks both problems hold
+            held = problems[base]["tasks"]
+            ratios = [e["episode_torque"] / held[k]["episode_torque"] for k, e in problem["tasks"].items()
+                      if k in held and e["seed"] is not None]
+            out[name]["over_unlimited"] = _spread(ratios) if ratios else None
     return out
 
 
@@ -151,6 +157,14 @@ def format_summary(reference: dict[str, Any], sweep: dict[str, Any], cache: dict
             f"(max {c['peak_torque']['max']:.0f}); CPU per solve median {c['cpu_per_solve_s']['median']:.1f} s "
             f"(max {c['cpu_per_solve_s']['max']:.1f}, {c['solves_over_60s']} over 60 s), per task (both warm starts) "
             f"median {c['cpu_per_task_s']['median']:.1f} s, total {c['cpu_total_min']:.0f} CPU-min")
+        warm = "; ".join(f"from {w}: median {v['cpu_s']['median']:.1f} s, max {v['cpu_s']['max']:.0f} s, {v['over_60s']} "
+                         f"over 60 s, kept on {v['won']} tasks" for w, v in c["by_warm_start"].items())
+        lines.append(f"           by warm start: {warm}; state drift MuJoCo - OCP median {c['state_drift']['median']:.1e}, "
+                     f"max {c['state_drift']['max']:.1e}")
+        if c.get("over_unlimited"):
+            u = c["over_unlimited"]
+            lines.append(f"           / the unlimited problem on the same tasks: median {u['median']:.4f}, max "
+                         f"{u['max']:.3f}; the reference task {c['reference_over_pinv']:.3f} x pinv")
     return "\n".join(lines)
 
 

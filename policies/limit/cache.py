@@ -162,7 +162,9 @@ def lookup(name: str, key: str, paths: tuple[str, ...]) -> dict[str, Any] | None
 def entries_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
     """The statistics of cache entries (one problem's): counts, limit / pinv and limit / the cache over the
     successful replays, |replay / objective − 1|, the replays' worst errors [mm] and peak |τ| [N·m], and IPOPT's
-    CPU seconds per task (its warm starts together) and per solve; each spread is median, min, max and p90."""
+    CPU seconds per task (its warm starts together) and per solve, per warm start (its solves' CPU seconds and
+    the tasks it won), and the largest state drift between MuJoCo and the OCP's nodes [m, rad]; each spread is
+    median, min, max and p90."""
     import numpy as np
 
     ok = [e for e in entries if e["replay"]["success"]]
@@ -179,6 +181,11 @@ def entries_summary(entries: list[dict[str, Any]]) -> dict[str, Any]:
         "peak_torque": _spread([e["replay"]["peak_torque"] for e in entries]),
         "cpu_per_task_s": _spread(cpu), "cpu_per_solve_s": _spread(per_solve),
         "cpu_total_min": float(cpu.sum() / 60), "solves_over_60s": int((per_solve > 60).sum()),
+        "state_drift": _spread([e["state_drift"] for e in entries]),
+        "by_warm_start": {w: {"cpu_s": _spread(c), "over_60s": int((c > 60).sum()),
+                              "won": sum(e["warm_start"] == w for e in entries)}
+                          for w in dict.fromkeys(w for e in entries for w in e["tried"])
+                          for c in [np.array([e["tried"][w]["cpu_time"] for e in entries if w in e["tried"]])]},
     }
 
 
