@@ -26,8 +26,28 @@ DEFAULT_XML = os.path.join(os.path.dirname(__file__), "assets", "space_manipulat
 TASKS = ("reference", "random")
 #: What the computed-torque controller's model of the robot is (``controller_model``).
 CONTROLLER_MODELS = ("exact", "nominal", "estimated")
-#: What the agent's action is (``action_mode``): the card's null-space joint velocity, or the joint torques.
-ACTION_MODES = ("null_speed", "torque")
+#: What the agent's action is (``action_mode``): the card's null-space joint velocity, the joint torques, or the
+#: null-space velocity with a bounded correction of the hand's reference (``path``: along and across the line;
+#: ``path_along``: along it only). The one table of their meanings is :data:`ACTION_MODE_TABLE`.
+ACTION_MODES = ("null_speed", "torque", "path", "path_along")
+#: The path correction's components per action mode (the compiled loop's ``path_axes``): 0 none, 1 along, 2 both.
+PATH_AXES = {"path": 2, "path_along": 1}
+#: Each action mode's action, entry by entry: (mode, [(entry, meaning, unit after scaling)]); the env's
+#: docstring renders it, ``envs.kernel`` implements it (``control``, ``tick``, ``path``, ``twin``, ``vector``).
+ACTION_MODE_TABLE = (
+    ("null_speed", [("0–2", "null-space velocity request ν/ν_max for joints 1–3", "rad/s × nu_max")]),
+    ("torque", [("0–2", "torque of joints 1–3, held over the agent step, open loop", "N·m × scale")]),
+    ("path", [("0–2", "null-space velocity request ν/ν_max for joints 1–3", "rad/s × nu_max"),
+              ("3", "rate of the reference correction's state along the line, ż_a", "1/s × path_rate"),
+              ("4", "rate of the reference correction's state across the line, ż_c", "1/s × path_rate")]),
+    ("path_along", [("0–2", "null-space velocity request ν/ν_max for joints 1–3", "rad/s × nu_max"),
+                    ("3", "rate of the reference correction's state along the line, ż_a", "1/s × path_rate")]),
+)
+
+
+def action_size(action_mode: str) -> int:
+    """The env action's size in ``action_mode`` (:data:`ACTION_MODE_TABLE`): 3, plus one per path component."""
+    return 3 + PATH_AXES.get(action_mode, 0)
 
 # Checks, one per kind of value (each returns an error message or None).
 Check = Callable[[str, Any], "str | None"]
@@ -143,12 +163,23 @@ class EnvSettings:
         "saturates at it and MuJoCo's actuators cannot exceed it (their ``forcerange``); inf: none, as the MJCF",
         _torque_limit, model_error=True)
     action_mode: str = setting("null_speed", "", '"null_speed" (the action is the null-space joint velocity '
-                               "added to J*⁺v_d, the computed-torque loop tracking the reference) or \"torque\" "
-                               "(the action is the joint torque, held over the agent step, open loop)",
+                               "added to J*⁺v_d, the computed-torque loop tracking the reference), \"torque\" "
+                               "(the action is the joint torque, held over the agent step, open loop), \"path\" "
+                               "(the null-space velocity and a bounded correction δ of the hand's reference, along "
+                               "and across the line) or \"path_along\" (δ along the line only)",
                                _action_mode, sparse=True)
     torque_scale: float = setting(1000.0, "N·m", "the ``torque`` mode's torque per unit action where "
                                   "``torque_limit`` is inf (with a limit, one unit is the limit)", _positive,
                                   sparse=True)
+    path_margin: float = setting(0.045, "m", "the ``path`` modes' bound on the reference correction |δ| (inside "
+                                 "``success_max_error``'s tube, leaving the rest to tracking)", _positive, sparse=True)
+    path_final: float = setting(0.005, "m", "the ``path`` modes' bound on |δ| at t = T (inside "
+                                "``success_final_error``)", _positive, sparse=True)
+    path_settle: float = setting(1.0, "s", "the ``path`` modes' bound shrinks from ``path_margin`` to ``path_final`` "
+                                 "over the episode's last ``path_settle`` (a minimum-jerk blend)", _positive,
+                                 sparse=True)
+    path_rate: float = setting(2.0, "1/s", "the ``path`` modes' rate of the correction's state z per unit action",
+                               _positive, sparse=True)
     xml_file: str = setting(DEFAULT_XML, "", "the MJCF of the robot (every physical parameter)", _path)
 
     def __post_init__(self) -> None:
@@ -164,6 +195,19 @@ class EnvSettings:
                 object.__setattr__(self, f.name, value)
         _multiple("agent_dt", self.agent_dt, "control_dt", self.control_dt)
         _multiple("duration", self.duration, "agent_dt", self.agent_dt)
+        if self.action_mode in PATH_AXES:
+            self._check_path()
+
+    def _check_path(self) -> None:
+        """The ``path`` modes' bounds sit inside the success rules' (``envs.kernel.path``)."""
+        if not self.path_final < self.path_margin <= self.success_max_error:
+            raise ValueError(f"path_final < path_margin <= success_max_error must hold (the correction stays inside "
+                             f"the success tube), got {self.path_final}, {self.path_margin}, {self.success_max_error}")
+        if not self.path_final < self.success_final_error:
+            raise ValueError(f"path_final ({self.path_final}) must be below success_final_error "
+                             f"({self.success_final_error})")
+        if not self.path_settle <= self.duration:
+            raise ValueError(f"path_settle ({self.path_settle}) must not exceed duration ({self.duration})")
 
     # ------------------------------------------------------------------ derived
     @property

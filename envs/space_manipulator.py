@@ -23,7 +23,8 @@ from envs.dynamics import (
     robot_parameters,
 )
 from envs.estimator import PayloadEstimator
-from envs.settings import EnvSettings, torque_limits
+from envs.kernel.path import PATH_OBSERVATIONS
+from envs.settings import PATH_AXES, EnvSettings, action_size, torque_limits
 from envs.tasks import MinimumJerkProfile, Task, draw_task, line_is_reachable
 
 OBS_SIZE = rules.OBS_SIZE
@@ -227,11 +228,14 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             raise ValueError(f"the MJCF {s.xml_file!r} limits its actuators' force; a torque limit is the "
                              f"torque_limit setting (the controller saturates at it)")
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / s.agent_dt))}
-        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_SIZE,), dtype=np.float32)
+        #: The ``path`` modes' correction components (0: another mode), ``envs.kernel.path``.
+        self.path_axes = PATH_AXES.get(s.action_mode, 0)
+        self.obs_size = OBS_SIZE + (PATH_OBSERVATIONS if self.path_axes else 0)
+        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.obs_size,), dtype=np.float32)
         MujocoEnv.__init__(self, os.path.abspath(os.path.expanduser(str(s.xml_file))), self.n_substeps * s.n_ticks,
                            observation_space=obs_space, render_mode=render_mode, width=width, height=height,
                            camera_name="top", **kwargs)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_ARM,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(action_size(s.action_mode),), dtype=np.float32)
         #: Whether the action is the joint torque (``action_mode="torque"``) rather than the null-space velocity.
         self.torque_mode = s.action_mode == "torque"
         if self.torque_mode and s.controller_model == "estimated":
@@ -271,7 +275,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self._T = np.zeros(kernel.T_SIZE)  # the kernel's terms at the current state, with their Jacobian
         self._E = np.zeros(kernel.E_SIZE)  # and the DME sensitivity (at dme.GAP_DAMPING)
         self._terms_valid = False
-        self._obs = np.zeros(OBS_SIZE, dtype=np.float32)
+        self._obs = np.zeros(self.obs_size, dtype=np.float32)
         self._nu, self._clipped = np.zeros(N_ARM), np.zeros(N_ARM)
         self.controller = ComputedTorqueController(self.model, self.data, self.controller_model, self.loop,
                                                    self.n_substeps, estimator=self.estimator)
@@ -332,6 +336,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self._step_count = 0
         self.nu_prev = np.zeros(N_ARM)
         self.prev_action = np.zeros(N_ARM)
+        self.prev_path_action = np.zeros(2)
         self.episode_torque = 0.0
         self.episode_torque_l2 = 0.0
         self.episode_peak_torque = 0.0
@@ -507,6 +512,14 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         n1, n2, n3, _ = kernel.null_vector(self.kernel_terms())
         return np.array([n1, n2, n3])
 
+    def path_offset(self) -> np.ndarray:
+        """The ``path`` modes' reference correction δ [2, m] at the current time (zero in the other modes)."""
+        if not self.path_axes:
+            return np.zeros(2)
+        z = self.controller.state["z"][0]
+        ux, uy = self.task.direction.tolist()
+        return np.array(kernel.path_offset(self.loop, self.t, z[0], z[1], ux, uy)[:2])
+
     def motion_direction(self) -> tuple[float, float]:
         """The task's unit direction of hand motion (x, y) [unitless] (``task.direction``)."""
         return self._direction_xy
@@ -517,6 +530,12 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         if self.torque_mode:  # the joint torque, held over the step's ticks, open loop
             outcome = self.controller.run_torque_step(self._step_count, clipped * self.torque_scales)
             nu_new = np.zeros(N_ARM)
+        elif self.path_axes:  # ν and the path action (envs.kernel.path): the reference p_ref + δ
+            path_action = np.zeros(2)
+            path_action[:self.path_axes] = clipped[N_ARM:]
+            outcome = self.controller.run_step(self._step_count, np.concatenate([nu_new, path_action]))
+            self.prev_path_action = path_action
+            clipped = clipped[:N_ARM]
         else:
             outcome = self.controller.run_step(self._step_count, nu_new)
         if self.estimator is not None:  # the controller's model follows the estimate, step by step
@@ -539,7 +558,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         truncated = (not diverged) and self._step_count >= self.n_steps
         terminated = diverged
         if diverged:
-            obs = np.zeros(OBS_SIZE, dtype=np.float32)
+            obs = np.zeros(self.obs_size, dtype=np.float32)
             hand_error = deviation = float("nan")
         else:
             obs = self._get_obs()
@@ -566,6 +585,8 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             "payload_estimate": self.payload_estimate,
             **reward_info,
         }
+        if self.path_axes:
+            info["path_offset"] = self.path_offset()
         if terminated or truncated:
             self.done = True
             info.update(self._episode_summary(success, hand_error))
@@ -579,11 +600,12 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
             raise RuntimeError("call reset() before step()")
         if self.done:
             raise RuntimeError("episode has ended; call reset()")
-        if not (type(action) is np.ndarray and action.shape == (N_ARM,)):
+        size = self.action_space.shape[0]
+        if not (type(action) is np.ndarray and action.shape == (size,)):
             action = np.asarray(action, dtype=np.float64).reshape(-1)
-            if action.shape != (N_ARM,):
-                raise ValueError(f"action must have shape (3,), got {np.shape(action)}")
-        nu, clipped = np.empty(N_ARM), np.empty(N_ARM)
+            if action.shape != (size,):
+                raise ValueError(f"action must have shape ({size},), got {np.shape(action)}")
+        nu, clipped = np.empty(N_ARM), np.empty(size)
         status = kernel.checked_action(action, self.settings.nu_max, nu, clipped)  # ν = ν_max · clip(action)
         if status < 0:
             raise ValueError(f"action contains NaN or inf: {np.asarray(action).tolist()}")
@@ -615,6 +637,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self._last_deviation = kernel.env_observe(self.controller_model, self.loop, self._task, self.data.qpos,
                                                   self.data.qvel, self._step_count, self.prev_action, self._T,
                                                   self._E, self._obs)
+        if self.path_axes:
+            z = self.controller.state["z"][0]
+            kernel.write_path_observation(self._obs, z[0], z[1], *self.prev_path_action.tolist())
         self._terms_valid = True  # observe filled the terms and the DME sensitivity of this state
         return self._obs.copy()
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from envs import kernel, rules
 from envs.dynamics import chain_constants, robot_parameters
-from envs.settings import EnvSettings
+from envs.settings import EnvSettings, action_size
 from envs.tasks import seeded_task
 
 
@@ -98,6 +98,11 @@ class Twin:
         """The same twin with a control tick of about ``control_dt`` [s] (``EnvSettings.with_tick``)."""
         return Twin(self.settings.with_tick(control_dt), self.chain, self.model)
 
+    def with_action_mode(self, action_mode: str) -> "Twin":
+        """The same twin in another ``action_mode`` (e.g. ``"null_speed"`` for a null-speed law in a ``path`` twin:
+        a zero path action is that mode exactly)."""
+        return Twin(self.settings.replace(action_mode=action_mode), self.chain, self.model)
+
     def with_chain(self, chain: np.ndarray) -> "Twin":
         """The same twin with another model of the robot (e.g. a new payload estimate), [MODEL_SIZE]."""
         return Twin(self.settings, chain, self.model)
@@ -153,15 +158,34 @@ class Twin:
         state["torque"], state["max_error"] = base.episode_torque, base.max_hand_error
         state["error"] = base.hand_error()
         state["alive"] = True
+        state["z"], state["zrate"] = base.controller.state["z"][0], base.controller.state["zrate_new"][0]
         return state, task
 
     # ------------------------------------------------------------------------ steps
+    @property
+    def action_size(self) -> int:
+        """The env action's size: 3, and the path action's components in the ``path`` modes."""
+        return action_size(self.settings.action_mode)
+
+    @property
+    def obs_size(self) -> int:
+        """The env observation's size: 31, and the ``path`` modes' four (``envs.kernel.path``)."""
+        return rules.OBS_SIZE + (kernel.PATH_OBSERVATIONS if self.channels > 1 else 0)
+
+    @property
+    def channels(self) -> int:
+        """A profile's channels (``envs.kernel.profile_action``): the null speed, and the path action's components."""
+        return self.action_size - 2
+
     def step(self, states: np.ndarray, tasks: np.ndarray, actions: np.ndarray,
              rows: np.ndarray | None = None) -> StepResult:
-        """One agent step of every row (or of ``rows`` [B] bool) with env actions [B×3] (ν/ν_max,
-        clipped to [−1, 1] as the env does), in place. Rows whose episode has ended stay as they are."""
-        actions = np.asarray(actions, dtype=float).reshape(-1, 3)
-        nu = self.settings.nu_max * np.clip(actions, -1.0, 1.0)
+        """One agent step of every row (or of ``rows`` [B] bool) with env actions [B × action_size] (ν/ν_max and, in
+        the ``path`` modes, the path action; clipped to [−1, 1] as the env does), in place. Rows whose episode has
+        ended stay as they are."""
+        actions = np.clip(np.asarray(actions, dtype=float).reshape(-1, self.action_size), -1.0, 1.0)
+        nu = np.zeros((len(actions), 5))
+        nu[:, :3] = self.settings.nu_max * actions[:, :3]
+        nu[:, 3:self.action_size] = actions[:, 3:]
         rows = np.ones(len(states), dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
         out = np.zeros((len(states), kernel.S_SIZE))
         kernel.step_rows(self.chain, self.loop, tasks, states, nu, rows, out)
@@ -187,10 +211,10 @@ class Twin:
 
     def observe(self, states: np.ndarray, tasks: np.ndarray, prev_actions: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(the env's 31 observations [B×31] float64, |δ| [B] rad) of twin states; ``prev_actions``
+        """(the env's 31 observations [B×31] float64 (35 in the ``path`` modes), |δ| [B] rad) of twin states; ``prev_actions``
         [B×3] defaults to the states' previous ν / ν_max."""
         prev = states["nu"] / self.settings.nu_max if prev_actions is None else np.asarray(prev_actions, float)
-        obs, deviation = np.zeros((len(states), rules.OBS_SIZE)), np.zeros(len(states))
+        obs, deviation = np.zeros((len(states), self.obs_size)), np.zeros(len(states))
         kernel.observe_rows(self.chain, self.loop, tasks, states, np.ascontiguousarray(prev, dtype=float), obs,
                             deviation)
         return obs, deviation
@@ -198,9 +222,10 @@ class Twin:
     # ------------------------------------------------------------------------ episodes
     def rollout(self, tasks: np.ndarray, speeds: np.ndarray, states: np.ndarray | None = None) -> Outcome:
         """Every row's episode to its end, replaying null-speed profiles ``speeds`` [B × n_steps]
-        (rad/s, one per agent step: action_k = s_k n(q_k)/ν_max, as ``NullProfilePolicy``)."""
+        (rad/s, one per agent step: action_k = s_k n(q_k)/ν_max, as ``NullProfilePolicy``), or in the ``path``
+        modes profiles [B × n_steps × channels] with the path action after the null speed."""
         states = self.reset(tasks) if states is None else states
-        speeds = np.ascontiguousarray(np.broadcast_to(speeds, (len(tasks), self.n_steps)), dtype=float)
+        speeds = self._profiles(speeds, len(tasks))
         kernel.rollout_profiles(self.chain, self.loop, tasks, states, speeds)
         return self.outcome(states)
 
@@ -210,10 +235,12 @@ class Twin:
         """The solver's objective (``envs.kernel.profile_objective``) of profiles s = offsets + basis @ coefficients.
 
         Args:
-            tasks: [B]; basis: [n_steps × P]; coefficients: [B × P] [rad/s]; weights: [3].
+            tasks: [B]; basis: [n_steps × P]; coefficients: [B × P] [rad/s], or [B × P·C] for C channels
+                (``envs.kernel.profile_objective``'s layout, coefficient p of channel c at p·C + c); weights: [3].
             states: start states [B] (default: the tasks' starts); copied, not changed.
             gradient: also the exact gradient [B × P] (forward mode).
-            offsets: [B × n_steps] or [n_steps] null speeds [rad/s] the family is added to (default 0).
+            offsets: [B × n_steps] or [n_steps] null speeds [rad/s] the family is added to (default 0); with
+                C channels [B × n_steps × C] or [n_steps × C].
 
         Returns:
             f [B] (+∞ where the row diverges), the gradient or None, and the final states [B].
@@ -222,9 +249,26 @@ class Twin:
         coefficients = np.ascontiguousarray(coefficients, dtype=float).reshape(len(tasks), -1)
         f = np.zeros(len(tasks))
         g = np.zeros(coefficients.shape if gradient else (len(tasks), 0))
-        offsets = np.zeros(self.n_steps) if offsets is None else offsets
-        offsets = np.ascontiguousarray(np.broadcast_to(offsets, (len(tasks), self.n_steps)), dtype=float)
+        channels = coefficients.shape[1] // np.shape(basis)[1]
+        if channels * np.shape(basis)[1] != coefficients.shape[1] or channels > self.channels:
+            raise ValueError(f"coefficients [B × {coefficients.shape[1]}] are not P·C for the basis' P = "
+                             f"{np.shape(basis)[1]} and at most {self.channels} channels")
+        offsets = np.zeros((self.n_steps, channels)) if offsets is None else offsets
+        offsets = self._profiles(offsets, len(tasks))
+        if offsets.shape[2] != channels:
+            raise ValueError(f"offsets have {offsets.shape[2]} channels, the coefficients {channels}")
         kernel.profile_objectives(self.chain, self.loop, tasks, states, offsets,
                                   np.ascontiguousarray(basis, dtype=float), coefficients, np.asarray(weights, dtype=float),
                                   f, g)
         return f, (g if gradient else None), states
+
+    def _profiles(self, profiles: np.ndarray, rows: int) -> np.ndarray:
+        """Profiles as the kernel reads them, [rows × n_steps × C]: one channel given as [n_steps] or [rows ×
+        n_steps], several as [n_steps × C] or [rows × n_steps × C] (C at most the twin's :attr:`channels`)."""
+        profiles = np.asarray(profiles, dtype=float)
+        if profiles.ndim == 1 or (profiles.ndim == 2 and profiles.shape[-1] == self.n_steps):
+            profiles = profiles[..., None]  # null speeds alone
+        shape = (rows, self.n_steps, profiles.shape[-1])
+        if profiles.shape[-1] > self.channels:
+            raise ValueError(f"profiles have {profiles.shape[-1]} channels; this twin's action has {self.channels}")
+        return np.ascontiguousarray(np.broadcast_to(profiles, shape), dtype=float)

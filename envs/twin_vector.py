@@ -62,11 +62,12 @@ class TwinVectorEnv(VectorEnv):
 
     ## Action Space
     ``Box(-1, 1, (num_envs, 3), float32)``, the env's action per sub-env (ν/ν_max, clipped; NaN or
-    inf raise ``ValueError``).
+    inf raise ``ValueError``); in the ``path`` action modes ``(num_envs, 5)`` (``path_along``: 4), the env's
+    (``envs.settings.ACTION_MODE_TABLE``). The ``torque`` mode is the MuJoCo env's only.
 
     ## Observation Space
     ``Box(-100, 100, (num_envs, 31), float32)``, the env's 31 observations per sub-env (zeros after a
-    divergence, as the env).
+    divergence, as the env); 35 in the ``path`` modes.
 
     ## Arguments
     The env's settings (``envs.settings.EnvSettings`` fields, or ``settings=``), plus:
@@ -95,11 +96,14 @@ class TwinVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                              f"got {autoreset_mode!r}") from None
         self.settings = EnvSettings.from_kwargs(env_kwargs, settings)
+        if self.settings.action_mode == "torque":
+            raise ValueError('the twin tracks its reference ideally, so it has no torque mode: action_mode="torque" '
+                             "is the MuJoCo env's only")
         self.twin = Twin(self.settings)
         self.num_envs = int(num_envs)
-        self.single_observation_space = spaces.Box(-rules.OBS_BOUND, rules.OBS_BOUND, shape=(rules.OBS_SIZE,),
+        self.single_observation_space = spaces.Box(-rules.OBS_BOUND, rules.OBS_BOUND, shape=(self.twin.obs_size,),
                                                    dtype=np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self.twin.action_size,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode,
@@ -111,7 +115,7 @@ class TwinVectorEnv(VectorEnv):
         self._states: np.ndarray | None = None
         self._tasks = np.zeros(B, dtype=kernel.TASK_DTYPE)
         self._prev_action = np.zeros((B, 3))
-        self._obs = np.zeros((B, rules.OBS_SIZE))
+        self._obs = np.zeros((B, self.twin.obs_size))
         self._deviation_sum = np.zeros(B)
         self._ended = np.zeros(B, dtype=bool)  # the sub-env's episode has ended and awaits a reset
         self._attitude0 = np.zeros(B)
@@ -253,14 +257,15 @@ class TwinVectorEnv(VectorEnv):
         """
         B, cfg = self.num_envs, self.settings
         action = np.asarray(actions, dtype=np.float64)
-        if action.shape != (B, 3):
-            raise ValueError(f"actions must have shape ({B}, 3), got {np.shape(actions)}")
+        size = self.twin.action_size
+        if action.shape != (B, size):
+            raise ValueError(f"actions must have shape ({B}, {size}), got {np.shape(actions)}")
         bad = ~np.isfinite(action).all(axis=1) & rows
         if bad.any():
             raise ValueError(f"actions of sub-env(s) {np.flatnonzero(bad).tolist()} contain NaN or inf")
         reward, terminated, truncated = np.zeros(B), np.zeros(B, dtype=bool), np.zeros(B, dtype=bool)
         info = np.zeros((B, kernel.V_SIZE))
-        obs = np.zeros((B, rules.OBS_SIZE))
+        obs = np.zeros((B, self.twin.obs_size))
         kernel.vector_step(self.twin.chain, self.twin.loop, self._tasks, self._states, np.ascontiguousarray(action),
                            rows, self._prev_action, obs, reward, terminated, truncated, info)
         self._obs[rows] = obs[rows]

@@ -2,7 +2,8 @@
 
 With no arguments it is the README's main job: every policy of ``DEFAULT_POLICIES`` (pinv,
 the DME laws, rns, optimal from its cache, the shipped agent pure and checked, the shipped
-from-scratch agent, mpc, and the physical limit from its cache; a shipped agent that is missing
+from-scratch agent, mpc, mpc-path in the ``path`` action mode, and the physical limit from its cache; a
+shipped agent that is missing
 is skipped with a warning) on the reference task and the 100 held-out random tasks of the
 scoreboard (seeds 1000–1099), the table on
 stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in ``results/``.
@@ -45,7 +46,7 @@ if TYPE_CHECKING:  # the heavy modules load after the arguments are checked (a r
 
 PROG = "python -m evaluate"
 DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-checked", "ppo-scratch",
-                    "mpc", "limit")
+                    "mpc", "mpc-path", "limit")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree

@@ -243,5 +243,6 @@ def load_policy(spec: str, **kwargs: Any) -> Policy:
 
 def make_env(task: str = "reference", policy: Policy | None = None, **kwargs: Any) -> gym.Env:
     """``gym.make("SpaceManipulator-v0", task=task, **kwargs)``, in the settings ``policy`` acts in (its
-    ``env_kwargs``: the limit's torque mode) where one is given."""
-    return gym.make(envs.ENV_ID, task=task, **kwargs, **getattr(policy, "env_kwargs", {}))
+    ``env_kwargs``: the limit's torque mode, mpc-path's path mode) where one is given; ``kwargs`` win over them
+    (a board's variant: ``action_mode="path_along"`` for mpc-path)."""
+    return gym.make(envs.ENV_ID, task=task, **{**getattr(policy, "env_kwargs", {}), **kwargs})

@@ -37,6 +37,8 @@ from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
 
 PROG = "python -m evaluate.torque_limits"
 POLICIES = ("pinv", "dme", "rns", "optimal", "ppo", "ppo-checked", "mpc", "limit")
+#: Policies ``--policies`` also accepts, outside the default board (``mpc-path`` acts in ``action_mode="path"``).
+EXTRA_POLICIES = ("mpc-path",)
 DEFAULT_LIMITS = (math.inf, 50.0, 30.0, 20.0)
 BASELINE = "pinv"
 LIMIT = "limit"
@@ -232,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if any(s not in EVALUATION_SEEDS for s in seeds):
             raise ValueError(f"--seeds must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
         labels = list(dict.fromkeys(v.strip() for v in args.policies.split(",") if v.strip()))
-        unknown = [v for v in labels if v not in POLICIES]
+        unknown = [v for v in labels if v not in POLICIES + EXTRA_POLICIES]
         if not labels or unknown:
             raise ValueError(f"--policies: unknown {', '.join(map(repr, unknown)) or 'empty list'}; choose from "
                              f"{', '.join(POLICIES)}")

@@ -14,6 +14,7 @@
 | `ppo-checked[:PATH]` | :class:`CheckedNetwork`: the model, checked on the twin against pinv and rns at the start |
 | `ppo-scratch`   | :class:`LearnedPolicy`: the shipped agent of RL alone, from scratch (no imitation) |
 | `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
+| `mpc-path[:K=V,...]` | :class:`MPCPath`: ``mpc`` in ``action_mode="path"``, planning the reference's correction too |
 | `limit[:PROBLEM]` | :class:`LimitPolicy`: the task's physical limit (OCP torques), in ``action_mode="torque"`` |
 
 The classes load on first use (``from policies import DMEExpert`` imports MuJoCo and the kernel;
@@ -36,7 +37,7 @@ _LAZY = {"Policy": "policies.base", "unwrap": "policies.base", "DEFAULT_MODEL_DI
          "DMEGradient": "policies.dme_expert", "DMEHold": "policies.dme_expert", "LearnedPolicy": "policies.learned",
          "ModelLoadError": "policies.learned", "OptimalControl": "policies.optimal",
          "PseudoInverse": "policies.pinv", "ReactionNullSpace": "policies.reaction_null_space",
-         "CheckedNetwork": "policies.checked", "MPC": "policies.mpc",
+         "CheckedNetwork": "policies.checked", "MPC": "policies.mpc", "MPCPath": "policies.mpc",
          "LimitPolicy": "policies.limit.policy"}
 #: Policy name → (module, class) of the policies that take no options.
 _PLAIN = {"pinv": ("policies.pinv", "PseudoInverse"), "dme": ("policies.dme_expert", "DMEExpert"),
@@ -72,10 +73,11 @@ def make_policy(spec: str, **kwargs: Any) -> "Policy":
         from policies.registry import SCRATCH_MODEL_DIR
 
         return LearnedPolicy(SCRATCH_MODEL_DIR, **kwargs)
-    if name == "mpc":
-        from policies.mpc import MPC, MPCConfig
+    if name in ("mpc", "mpc-path"):
+        from policies.mpc import MPC, MPCConfig, MPCPath
 
-        return MPC(MPCConfig.parse(path), **kwargs)
+        cls = MPC if name == "mpc" else MPCPath
+        return cls(MPCConfig.parse(path, base=getattr(cls, "DEFAULTS", None)), **kwargs)
     if name == "limit":
         from policies.limit.policy import LimitPolicy
 
@@ -90,5 +92,5 @@ def make_policy(spec: str, **kwargs: Any) -> "Policy":
 
 
 __all__ = ["POLICY_NAMES", "DMEExpert", "DMEGradient", "DMEHold", "CheckedNetwork", "LearnedPolicy", "MPC",
-           "LimitPolicy", "ModelLoadError", "OptimalControl", "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy",
+           "LimitPolicy", "MPCPath", "ModelLoadError", "OptimalControl", "Policy", "PseudoInverse", "ReactionNullSpace", "make_policy",
            "unwrap"]

@@ -6,7 +6,8 @@ analytic controller can be scored by the same loop::
     policy.reset(env)                 # bind to the (unwrapped) env at episode start
     action, state = policy.predict(obs, state=None, episode_start=None, deterministic=True)
 
-``action`` is an action of ``SpaceManipulator-v0``: ν/ν_max [3], clipped to [−1, 1].
+``action`` is an action of ``SpaceManipulator-v0``: ν/ν_max [3], clipped to [−1, 1] (in the ``path`` modes the
+env's [5] or [4]: a null-space law's path action is zero there, which is the default mode bit for bit).
 Policies read the bound env through its public accessors only (listed in the env's
 docstring, "State for policies"): analytic ones read the state (``terms()``,
 ``axis_sensitivity()``, ...); learned ones read the observation, and those whose action
@@ -59,11 +60,16 @@ class Policy(ABC):
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """SB3-compatible prediction for one (unbatched) observation [31]: the action [3] float32, clipped."""
+        """SB3-compatible prediction for one (unbatched) observation [31] (35 in the ``path`` modes): the action
+        [3] float32, clipped ([3 + path components] in the ``path`` modes, the env's action space)."""
         raw = self._action(observation)
-        if not (type(raw) is np.ndarray and raw.shape == (3,)):
-            raw = np.asarray(raw, dtype=np.float64).reshape(3)
-        action = np.empty(3, dtype=np.float32)
+        size = 3 if self.env is None else self.env.action_space.shape[0]
+        if not (type(raw) is np.ndarray and raw.shape == (size,)):
+            raw = np.asarray(raw, dtype=np.float64).reshape(-1)
+            if raw.shape == (3,) and size > 3:  # a null-space law in a path mode: no correction, the card mode's own
+                raw = np.concatenate([raw, np.zeros(size - 3)])
+            raw = raw.reshape(size)
+        action = np.empty(size, dtype=np.float32)
         status = kernel.checked_action(raw, 1.0, np.empty(3), action)  # the env's own clip, one compiled call
         if status < 0:
             raise FloatingPointError(f"{self.name} produced a non-finite action {raw.tolist()}")

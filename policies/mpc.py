@@ -48,7 +48,7 @@ from envs.twin import Twin
 from policies.base import Policy, unwrap
 from policies.optimal.basis import agent_step_basis, horizon_basis
 from policies.optimal.lbfgs import BatchedLBFGS
-from policies.optimal.solver import ProfileSolver, SolverConfig
+from policies.optimal.solver import ProfileSolver, SolverConfig, profiles
 
 
 @dataclass(frozen=True)
@@ -64,6 +64,7 @@ class MPCConfig:
         network: the learned agent whose plan is a first-plan candidate ("" for none, "shipped" for
             the shipped one, or a model folder).
         first_restarts: the first plan's starts besides the network's (zero, rns, random).
+        first_evals: the first plan's batched evaluations on the coarse twin (``SolverConfig.coarse_evals``).
         resolve_kg: re-solve the whole plan from the measured state (the first plan's solver, with
             the current plan among its starts) when the payload the controller's model carries
             (``env.payload_estimate``) has moved by more than this [kg], and by more than
@@ -78,10 +79,11 @@ class MPCConfig:
     control_dt: float = 0.005
     network: str = "shipped"
     first_restarts: int = 8
+    first_evals: int = 50
     resolve_kg: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("iterations", "every", "n_coef", "first_restarts"):
+        for name in ("iterations", "every", "n_coef", "first_restarts", "first_evals"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"mpc: {name} must be a non-negative integer, got {value!r}")
@@ -97,8 +99,8 @@ class MPCConfig:
             raise ValueError(f"mpc: control_dt must be positive, got {self.control_dt!r}")
 
     @classmethod
-    def parse(cls, text: str) -> "MPCConfig":
-        """``"iterations=5,every=2"`` → a config (``""``: the defaults).
+    def parse(cls, text: str, base: "MPCConfig | None" = None) -> "MPCConfig":
+        """``"iterations=5,every=2"`` → ``base`` (default: the defaults) with those keys changed (``""``: ``base``).
 
         Raises:
             ValueError: naming an unknown key or a bad value.
@@ -115,7 +117,7 @@ class MPCConfig:
                 values[key] = kind(value.strip())
             except ValueError:
                 raise ValueError(f"mpc: {key} must be {kind.__name__}, got {value.strip()!r}") from None
-        return cls(**values)
+        return replace(base or cls(), **values)
 
 
 #: How many of the payload estimate's standard errors a change must exceed to re-solve the plan.
@@ -135,18 +137,20 @@ def correct_plans(twin: Twin, tasks: np.ndarray, states: np.ndarray, plans: np.n
 
     Args:
         tasks, states: [B] twin tasks and (mid-episode) states; not changed.
-        plans: [B × n_steps] the plans to correct (rad/s).
-        basis: [n_steps × P] the corrections' family (``horizon_basis`` over the steps left).
+        plans: [B × n_steps] the plans to correct (rad/s), or [B × n_steps × C] profiles of C channels (the
+            ``path`` modes: the null speed, then the path action).
+        basis: [n_steps × P] the corrections' family (``horizon_basis`` over the steps left), for each channel.
         weights: the solver objective's weights (``ProfileSolver.weights``).
         iterations: objective-and-gradient evaluations (K), unless ``deadline`` is given.
         memory, bound: the L-BFGS's memory and coefficient bound.
         deadline: a ``time.perf_counter()`` time to iterate until instead of K.
 
     Returns:
-        (the corrected plans [B × n_steps], each row changed only where the twin scores it lower;
+        (the corrected plans, as ``plans``, each row changed only where the twin scores it lower;
         the evaluations made).
     """
-    x0 = np.zeros((len(tasks), basis.shape[1]))
+    channels = plans.shape[2] if plans.ndim == 3 else 1
+    x0 = np.zeros((len(tasks), basis.shape[1] * channels))
     f0, g0, _ = twin.objective(tasks, basis, x0, weights, states, offsets=plans)
     if not np.isfinite(f0).any():  # no correction can help plans the twin says diverge from here
         return plans, 0
@@ -159,7 +163,8 @@ def correct_plans(twin: Twin, tasks: np.ndarray, states: np.ndarray, plans: np.n
     better = opt.f < f0
     if not evaluations or not better.any():
         return plans, evaluations
-    return np.where(better[:, None], plans + opt.x @ basis.T, plans), evaluations
+    corrected = plans + profiles(basis, opt.x, channels)
+    return np.where(better.reshape((-1,) + (1,) * (plans.ndim - 1)), corrected, plans), evaluations
 
 
 class MPC(Policy):
@@ -203,7 +208,8 @@ class MPC(Policy):
             self._key = key
             self._twin = Twin.from_env(env)
             self._planner = self._twin.with_tick(self.config.control_dt)
-            config = SolverConfig(restarts=self.config.first_restarts + (self.agent is not None))
+            config = SolverConfig(restarts=self.config.first_restarts + (self.agent is not None),
+                                  coarse_evals=self.config.first_evals)
             self._solver = ProfileSolver(self._twin, config)
         self.planned_payload = env.payload_estimate
 
@@ -221,12 +227,13 @@ class MPC(Policy):
         if self.agent is not None:
             from policies.twin_rollout import policy_rollout
 
-            plan = policy_rollout(self.agent.model.policy, self.agent.spec, self.agent.twin_normalizer(), twin, task)
+            plan = policy_rollout(self.agent.model.policy, self.agent.spec, self.agent.twin_normalizer(),
+                                  twin.with_action_mode("null_speed") if twin.channels > 1 else twin, task)
             basis = agent_step_basis(solver.config.n_coef, twin.settings)
             initial = np.linalg.lstsq(basis, plan.speeds[0], rcond=None)[0][None]
         solution = solver.solve(task, initial=initial, states=state, task_seeds=[_task_seed(base.task)])[0]
         self.first_kind = "network" if solution.kind == "initial" else solution.kind
-        self.speeds = solver.basis @ solution.coefficients
+        self.speeds = profiles(solver.basis, solution.coefficients[None], solver.channels)[0]
         self.decision_seconds.append(time.perf_counter() - started)
 
     def resolve(self) -> None:
@@ -238,9 +245,9 @@ class MPC(Policy):
         solver, twin = self._solver, self._twin
         state, task = twin.state_from_env(env)
         k = env.step_count
-        initial = np.linalg.lstsq(solver.basis[k:], self.speeds[k:], rcond=None)[0][None]
+        initial = np.linalg.lstsq(solver.basis[k:], self.speeds[k:], rcond=None)[0].reshape(1, -1)
         solution = solver.solve(task, initial=initial, states=state, task_seeds=[_task_seed(env.task)])[0]
-        self.speeds = solver.basis @ solution.coefficients
+        self.speeds = profiles(solver.basis, solution.coefficients[None], solver.channels)[0]
         self.decision_seconds.append(time.perf_counter() - started)
 
     def replan(self) -> None:
@@ -271,9 +278,49 @@ class MPC(Policy):
         every = self.config.every
         if k > 0 and every > 0 and k % every == 0:
             self.replan()
-        return self.speeds[min(k, len(self.speeds) - 1)] * env.null_vector() / env.settings.nu_max
+        plan = self.speeds[min(k, len(self.speeds) - 1)]
+        if plan.ndim == 0:
+            return plan * env.null_vector() / env.settings.nu_max
+        action = np.zeros(env.action_space.shape[0])  # the path modes: the null speed, then the path action
+        action[:3] = plan[0] * env.null_vector() / env.settings.nu_max
+        action[3:] = np.clip(plan[1:], -1.0, 1.0)
+        return action
 
     def __getstate__(self) -> dict[str, Any]:
         state = super().__getstate__()
         state.update(_key=None, _twin=None, _planner=None, _solver=None)  # rebuilt in the worker
         return state
+
+
+class MPCPath(MPC):
+    """``mpc`` in the ``path`` action mode (``mpc-path``): the plan has the null speed and the path action along and
+    across the line (``envs.kernel.path``), every decision plans both on the twin (their gradients through the
+    shifted reference), and the first plan's candidates are ``mpc``'s with the path at zero and random paths.
+
+    The env is made with :attr:`env_kwargs` (``action_mode="path"``, or ``action_mode`` given: ``"path_along"``, the
+    along-line component alone); it acts in any ``path`` mode.
+
+    Args:
+        config: :class:`MPCConfig` (or its fields as keyword arguments).
+        action_mode: the ``path`` mode of :attr:`env_kwargs`.
+    """
+
+    name = "mpc-path"
+    env_kwargs = {"action_mode": "path"}
+    #: ``mpc-path``'s defaults: the path triples the plan's coefficients, so the first plan spends its second on
+    #: fewer starts and more evaluations, and the re-plans on fewer iterations of a 10 ms-tick twin.
+    DEFAULTS = MPCConfig(iterations=10, control_dt=0.01, first_restarts=3, first_evals=200)
+
+    def __init__(self, config: MPCConfig | None = None, action_mode: str = "path", **options: Any) -> None:
+        from envs.settings import PATH_AXES
+
+        if action_mode not in PATH_AXES:
+            raise ValueError(f"mpc-path: action_mode must be one of {', '.join(PATH_AXES)}, got {action_mode!r}")
+        super().__init__(config or self.DEFAULTS, **options)
+        self.env_kwargs = {"action_mode": action_mode}
+
+    def reset(self, env: gym.Env) -> None:
+        if not unwrap(env).path_axes:
+            raise ValueError('mpc-path plans the path action: make the env with gym.make("envs:SpaceManipulator-v0", '
+                             'action_mode="path") (or "path_along")')
+        super().reset(env)

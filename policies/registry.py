@@ -31,6 +31,8 @@ POLICIES: dict[str, tuple[str, str]] = {
     "ppo-checked": ("PATH", "a trained model checked on the twin against pinv and rns at the episode's start"),
     "ppo-scratch": ("", "the shipped agent of reinforcement learning alone, from scratch (no imitation)"),
     "mpc": ("K=V,...", "receding-horizon control on the twin (options: policies.mpc.MPCConfig)"),
+    "mpc-path": ("K=V,...", "mpc in action_mode=\"path\": it also plans a bounded correction of the hand's reference "
+                 "inside the success tube (options: policies.mpc.MPCConfig)"),
     "limit": ("PROBLEM", "the physical limit per task: its OCP torques replayed open loop in the env's torque mode "
               "(problems: policies.limit.cache; default tube, at the env's torque limit)"),
 }

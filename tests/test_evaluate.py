@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -356,7 +357,7 @@ def test_seed_lists_and_the_help_shows_every_default(tmp_path):
     assert code == 0
     for default in ("(default: 100)", "(default: 1000)", "(default: results/ for the main job", "(default: both)", "(default: 2)",
                     "(default: reference)", "(default: pinv, dme, dme-hold, dme-gradient, rns, optimal, ppo"):
-        assert default in " ".join(help_text.split()), default
+        assert default in re.sub(r"(\w-) (\w)", r"\1\2", " ".join(help_text.split())), default  # argparse wraps at hyphens
 
 
 def test_planning_times_leave_the_rows_for_run_metadata_only():

@@ -13,6 +13,7 @@ from the MJCF (``chain.chain_model``). The policies' laws live in ``policies.com
 * ``tick``       the MuJoCo env's tick and agent step (MuJoCo's ``mj_step`` inside), the estimator's variant
                  included (:data:`CONTROL_DTYPE`)
 * ``momentum``   the payload estimator's compiled core (``envs.estimator`` is its wrapper)
+* ``path``       the ``path`` modes' reference correction δ, inside the success tube by construction
 * ``twin``       the ideal-tracking step, its tangent propagation a function of its own
 * ``objective``  a null-speed profile's episode torque and its exact gradient, for the solver and ``mpc``
 * ``dme``        the DME sensitivity (eqs. 7–19, ``E_*`` offsets)
@@ -28,9 +29,11 @@ from envs.kernel.chain import (MODEL_FIELDS, MODEL_SIZE, T_C, T_DCDW, T_F, T_H, 
                                pinv_tangent, rotated_jacobian, terms)
 from envs.kernel.control import control_law, desired_hand_velocity, ramp
 from envs.kernel.dme import E_ALPHA, E_DG, E_G, E_H, E_LAM_MAX, E_LAM_MIN, E_SIZE, dme_sensitivity
-from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, LOOP_FIELDS, S_ERROR,
+from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, D_Z, D_ZR, LOOP_FIELDS, S_ERROR,
                                 S_MAX_ERROR, S_SIZE, S_SMOOTH, S_TAU, S_TORQUE, SMOOTH_EPS, STATE_DTYPE, TASK_DTYPE,
                                 loop_vector)
+from envs.kernel.path import (PATH_OBSERVATIONS, line_direction, path_offset, path_radius, path_tick,
+                              write_path_observation)
 from envs.kernel.objective import (null_speed_action, profile_objective, profile_objectives, rollout_profile,
                                    rollout_profiles)
 from envs.kernel.tick import (CONTROL_DTYPE, begin_control_step, control_tick, run_control_step, run_torque_step,
@@ -52,5 +55,6 @@ __all__ = [
     "profile_objectives", "ramp", "record_profiles", "rollout_profile", "rollout_profiles", "rotated_jacobian",
     "run_control_step", "run_torque_step", "state_terms", "step_rows", "terms", "torque_tick",
     "twin_desired_hand_velocity", "twin_hand", "twin_step",
-    "vector_step",
+    "vector_step", "PATH_OBSERVATIONS", "line_direction", "path_offset", "path_radius", "path_tick",
+    "write_path_observation", "D_Z", "D_ZR",
 ]

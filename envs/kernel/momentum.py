@@ -18,7 +18,7 @@ from numba import njit  # noqa: E402
 
 from envs import rules  # noqa: E402
 from envs.kernel.chain import M_B0, M_C0, MODEL_SIZE  # noqa: E402
-from envs.kernel.layout import L_AGENT_DT, L_CONTROL_DT, L_DURATION  # noqa: E402
+from envs.kernel.layout import L_AGENT_DT, L_CONTROL_DT, L_DURATION, L_PATH_AXES  # noqa: E402
 
 #: The estimator's running sums (``envs.estimator``'s docstring: numerator [kg·m²/s²] and denominator [m²/s²],
 #: weighted, and Σ w_i ‖z_i‖² for the standard error), the estimate [kg] and the ticks observed.
@@ -93,9 +93,12 @@ def observe_momentum(nominal, est, qpos, qvel, noise, sigma: float, zx: float, z
 
 @njit(cache=True)
 def reference_velocity(loop, ctl, tick: int) -> tuple[float, float]:
-    """ṗ_ref [m/s] at the end of tick ``tick`` of the controller's step (``ctl`` a CONTROL_DTYPE array of one)."""
+    """ṗ_ref [m/s] at the end of tick ``tick`` of the controller's step (``ctl`` a CONTROL_DTYPE array of one), plus
+    the last tick's δ̇ in the ``path`` modes (the reference the hand follows)."""
     c = ctl[0]
     _, ds = rules.min_jerk(rules.tick_time(c.step, tick, loop[L_AGENT_DT], loop[L_CONTROL_DT]), loop[L_DURATION])
+    if loop[L_PATH_AXES] > 0.0:
+        return c.delta[0] * ds + c.path_v[0], c.delta[1] * ds + c.path_v[1]
     return c.delta[0] * ds, c.delta[1] * ds
 
 

@@ -26,28 +26,37 @@ from envs import rules  # noqa: E402
 from envs.kernel.chain import hand_from_base, rotated_jacobian, terms  # noqa: E402
 from envs.kernel.control import control_law, desired_hand_velocity, ramp  # noqa: E402
 from envs.kernel.layout import (L_AGENT_DT, L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P,  # noqa: E402
-                                L_K_V, L_N_TICKS, L_TORQUE_LIMIT)
+                                L_K_V, L_N_TICKS, L_PATH_AXES, L_TORQUE_LIMIT)
+from envs.kernel.path import line_direction, path_rates, path_tick  # noqa: E402
 from envs.kernel.momentum import observe_momentum, reference_velocity  # noqa: E402
 
 CONTROL_DTYPE = np.dtype([("q_d", "f8", (3,)), ("qdot_d", "f8", (3,)), ("nu_prev", "f8", (3,)),
                           ("nu_new", "f8", (3,)), ("start", "f8", (2,)), ("delta", "f8", (2,)), ("step", "i8"),
                           ("warnings", "i8"), ("torque", "f8"), ("torque_l2", "f8"), ("max_error", "f8"),
-                          ("error", "f8"), ("peak", "f8"), ("saturated", "i8"), ("ticks", "i8")])
+                          ("error", "f8"), ("peak", "f8"), ("saturated", "i8"), ("ticks", "i8"),
+                          ("z", "f8", (2,)), ("zrate_prev", "f8", (2,)), ("zrate_new", "f8", (2,)),
+                          ("path_v", "f8", (2,))])
 """The MuJoCo env's controller between ticks: the desired joint angles [rad] and rates [rad/s], the ν
 [rad/s] the step ramps from and to, the task's line (start, target − start) [m], the agent step,
 MuJoCo's warning count at the step's start, and the step's ∫Σ|τ|dt, ∫‖τ‖dt [N·m·s], largest and last
 hand error [m], the largest |τᵢ| of its ticks [N·m], how many of its ticks had a joint at its torque limit and how many
-ticks MuJoCo integrated."""
+ticks MuJoCo integrated; in the ``path`` modes the correction's state z, the path action the step ramps from
+and to, and the last tick's δ̇ [m/s] (``envs.kernel.path``)."""
 
 
 @njit(cache=True)
 def begin_control_step(ctl, step: int, nu, warnings) -> None:
     """Start an agent step of the controller ``ctl`` (a :data:`CONTROL_DTYPE` array of one): ν ramps
-    from the last action's to ``nu`` [3, rad/s]; MuJoCo's warning count and the step's sums restart."""
+    from the last action's to ``nu`` [3, rad/s] (in the ``path`` modes ``nu`` [5] also carries the path action,
+    clipped, [2]); MuJoCo's warning count and the step's sums restart."""
     c = ctl[0]
     for i in range(3):
         c.nu_prev[i] = c.nu_new[i]
         c.nu_new[i] = nu[i]
+    if nu.shape[0] > 3:
+        for i in range(2):
+            c.zrate_prev[i] = c.zrate_new[i]
+            c.zrate_new[i] = nu[3 + i]
     c.step = step
     total = 0
     for i in range(warnings.shape[0]):
@@ -93,7 +102,8 @@ def control_tick(m, loop, ctl, tick: int, qpos, qvel, ctrl, force, warnings, T) 
     (``force`` [3], ``data.actuator_force``), a finite state and no new MuJoCo warning, and the hand
     error at the tick's end. ``tick`` 0 … n_ticks − 1 then sets ``ctrl`` [3] for the next tick by the
     control law (``envs.kernel.control.control_law``): v_d = ṗ_ref + K_e (p_ref − p) with the hand p
-    from the measured ``qpos`` [6], ν ramping to the step's action, J*, H*, c* of the controller's model
+    from the measured ``qpos`` [6] (in the ``path`` modes p_ref + δ and ṗ_ref + δ̇, ``envs.kernel.path``; the hand
+    error accounted stays the one against p_ref), ν ramping to the step's action, J*, H*, c* of the controller's model
     ``m`` at the measured q, q̇ (``qvel`` [6]); q_d is the exact integral of the linear q̇_d.
 
     ``T`` [T_VALUES] is scratch for the terms.
@@ -113,6 +123,14 @@ def control_tick(m, loop, ctl, tick: int, qpos, qvel, ctrl, force, warnings, T) 
     J = rotated_jacobian(T, math.cos(q0), math.sin(q0))
     vdx, vdy = desired_hand_velocity(loop[L_K_E], c.start[0], c.start[1], c.delta[0], c.delta[1], s, ds, hx, hy)
     frac = (tick + 1.0) / n_ticks
+    if loop[L_PATH_AXES] > 0.0:  # the shifted reference p_ref + δ, ṗ_ref + δ̇
+        ra, rc = path_rates(loop, c.zrate_prev[0], c.zrate_prev[1], c.zrate_new[0], c.zrate_new[1], frac)
+        ux, uy = line_direction(c.delta[0], c.delta[1])
+        offset, rate, z = path_tick(loop, rules.tick_time(c.step, tick, agent_dt, dt), dt, c.z[0], c.z[1], ra, rc,
+                                    ux, uy)
+        vdx, vdy = vdx + rate[0] + loop[L_K_E] * offset[0], vdy + rate[1] + loop[L_K_E] * offset[1]
+        c.z[0], c.z[1] = z
+        c.path_v[0], c.path_v[1] = rate
     n1, n2, n3 = ramp(c.nu_prev[0], c.nu_new[0], frac), ramp(c.nu_prev[1], c.nu_new[1], frac), ramp(
         c.nu_prev[2], c.nu_new[2], frac)
     d1, d2, d3 = c.qdot_d[0], c.qdot_d[1], c.qdot_d[2]

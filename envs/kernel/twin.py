@@ -22,14 +22,17 @@ from envs import rules  # noqa: E402
 from envs.kernel.chain import (T_C, T_DCDW, T_F, T_H, T_HAND, T_J, T_SIZE, along, pinv_tangent,  # noqa: E402
                                rotated_jacobian, terms)
 from envs.kernel.control import control_law, desired_hand_velocity, ramp  # noqa: E402
-from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, L_AGENT_DT,  # noqa: E402
-                                L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P, L_K_V, L_N_STEPS,
-                                L_N_TICKS, L_SMOOTH_EPS, L_TORQUE_LIMIT, S_ERROR, S_MAX_ERROR, S_SMOOTH, S_TAU, S_TORQUE)
+from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, D_Z, D_ZR,  # noqa: E402
+                                L_AGENT_DT, L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P, L_K_V,
+                                L_N_STEPS, L_N_TICKS, L_PATH_AXES, L_PATH_RATE, L_SMOOTH_EPS, L_TORQUE_LIMIT, S_ERROR,
+                                S_MAX_ERROR, S_SMOOTH, S_TAU, S_TORQUE)
+from envs.kernel.path import line_direction, path_offset, path_rates, path_tick  # noqa: E402
 
 
 @njit(cache=True)
 def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0, rot1, hand1, com, miss,
-                   err: float, max_error: float, k_e: float, dt: float, lim, tan, dnu_new, lanes: int) -> None:
+                   err: float, max_error: float, k_e: float, dt: float, lim, tan, dnu_new, lanes: int,
+                   path_axes: int, path_rate: float, pj0, pj1) -> None:
     """One tick of :func:`twin_step` differentiated along the first ``lanes`` directions of ``tan``, in place.
 
     ``T0``/``T1`` are the terms with their Jacobian at the tick's start and end; J, P (J*⁺), ``gram`` and
@@ -37,7 +40,10 @@ def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0,
     start, ``w`` at the end, ``tau`` τ and ``r`` √(τ² + ε²); ``rot0``/``rot1`` (cos, sin) of the attitude and
     ``hand0``/``hand1`` the hand at the start and end, ``com`` the system's CoM, ``miss`` p_ref − p at the
     end and ``err`` its norm, ``max_error`` the largest error before this tick; ``lim`` the joints' torque
-    limits [3, N·m]: a saturated τᵢ does not move with the state.
+    limits [3, N·m]: a saturated τᵢ does not move with the state. With ``path_axes`` > 0 (the ``path`` modes) the
+    reference's correction moves with the path actions (rows 3, 4 of ``dnu_new``, times ``path_rate``): ``pj0``,
+    ``pj1`` are ∂δ/∂z at the tick's start and end (``envs.kernel.path.path_offset``'s four), δ̇ their difference
+    quotient.
     """
     cos0, sin0 = rot0
     cos1, sin1 = rot1
@@ -73,6 +79,14 @@ def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0,
         dhy = sin0 * dhbx + cos0 * dhby + (hx - cx) * dq0
         dex = -k_e * dhx - (dJ[0] * n1 + dJ[1] * n2 + dJ[2] * n3 + J[0] * dn1 + J[1] * dn2 + J[2] * dn3)
         dey = -k_e * dhy - (dJ[3] * n1 + dJ[4] * n2 + dJ[5] * n3 + J[3] * dn1 + J[4] * dn2 + J[5] * dn3)
+        if path_axes > 0 and dnu_new.shape[0] >= 5:  # v_d's shift δ̇ + K_e δ along the path actions
+            za0, zc0 = tan[D_Z, l], tan[D_Z + 1, l]
+            za1 = za0 + path_rate * ramp(tan[D_ZR, l], dnu_new[3, l], frac) * dt
+            zc1 = zc0 + (path_rate * ramp(tan[D_ZR + 1, l], dnu_new[4, l], frac) * dt if path_axes > 1 else 0.0)
+            ox, oy = pj0[0] * za0 + pj0[1] * zc0, pj0[2] * za0 + pj0[3] * zc0
+            dex += (pj1[0] * za1 + pj1[1] * zc1 - ox) / dt + k_e * ox
+            dey += (pj1[2] * za1 + pj1[3] * zc1 - oy) / dt + k_e * oy
+            tan[D_Z, l], tan[D_Z + 1, l] = za1, zc1
         dP = pinv_tangent(J, dJ, gram)
         dw1 = dP[0] * ex + P[0] * dex + dP[1] * ey + P[1] * dey + dn1
         dw2 = dP[2] * ex + P[2] * dex + dP[3] * ey + P[3] * dey + dn2
@@ -132,12 +146,13 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     Args:
         m, loop: the chain's constants and the loop's settings.
         task: a ``TASK_DTYPE`` record; st: a ``STATE_DTYPE`` record, advanced in place.
-        nu_new: [3] this step's ν [rad/s] (the env action × ν_max, clipped).
+        nu_new: [3] this step's ν [rad/s] (the env action × ν_max, clipped); in the ``path`` modes [5], with the
+            path action (clipped, along and across; the second unused in ``path_along``).
         T0: [T_SIZE] the terms at the row's (q, q̇), with their Jacobian when ``lanes`` > 0; on
             return, the terms at the new state. T1: [T_SIZE] scratch.
         out: [S_SIZE] what the step did (``S_*``).
         tan, dnu_new, lanes: forward-mode tangents: ``tan`` [D_SIZE × P] (``D_*`` rows) of the state,
-            advanced in place, and ``dnu_new`` [3 × P] of ``nu_new``; the first ``lanes`` of them are
+            advanced in place, and ``dnu_new`` [3 × P] (path modes: [5 × P]) of ``nu_new``; the first ``lanes`` of them are
             propagated (:func:`_tick_tangents`; the others stay as they are: zero, for directions that
             have not yet acted). With P > 0 the terms carry their Jacobian.
     """
@@ -154,6 +169,15 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     p1, p2, p3, e1, e2, e3 = st.nu[0], st.nu[1], st.nu[2], nu_new[0], nu_new[1], nu_new[2]
     jac = tan.shape[1] > 0
     half = 0.5 * dt * dt
+    axes, path_rate = int(loop[L_PATH_AXES]), loop[L_PATH_RATE]
+    za = zc = z1 = z2 = z3 = z4 = ux = uy = 0.0
+    z_end = (0.0, 0.0)
+    pj0 = pj1 = (0.0, 0.0, 0.0, 0.0)
+    if axes > 0:  # the path state, the previous and this step's path actions (nu_new[3:5], clipped)
+        za, zc, z1, z2 = st.z[0], st.z[1], st.zrate[0], st.zrate[1]
+        if nu_new.shape[0] >= 5:  # a caller of the null speed alone commands no correction
+            z3, z4 = nu_new[3], nu_new[4]
+        ux, uy = line_direction(dx, dy)
     torque = smooth = step_max = 0.0
     max_error = st.max_error
     error = st.error
@@ -169,6 +193,15 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         hbx, hby = T0[T_HAND], T0[T_HAND + 1]
         hx, hy = cx + cos0 * hbx - sin0 * hby, cy + sin0 * hbx + cos0 * hby
         vdx, vdy = desired_hand_velocity(k_e, sx, sy, dx, dy, s, ds, hx, hy)
+        if axes > 0:  # the shifted reference p_ref + δ, ṗ_ref + δ̇ (envs.kernel.path)
+            ra, rc = path_rates(loop, z1, z2, z3, z4, frac)
+            t_tick = rules.tick_time(k, i, agent_dt, dt)
+            offset, rate, z_end = path_tick(loop, t_tick, dt, za, zc, ra, rc, ux, uy)
+            vdx, vdy = vdx + rate[0] + k_e * offset[0], vdy + rate[1] + k_e * offset[1]
+            if lanes > 0:
+                j0 = path_offset(loop, t_tick, za, zc, ux, uy)
+                j1 = path_offset(loop, t_tick + dt, z_end[0], z_end[1], ux, uy)
+                pj0, pj1 = (j0[2], j0[3], j0[4], j0[5]), (j1[2], j1[3], j1[4], j1[5])
         w, a, tau, P, gram, e = control_law(T0, J, vdx, vdy, n1, n2, n3, q1, q2, q3, d1, d2, d3, q1, q2, q3, d1, d2,
                                             d3, k_p, k_v, dt, lim[0], lim[1], lim[2])  # joints on q_d: u = q̈_d
         torque += (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) * dt
@@ -187,7 +220,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         if lanes > 0:
             _tick_tangents(T0, T1, J, P, gram, e, (n1, n2, n3), frac, a, (d1, d2, d3), w, tau, r, (cos0, sin0),
                            (hx, hy), (cos1, sin1), (gx, gy), (cx, cy), (fx, fy), err, max_error, k_e, dt, lim,
-                           tan, dnu_new, lanes)
+                           tan, dnu_new, lanes, axes, path_rate, pj0, pj1)
         error = err
         step_max = max(step_max, err)
         max_error = max(max_error, err)
@@ -195,9 +228,15 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
             alive = False
             break
         q1, q2, q3, d1, d2, d3, q0 = u1, u2, u3, w[0], w[1], w[2], v0
+        if axes > 0:
+            za, zc = z_end
         T0[:] = T1[:]
     st.q[0], st.q[1], st.q[2], st.qd[0], st.qd[1], st.qd[2], st.q0 = q1, q2, q3, d1, d2, d3, q0
     st.nu[0], st.nu[1], st.nu[2] = e1, e2, e3
+    if axes > 0:
+        st.z[0], st.z[1], st.zrate[0], st.zrate[1] = za, zc, z3, z4
+        for l in range(lanes if dnu_new.shape[0] >= 5 else 0):
+            tan[D_ZR, l], tan[D_ZR + 1, l] = dnu_new[3, l], dnu_new[4, l]
     st.step = k + 1
     st.torque += torque
     st.smooth += smooth

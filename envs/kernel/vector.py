@@ -26,6 +26,8 @@ from envs.kernel.layout import (D_SIZE, L_AGENT_DT, L_DIVERGENCE_ERROR, L_DURATI
                                 L_K_E, L_N_STEPS, L_NU_MAX, L_SUCCESS_FINAL_ERROR, L_SUCCESS_MAX_ERROR,
                                 L_TORQUE_WEIGHT, L_TRACKING_WEIGHT, S_ERROR, S_MAX_ERROR, S_SIZE, S_TAU, S_TORQUE)
 from envs.kernel.objective import null_speed_action  # noqa: E402
+from envs.kernel.path import write_path_observation  # noqa: E402
+from envs.rules import OBS_SIZE  # noqa: E402
 from envs.kernel.twin import is_done, state_terms, twin_hand, twin_step  # noqa: E402
 
 
@@ -63,7 +65,8 @@ V_SIZE = 13
 
 @njit(cache=True)
 def observe_rows(m, loop, tasks, states, prev_actions, obs, deviation) -> None:
-    """The 31 observations [B × 31] and |δ| [B] of B twin states (zeros and NaN once diverged)."""
+    """The 31 observations [B × 31] and |δ| [B] of B twin states (zeros and NaN once diverged); with ``obs``
+    [B × 35] the ``path`` modes' four after them (``envs.kernel.path.write_path_observation``)."""
     T, E = np.empty(T_SIZE), np.empty(E_SIZE)
     for b in range(tasks.shape[0]):
         st = states[b]
@@ -75,15 +78,19 @@ def observe_rows(m, loop, tasks, states, prev_actions, obs, deviation) -> None:
         hx, hy = twin_hand(tasks[b], st, T)
         deviation[b] = observe(m, loop, tasks[b], st.q0, st.q[0], st.q[1], st.q[2], st.qd[0], st.qd[1], st.qd[2],
                                hx, hy, st.step, prev_actions[b], T, E, obs[b])
+        if obs.shape[1] > OBS_SIZE:
+            write_path_observation(obs[b], st.z[0], st.z[1], st.zrate[0], st.zrate[1])
 
 
 @njit(cache=True)
 def vector_step(m, loop, tasks, states, actions, rows, prev_actions, obs, reward, terminated, truncated, info) -> None:
     """One agent step of the env on the twin for the rows of ``rows`` [B] bool: the env's action
-    semantics (``actions`` [B × 3] clipped to [−1, 1], ν = ν_max × action), reward terms, episode end,
-    success and observation, all from the one definition in ``envs.rules``.
+    semantics (``actions`` [B × 3] clipped to [−1, 1], ν = ν_max × action; in the ``path`` modes [B × 3 + axes]
+    with the path action after ν), reward terms, episode end, success and observation, all from the one
+    definition in ``envs.rules``.
 
-    Writes ``prev_actions`` [B × 3] (the clipped actions), ``obs`` [B × 31], ``reward``, ``terminated``,
+    Writes ``prev_actions`` [B × 3] (the clipped null actions), ``obs`` [B × 31] ([B × 35] in the ``path``
+    modes), ``reward``, ``terminated``,
     ``truncated`` [B] and ``info`` [B × V_SIZE] (``V_*`` columns) of the stepped rows; the others keep
     their state and get reward 0.
     """
@@ -91,7 +98,7 @@ def vector_step(m, loop, tasks, states, actions, rows, prev_actions, obs, reward
     div, final_limit, max_limit = loop[L_DIVERGENCE_ERROR], loop[L_SUCCESS_FINAL_ERROR], loop[L_SUCCESS_MAX_ERROR]
     torque_w, tracking_w, failure = loop[L_TORQUE_WEIGHT], loop[L_TRACKING_WEIGHT], loop[L_FAILURE_PENALTY]
     T0, T1, out, E = np.empty(T_SIZE), np.empty(T_SIZE), np.empty(S_SIZE), np.empty(E_SIZE)
-    nu = np.empty(3)
+    nu = np.zeros(5)
     empty = np.empty((D_SIZE, 0))
     none = np.empty((3, 0))
     for b in range(tasks.shape[0]):
@@ -101,11 +108,14 @@ def vector_step(m, loop, tasks, states, actions, rows, prev_actions, obs, reward
             continue
         st, task = states[b], tasks[b]
         clipped = False
-        for i in range(3):
+        for i in range(actions.shape[1]):
             a = min(max(actions[b, i], -1.0), 1.0)
             clipped = clipped or a != actions[b, i]
-            prev_actions[b, i] = a
-            nu[i] = nu_max * a
+            if i < 3:
+                prev_actions[b, i] = a
+                nu[i] = nu_max * a
+            else:
+                nu[i] = a  # the path action
         state_terms(m, st, T0, False)
         twin_step(m, loop, task, st, nu, T0, T1, out, empty, none, 0)
         diverged = not st.alive
@@ -124,6 +134,8 @@ def vector_step(m, loop, tasks, states, actions, rows, prev_actions, obs, reward
             hx, hy = twin_hand(task, st, T0)
             info[b, V_DEVIATION] = observe(m, loop, task, st.q0, st.q[0], st.q[1], st.q[2], st.qd[0], st.qd[1],
                                            st.qd[2], hx, hy, st.step, prev_actions[b], T1, E, obs[b])
+            if obs.shape[1] > OBS_SIZE:
+                write_path_observation(obs[b], st.z[0], st.z[1], st.zrate[0], st.zrate[1])
         info[b, V_TORQUE], info[b, V_ERROR], info[b, V_MAX_ERROR] = out[S_TORQUE], error, out[S_MAX_ERROR]
         info[b, V_TAU], info[b, V_TAU + 1], info[b, V_TAU + 2] = out[S_TAU], out[S_TAU + 1], out[S_TAU + 2]
         info[b, V_CLIPPED] = 1.0 if clipped else 0.0
@@ -157,10 +169,11 @@ def record_profiles(m, loop, tasks, states, speeds, observations) -> None:
 
 @njit(cache=True)
 def checked_action(action, nu_max: float, nu, clipped) -> int:
-    """The env's action rule for one action [3]: ν = ν_max · clip(action, −1, 1) into ``nu`` and the
-    clipped action into ``clipped``; returns 1 if it was clipped, 0 if not, −1 if it is not finite."""
+    """The env's action rule for one action [len(clipped)]: the clipped action clip(action, −1, 1) into ``clipped``
+    and ν = ν_max · its first 3 into ``nu`` (the ``path`` modes' path action follows them); returns 1 if it was
+    clipped, 0 if not, −1 if it is not finite."""
     was_clipped = 0
-    for i in range(3):
+    for i in range(clipped.shape[0]):
         a = float(action[i])
         if not math.isfinite(a):
             return -1
@@ -168,7 +181,8 @@ def checked_action(action, nu_max: float, nu, clipped) -> int:
         if c != a:
             was_clipped = 1
         clipped[i] = c
-        nu[i] = nu_max * c
+        if i < 3:
+            nu[i] = nu_max * c
     return was_clipped
 
 

@@ -206,24 +206,39 @@ def twin_vector(ctx: Context) -> list[Figure]:
 
 
 def mpc_decisions(ctx: Context) -> list[Figure]:
-    """mpc's first decision, later decisions and computation per episode against their goals."""
+    """mpc's first decision, later decisions and computation per episode against their goals, and mpc-path's
+    (the ``path`` mode) in the same run."""
     mpc = ctx.meta["mpc"] = mpc_decision_times(list(VALIDATION_SEEDS[100:103 if ctx.quick else 110]))
-    config = MPCConfig()
+    return _mpc_figures("mpc", mpc, MPCConfig()) + mpc_path_decisions(ctx)
+
+
+def mpc_path_decisions(ctx: Context) -> list[Figure]:
+    """mpc-path's decisions (``action_mode="path"``) on the same tasks, against the same goals."""
+    from policies.mpc import MPCPath
+
+    mpc = ctx.meta["mpc_path"] = mpc_decision_times(list(VALIDATION_SEEDS[100:103 if ctx.quick else 110]),
+                                                    "mpc-path")
+    return _mpc_figures("mpc-path", mpc, MPCPath.DEFAULTS)
+
+
+def _mpc_figures(name: str, mpc: dict[str, Any], config: MPCConfig) -> list[Figure]:
+    """The three rows of one mpc's decision times."""
     rtf = 10.0 / (mpc["episode_median_ms"] / 1e3)
     to_pinv = "–" if mpc["median_to_pinv"] is None else f"{mpc['median_to_pinv']:.3f}"
-    return [Figure("mpc, first decision (plans the maneuver, before the arm moves)", mpc["first_median_ms"],
+    return [Figure(f"{name}, first decision (plans the maneuver, before the arm moves)", mpc["first_median_ms"],
                    "ms", "goal", MPC_FIRST_GOAL_MS, mpc["first_median_ms"] / MPC_FIRST_GOAL_MS, "of goal",
                    f"≤ {MPC_FIRST_GOAL_MS:g} ms", mpc["first_max_ms"] <= MPC_FIRST_GOAL_MS,
                    notes=f"median of {mpc['episodes']} validation tasks, max {mpc['first_max_ms']:.0f} ms; "
                          f"{config.first_restarts + 1} candidates (the network's plan, zero, rns, "
                          f"{config.first_restarts - 2} random), coarse then exact twin"),
-            Figure("mpc, every later decision", mpc["later_median_ms"], "ms", "goal", MPC_LATER_GOAL_MS,
+            Figure(f"{name}, every later decision", mpc["later_median_ms"], "ms", "goal", MPC_LATER_GOAL_MS,
                    mpc["later_median_ms"] / MPC_LATER_GOAL_MS, "of goal",
                    f"median ≤ {MPC_LATER_GOAL_MS:g} ms, p99 ≤ {MPC_LATER_P99_GOAL_MS:g} ms",
                    mpc["later_median_ms"] <= MPC_LATER_GOAL_MS and mpc["later_p99_ms"] <= MPC_LATER_P99_GOAL_MS,
                    notes=f"p99 {mpc['later_p99_ms']:.1f} ms, max {mpc['later_max_ms']:.1f} ms; one re-plan per "
-                         f"0.1 s agent step, K = {config.iterations} iterations on the exact twin"),
-            Figure("mpc, computation per 10 s episode", mpc["episode_median_ms"] / 1e3, "s", "goal",
+                         f"0.1 s agent step, K = {config.iterations} iterations on the "
+                         f"{1e3 * config.control_dt:g} ms-tick twin"),
+            Figure(f"{name}, computation per 10 s episode", mpc["episode_median_ms"] / 1e3, "s", "goal",
                    MPC_EPISODE_GOAL_S, mpc["episode_median_ms"] / 1e3 / MPC_EPISODE_GOAL_S, "of goal",
                    f"≤ {MPC_EPISODE_GOAL_S:g} s", mpc["episode_max_ms"] / 1e3 <= MPC_EPISODE_GOAL_S,
                    notes=f"real-time factor {rtf:.1f} (median), max {mpc['episode_max_ms'] / 1e3:.2f} s; median "
@@ -314,7 +329,8 @@ MEASUREMENTS: tuple[Measurement, ...] = (
     Measurement("twin, one task", "the goals (1 ms, 10 ms; 1 ms at the 50 ms tick)", twin_one_task),
     Measurement("twin vs MuJoCo", "the goal, 1e-3 relative", twin_accuracy),
     Measurement("twin vector env", "the MuJoCo env's agent steps/s, random actions, same run", twin_vector),
-    Measurement("mpc decision times", "the goals (1 s first, 20 ms median / 100 ms p99 later, 3 s an episode)",
+    Measurement("mpc and mpc-path decision times",
+                "the goals (1 s first, 20 ms median / 100 ms p99 later, 3 s an episode)",
                 mpc_decisions),
     Measurement("ppo-checked's check", "the goal (5 ms)", checked_check),
     Measurement("PPO training throughput", "the env alone (1 worker; the twin); 1 worker (2 workers)",
@@ -324,7 +340,8 @@ MEASUREMENTS: tuple[Measurement, ...] = (
 )
 
 #: ``meta``'s measured entries, in the JSON's order (None where the measurement did not run).
-META_KEYS = ("dme_latency_raw_s", "twin_task_latency_s", "twin_vs_mujoco", "solver", "twin_vector", "mpc")
+META_KEYS = ("dme_latency_raw_s", "twin_task_latency_s", "twin_vs_mujoco", "solver", "twin_vector", "mpc",
+             "mpc_path")
 
 
 def run(quick: bool = False, solver: bool = False, log: Callable[[str], None] = print,

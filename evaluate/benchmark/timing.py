@@ -306,20 +306,22 @@ def solver_fresh_process(seeds: str, workers: int, cold: bool = False) -> float:
         return time.perf_counter() - t0
 
 
-def mpc_decision_times(seeds: list[int]) -> dict[str, float]:
-    """``mpc`` (its defaults) in MuJoCo on ``seeds``: ms per decision (the episodes' first decisions, and every
-    later one), ms of computation per 10 s episode, and the median torque ratio to pinv over the tasks both solve."""
+def mpc_decision_times(seeds: list[int], spec: str = "mpc") -> dict[str, float]:
+    """``mpc`` (or ``spec``, e.g. ``mpc-path``; its defaults, in the env its ``env_kwargs`` make) in MuJoCo on
+    ``seeds``: ms per decision (the episodes' first decisions, and every later one), ms of computation per 10 s
+    episode, and the median torque ratio to pinv over the tasks both solve."""
     from evaluate.rollout import run_episode
     from policies import PseudoInverse, make_policy
 
-    env = gym.make("SpaceManipulator-v0", task="random")
-    mpc = make_policy("mpc")
+    mpc = make_policy(spec)
+    env = gym.make("SpaceManipulator-v0", task="random", **getattr(mpc, "env_kwargs", {}))
+    card = gym.make("SpaceManipulator-v0", task="random")
     run_episode(mpc, env, seed=seeds[0])  # loads the compiled code and the network
     first, later, totals, torque, pinv_torque = [], [], [], [], []
     for seed in seeds:
         done = len(mpc.decision_seconds)
         info = run_episode(mpc, env, seed=seed).info
-        pinv = run_episode(PseudoInverse(), env, seed=seed).info
+        pinv = run_episode(PseudoInverse(), card, seed=seed).info
         times = 1e3 * np.array(mpc.decision_seconds[done:])
         first.append(times[0])
         later.extend(times[1:])
@@ -327,6 +329,7 @@ def mpc_decision_times(seeds: list[int]) -> dict[str, float]:
         torque.append(info["episode_torque"] if info["success"] else np.nan)
         pinv_torque.append(pinv["episode_torque"] if pinv["success"] else np.nan)
     env.close()
+    card.close()
     return {"first_median_ms": float(np.median(first)), "first_max_ms": float(np.max(first)),
             "later_median_ms": float(np.median(later)), "later_p99_ms": float(np.percentile(later, 99)),
             "later_max_ms": float(np.max(later)), "episode_median_ms": float(np.median(totals)),

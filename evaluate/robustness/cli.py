@@ -16,7 +16,7 @@ from evaluate.robustness.aggregate import board_table, comparisons, infeasible_t
 from evaluate.robustness.plots import draw_board, draw_estimator
 from evaluate.robustness.run import run_board
 from evaluate.robustness.settings import (BASELINE, DEFAULT_NOISE, DEFAULT_PAYLOADS, DEFINITIONS, PLANT_CACHE,
-                                          POLICIES, PROG, variants)
+                                          EXTRA_POLICIES, POLICIES, PROG, variants)
 from evaluate.robustness.text import format_board
 
 def _numbers(text: str, name: str) -> list[float]:
@@ -101,7 +101,7 @@ def _validated(args: Any) -> tuple[list[int], list[float], list[str], list[str]]
     seeds = parse_seeds(args.seeds)
     payloads = _numbers(args.payloads, "--payloads")
     models = _names(args.models, "--models", CONTROLLER_MODELS)
-    labels = _names(args.policies, "--policies", POLICIES)
+    labels = _names(args.policies, "--policies", POLICIES + EXTRA_POLICIES)
     if not seeds or any(s not in EVALUATION_SEEDS for s in seeds):
         raise ValueError(f"--seeds must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
     if not (math.isfinite(args.velocity_noise) and args.velocity_noise >= 0):

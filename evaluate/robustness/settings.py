@@ -8,6 +8,8 @@ PROG = "python -m evaluate.robustness"
 DEFAULT_PAYLOADS = (0.0, 25.0, 50.0, 100.0, 200.0)
 #: The board's policies (:func:`entries`).
 POLICIES = ("pinv", "dme", "rns", "optimal", "optimal-plant", "ppo", "mpc")
+#: Policies ``--policies`` also accepts, outside the default board (``mpc-path`` acts in ``action_mode="path"``).
+EXTRA_POLICIES = ("mpc-path",)
 #: optimal-plant's cache, in --out.
 PLANT_CACHE = "optimal_plant_cache.json"
 DEFAULT_NOISE = 0.01

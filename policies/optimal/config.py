@@ -24,6 +24,7 @@ class SolverConfig:
         memory: L-BFGS pairs per row.
         bound: |coefficient| bound [rad/s] (so |s(t)| ≤ bound).
         seed: seed of the random starts.
+        path_scale: the ``path`` modes' random starts of the path action, uniform in ±path_scale [action units].
     """
 
     n_coef: int = 12
@@ -37,6 +38,7 @@ class SolverConfig:
     memory: int = 8
     bound: float = 1.0
     seed: int = 0
+    path_scale: float = 0.5
 
     def __post_init__(self) -> None:
         if self.n_coef < 4:

@@ -39,11 +39,27 @@ from policies.optimal.lbfgs import BatchedLBFGS
 ERROR_ALLOWANCE = 0.8
 
 
+#: The fraction of the largest-error limit past which the penalty starts in the ``path`` modes: their correction
+#: keeps |δ| below ``path_margin`` by construction (``envs.kernel.path``), so the penalty guards the tracking only.
+PATH_MAX_ALLOWANCE = 0.95
+
+
 def objective_weights(twin: Twin, error_weight: float) -> np.ndarray:
     """The kernel objective's weights [3]: the error penalty's weight and the final and largest hand
-    errors [m] it allows (:data:`ERROR_ALLOWANCE` of the env's success limits)."""
+    errors [m] it allows (:data:`ERROR_ALLOWANCE` of the env's success limits; the largest error's
+    :data:`PATH_MAX_ALLOWANCE` in the ``path`` modes)."""
     s = twin.settings
-    return np.array([error_weight, ERROR_ALLOWANCE * s.success_final_error, ERROR_ALLOWANCE * s.success_max_error])
+    max_allowance = PATH_MAX_ALLOWANCE if twin.channels > 1 else ERROR_ALLOWANCE
+    return np.array([error_weight, ERROR_ALLOWANCE * s.success_final_error, max_allowance * s.success_max_error])
+
+
+def profiles(basis: np.ndarray, coefficients: np.ndarray, channels: int) -> np.ndarray:
+    """The profiles of coefficient rows [B × P·C] (``envs.kernel.profile_objective``'s layout): [B × n_steps] null
+    speeds for one channel, [B × n_steps × C] for C."""
+    coefficients = np.asarray(coefficients, dtype=float).reshape(len(coefficients), -1)
+    if channels == 1:
+        return coefficients @ basis.T
+    return np.einsum("kp,bpc->bkc", basis, coefficients.reshape(len(coefficients), basis.shape[1], channels))
 
 
 @dataclass
@@ -83,6 +99,8 @@ class ProfileSolver:
         coarse = self.fine.with_tick(coarse_dt)
         self.coarse = coarse if coarse.settings != self.settings else self.fine
         self.basis = agent_step_basis(self.config.n_coef, self.settings)
+        #: A profile's channels: the null speed, then the ``path`` modes' path action (``Twin.channels``).
+        self.channels = self.fine.channels
         self.weights = objective_weights(self.fine, self.config.error_weight)
         self.evaluations = 0
 
@@ -107,9 +125,9 @@ class ProfileSolver:
 
     def replay(self, twin: Twin, tasks: np.ndarray, coefficients: np.ndarray, states: np.ndarray | None = None,
                basis: np.ndarray | None = None) -> Outcome:
-        """The twin episodes of profiles ``coefficients`` [B×P] (forward only)."""
-        speeds = np.asarray(coefficients, dtype=float).reshape(len(tasks), -1) @ (
-            self.basis if basis is None else basis).T
+        """The twin episodes of profiles ``coefficients`` [B × P·C] (forward only)."""
+        speeds = profiles(self.basis if basis is None else basis,
+                          np.asarray(coefficients, dtype=float).reshape(len(tasks), -1), self.channels)
         return twin.rollout(tasks, speeds, None if states is None else states.copy())
 
     # ----------------------------------------------------------------------- starts
@@ -127,26 +145,33 @@ class ProfileSolver:
     def starts(self, tasks: np.ndarray, initial: np.ndarray | None = None, states: np.ndarray | None = None,
                task_seeds: list[int | None] | None = None, basis: np.ndarray | None = None
                ) -> tuple[np.ndarray, list[str]]:
-        """Start coefficients [B×restarts×P] and each start's kind.
+        """Start coefficients [B × restarts × P·C] and each start's kind.
 
         Each task's random starts come from its own generator, seeded by (``config.seed``, its task
-        seed), so a task's result does not depend on the batch it is solved in.
+        seed), so a task's result does not depend on the batch it is solved in. With C > 1 channels (the
+        ``path`` modes) the null speed's starts are these, and the path action starts at zero except in the
+        random starts (uniform in ±``config.path_scale``, drawn after the null speed's); ``initial`` is
+        [B × P] (the null speed) or [B × P·C].
         """
-        c = self.config
+        c, C = self.config, self.channels
         basis = self.basis if basis is None else basis
         B, n = len(tasks), basis.shape[1]
         kinds = ["zero", "rns"] + (["initial"] if initial is not None else [])
         kinds += ["random"] * (c.restarts - len(kinds))
         kinds = kinds[:c.restarts]
-        x = np.zeros((B, c.restarts, n))
-        x[:, 1] = np.clip(self.rns_coefficients(tasks, states, basis), -c.bound, c.bound)
+        x = np.zeros((B, c.restarts, n * C))
+        null = x[:, :, 0::C]  # a view: the null speed's coefficients
+        null[:, 1] = np.clip(self.rns_coefficients(tasks, states, basis), -c.bound, c.bound)
         if initial is not None and c.restarts > 2:
-            x[:, 2] = np.clip(np.asarray(initial, dtype=float).reshape(B, n), -c.bound, c.bound)
+            initial = np.asarray(initial, dtype=float).reshape(B, -1)
+            (null if initial.shape[1] == n else x)[:, 2] = np.clip(initial, -c.bound, c.bound)
         randoms = [i for i, kind in enumerate(kinds) if kind == "random"]
         scales = np.array([c.random_scales[j % len(c.random_scales)] for j in range(len(randoms))])
         for b, seed in enumerate(task_seeds if task_seeds is not None else range(B)):
             rng = np.random.default_rng([c.seed, 0 if seed is None else int(seed) + 1])  # 0: the reference task
-            x[b, randoms] = rng.uniform(-1.0, 1.0, (len(randoms), n)) * scales[:, None]
+            null[b, randoms] = rng.uniform(-1.0, 1.0, (len(randoms), n)) * scales[:, None]
+            for channel in range(1, C):
+                x[b, randoms, channel::C] = rng.uniform(-c.path_scale, c.path_scale, (len(randoms), n))
         return x, kinds
 
     # ------------------------------------------------------------------------ solve
@@ -157,7 +182,7 @@ class ProfileSolver:
 
         Args:
             tasks: B tasks (``envs.kernel.TASK_DTYPE``).
-            initial: [B×n_coef] optional guesses, one start each.
+            initial: [B×n_coef] optional guesses, one start each ([B × n_coef·C] with C channels).
             states: optional mid-episode twin states [B] (e.g. ``Twin.state_from_env``); the profile's
                 steps before each row's step are then unused.
             task_seeds: the tasks' seeds, which seed their random starts (default: 0 … B − 1).
