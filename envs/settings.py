@@ -28,26 +28,16 @@ TASKS = ("reference", "random")
 CONTROLLER_MODELS = ("exact", "nominal", "estimated")
 #: What the agent's action is (``action_mode``): the card's null-space joint velocity, the joint torques, or the
 #: null-space velocity with a bounded correction of the hand's reference (``path``: along and across the line;
-#: ``path_along``: along it only). The one table of their meanings is :data:`ACTION_MODE_TABLE`.
+#: ``path_along``: along it only; ``envs.kernel.path``). The env's docstring has their action tables.
 ACTION_MODES = ("null_speed", "torque", "path", "path_along")
 #: The path correction's components per action mode (the compiled loop's ``path_axes``): 0 none, 1 along, 2 both.
 PATH_AXES = {"path": 2, "path_along": 1}
-#: Each action mode's action, entry by entry: (mode, [(entry, meaning, unit after scaling)]); the env's
-#: docstring renders it, ``envs.kernel`` implements it (``control``, ``tick``, ``path``, ``twin``, ``vector``).
-ACTION_MODE_TABLE = (
-    ("null_speed", [("0–2", "null-space velocity request ν/ν_max for joints 1–3", "rad/s × nu_max")]),
-    ("torque", [("0–2", "torque of joints 1–3, held over the agent step, open loop", "N·m × scale")]),
-    ("path", [("0–2", "null-space velocity request ν/ν_max for joints 1–3", "rad/s × nu_max"),
-              ("3", "rate of the reference correction's state along the line, ż_a", "1/s × path_rate"),
-              ("4", "rate of the reference correction's state across the line, ż_c", "1/s × path_rate")]),
-    ("path_along", [("0–2", "null-space velocity request ν/ν_max for joints 1–3", "rad/s × nu_max"),
-                    ("3", "rate of the reference correction's state along the line, ż_a", "1/s × path_rate")]),
-)
 
 
 def action_size(action_mode: str) -> int:
-    """The env action's size in ``action_mode`` (:data:`ACTION_MODE_TABLE`): 3, plus one per path component."""
+    """The env action's size in ``action_mode``: 3, plus one per path component."""
     return 3 + PATH_AXES.get(action_mode, 0)
+
 
 # Checks, one per kind of value (each returns an error message or None).
 Check = Callable[[str, Any], "str | None"]

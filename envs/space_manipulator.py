@@ -105,11 +105,30 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
     | 1   | torque of joint 2         | -1  | 1   | N·m × scale          |
     | 2   | torque of joint 3         | -1  | 1   | N·m × scale          |
 
+    ``action_mode="path"`` (opt-in) keeps the null-space velocity and adds a path action: the rate of a
+    bounded correction δ of the hand's reference, along and across the line (``envs.kernel.path``). A
+    state z integrates ``path_rate`` × the path action (ramped within the agent step as ν is), and
+    δ = R(t)·(z_a u + z_c n)/√(1 + |z|²), u the line's direction, n across it, so |δ| < R(t) for every
+    action: R(t) is ``path_margin`` (4.5 cm) and shrinks to ``path_final`` (0.5 cm) over the last
+    ``path_settle`` (1 s). The controller tracks p_ref + δ with ṗ_ref + δ̇; the success rules, the reward
+    and the torque metric measure the hand against p_ref. ``"path_along"`` has the along-line component
+    alone. A zero path action is the default mode bit for bit, and a policy that returns ν/ν_max [3] acts
+    so (``policies.base.Policy.predict``). ``info["path_offset"]`` is δ [2, m] at the step's end.
+
+    | Num | Action (``path`` mode; ``path_along``: 0–3)              | Min | Max | Unit (after scaling) |
+    |-----|----------------------------------------------------------|-----|-----|----------------------|
+    | 0–2 | null-space velocity request for joints 1–3               | -1  | 1   | rad/s × nu_max       |
+    | 3   | rate of the correction's state along the line, ż_a       | -1  | 1   | 1/s × path_rate      |
+    | 4   | rate of the correction's state across the line, ż_c      | -1  | 1   | 1/s × path_rate      |
+
     ## Observation Space
     ``Box(-100, 100, (31,), float32)`` (values clipped to the box), inertial frame
     (``envs.rules.write_observation``; zeros after a divergence):
 
     {observation_table}
+
+    In the ``path`` modes ``(35,)``: 31–32 are z/√(1 + |z|²) = δ/R(t) along and across the line and
+    33–34 the previous path action (``envs.kernel.path.write_path_observation``).
 
     ## Rewards
     ``reward = reward_torque + reward_tracking + reward_failure`` (all in ``info``;
@@ -209,6 +228,9 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
       (of its ticks) (``tests/test_torque_limit.py``).
       ``action_mode="torque"`` added (the joint torque as the action, open loop; default ``"null_speed"``, the
       same bit for bit) with ``torque_scale`` (``tests/test_torque_mode.py``).
+      ``action_mode="path"`` and ``"path_along"`` added (the null-space velocity and a bounded correction of the
+      hand's reference; default ``"null_speed"``, the same bit for bit) with ``path_margin``, ``path_final``,
+      ``path_settle`` and ``path_rate``; ``info["path_offset"]`` in those modes (``tests/test_path_mode.py``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}

@@ -181,11 +181,14 @@ class Twin:
              rows: np.ndarray | None = None) -> StepResult:
         """One agent step of every row (or of ``rows`` [B] bool) with env actions [B × action_size] (ν/ν_max and, in
         the ``path`` modes, the path action; clipped to [−1, 1] as the env does), in place. Rows whose episode has
-        ended stay as they are."""
-        actions = np.clip(np.asarray(actions, dtype=float).reshape(-1, self.action_size), -1.0, 1.0)
+        ended stay as they are. Null-space actions [B×3] in a ``path`` mode have a zero path action (the card mode's
+        step, as in the env)."""
+        actions = np.clip(np.asarray(actions, dtype=float).reshape(len(states), -1), -1.0, 1.0)
+        if actions.shape[1] not in (3, self.action_size):
+            raise ValueError(f"actions must be [B × 3] or [B × {self.action_size}], got {actions.shape}")
         nu = np.zeros((len(actions), 5))
         nu[:, :3] = self.settings.nu_max * actions[:, :3]
-        nu[:, 3:self.action_size] = actions[:, 3:]
+        nu[:, 3:actions.shape[1]] = actions[:, 3:]
         rows = np.ones(len(states), dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
         out = np.zeros((len(states), kernel.S_SIZE))
         kernel.step_rows(self.chain, self.loop, tasks, states, nu, rows, out)

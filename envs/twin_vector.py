@@ -63,7 +63,7 @@ class TwinVectorEnv(VectorEnv):
     ## Action Space
     ``Box(-1, 1, (num_envs, 3), float32)``, the env's action per sub-env (ν/ν_max, clipped; NaN or
     inf raise ``ValueError``); in the ``path`` action modes ``(num_envs, 5)`` (``path_along``: 4), the env's
-    (``envs.settings.ACTION_MODE_TABLE``). The ``torque`` mode is the MuJoCo env's only.
+    (the env docstring's action tables). The ``torque`` mode is the MuJoCo env's only.
 
     ## Observation Space
     ``Box(-100, 100, (num_envs, 31), float32)``, the env's 31 observations per sub-env (zeros after a

@@ -78,6 +78,17 @@ CURVES = (
     Curve("SAC from scratch", "sac-scratch", "train/configs/sac_scratch.yml", 2_000_000, algo="sac"),
     Curve("PPO from the clone (5,120 tasks)", "ppo-clone", "train/configs/ppo_clone.yml", 5_000_000),
 )
+#: The ``path`` action mode's curves (``--mode path``): the card mode's from-scratch budgets and tuned settings,
+#: the agent's action the null speed and the path action (``policies.action_modes``' "path").
+PATH_CURVES = (
+    Curve("PPO from scratch, path mode", "ppo-path-scratch", "train/configs/ppo_path_scratch.yml", 10_000_000),
+    Curve("SAC from scratch, path mode", "sac-path-scratch", "train/configs/sac_path_scratch.yml", 2_000_000,
+          algo="sac"),
+)
+#: The curve sets of ``--mode`` and their default output folders.
+CURVE_SETS = {"card": (CURVES, DEFAULT_OUT), "path": (PATH_CURVES, os.path.join("results", "learning_curves_path"))}
+#: The path mode's extra line: mpc-path (in its env, ``action_mode="path"``).
+PATH_BASELINES = (("mpc-path", "mpc-path"),)
 
 
 # ------------------------------------------------------------------------- runs
@@ -146,9 +157,10 @@ def eval_seeds(runs: str, curves: Sequence[Curve] | None = None) -> list[int]:
 
 
 # ------------------------------------------------------------------------- the lines
-def measure_baselines(seeds: list[int], profiles: str, workers: int) -> dict[str, Any]:
-    """The median torque ratio to pinv of every line on ``seeds``, in MuJoCo (failed tasks as ∞); the optimum's
-    from the profile set ``profiles`` (its MuJoCo replays), solved first where it lacks a seed."""
+def measure_baselines(seeds: list[int], profiles: str, workers: int,
+                      lines: Sequence[tuple[str, str]] = BASELINES) -> dict[str, Any]:
+    """The median torque ratio to pinv of every line of ``lines`` on ``seeds``, in MuJoCo (failed tasks as ∞); the
+    optimum's from the profile set ``profiles`` (its MuJoCo replays), solved first where it lacks a seed."""
     from evaluate import scoreboard
     from evaluate.scoreboard import PolicyEntry
     from policies import profile_set
@@ -159,17 +171,17 @@ def measure_baselines(seeds: list[int], profiles: str, workers: int) -> dict[str
                    ",".join(map(str, missing)), "--workers", str(workers)]
         print("solving the optimum of the eval tasks:", shlex.join(command), flush=True)
         subprocess.run(command, check=True)
-    rows = scoreboard.evaluate([PolicyEntry(spec=spec, label=label) for label, spec in BASELINES],
+    rows = scoreboard.evaluate([PolicyEntry(spec=spec, label=label) for label, spec in lines],
                                {"random": list(seeds)}, workers=workers, progress=False)
     torque = {label: {r["seed"]: (r["episode_torque"], bool(r["success"])) for r in rows if r["policy"] == label}
-              for label, _ in BASELINES}
+              for label, _ in lines}
     pinv = np.array([torque["pinv"][s][0] if torque["pinv"][s][1] else np.nan for s in seeds])
     solved = profile_set.load(profiles)
     index = {int(s): k for k, s in enumerate(solved.seed)}
     torque[OPTIMAL_LABEL] = {s: (float(solved.episode_torque[index[s]]), bool(solved.success[index[s]]))
                              for s in seeds}
     out: dict[str, Any] = {"seeds": list(seeds), "optimal_profiles": os.path.relpath(profiles, REPO_ROOT), "lines": {}}
-    for label, spec in [*BASELINES, (OPTIMAL_LABEL, "optimal (profile set)")]:
+    for label, spec in [*lines, (OPTIMAL_LABEL, "optimal (profile set)")]:
         values = np.array([torque[label][s][0] for s in seeds])
         success = np.array([torque[label][s][1] for s in seeds])
         # failed="worst", as training's checkpoint selection: the lines compare with the curves' numbers.
@@ -314,7 +326,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog=PROG, description="Learning curves (median MuJoCo torque ratio to pinv on validation "
                                              "seeds against env steps) of the curves' runs; figure and table.")
     p.add_argument("--runs", default=DEFAULT_RUNS, help=f"where the runs are (RUNS/ALGO/NAME_sSEED; default {DEFAULT_RUNS})")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--mode", choices=tuple(CURVE_SETS), default="card",
+                   help="the curves: the card mode's (CURVES) or the path action mode's (PATH_CURVES; default out "
+                        "results/learning_curves_path, with the mpc-path line)")
+    p.add_argument("--out", default=None, help=f"output folder (default {DEFAULT_OUT}; --mode path: "
+                                                f"{CURVE_SETS['path'][1]})")
     p.add_argument("--train", action="store_true", help="train the missing runs first (hours on 2 cores)")
     p.add_argument("--commands", action="store_true", help="print the training commands still to run, and exit")
     p.add_argument("--plot-only", action="store_true", help="redraw from OUT/curves.csv and OUT/baselines.json")
@@ -331,6 +347,10 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.workers < 1:
         return refuse(PROG, f"--workers must be at least 1, got {args.workers}")
+    curves, default_out = CURVE_SETS[args.mode]
+    args.out = args.out or default_out
+    lines = BASELINES + (PATH_BASELINES if args.mode == "path" else ())
+    profiles = os.path.join(DEFAULT_OUT, "optimal_profiles")  # the optimum's lines, one profile set for both modes
     baselines_file = os.path.join(args.out, "baselines.json")
     if args.plot_only:
         try:
@@ -342,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         write_outputs(args.out, rows, baselines)
         print(f"redrew {args.out}")
         return 0
-    todo = [cmd for curve in CURVES for seed in curve.seeds for cmd in train_commands(args.runs, curve, seed)]
+    todo = [cmd for curve in curves for seed in curve.seeds for cmd in train_commands(args.runs, curve, seed)]
     if args.commands:
         print("\n".join(shlex.join(cmd) for cmd in todo) or "every run is trained")
         return 0
@@ -353,18 +373,18 @@ def main(argv: list[str] | None = None) -> int:
         print("+", shlex.join(cmd), flush=True)
         subprocess.run(cmd, check=True)
     try:
-        rows = curve_rows(args.runs)
-        seeds = eval_seeds(args.runs)
+        rows = curve_rows(args.runs, curves)
+        seeds = eval_seeds(args.runs, curves)
     except (FileNotFoundError, ValueError) as err:
         return refuse(PROG, str(err))
     baselines = None
     if os.path.isfile(baselines_file) and not args.remeasure:
         with open(baselines_file) as f:
             baselines = json.load(f)
-        if baselines.get("seeds") != seeds:
+        if baselines.get("seeds") != seeds or not {label for label, _ in lines} <= set(baselines.get("lines", {})):
             baselines = None
     if baselines is None:
-        baselines = measure_baselines(seeds, os.path.join(args.out, "optimal_profiles"), args.workers)
+        baselines = measure_baselines(seeds, profiles, args.workers, lines)
         os.makedirs(args.out, exist_ok=True)
         with open(baselines_file, "w") as f:
             json.dump(baselines, f, indent=1)

@@ -10,7 +10,8 @@ times of the run (workers share the cores). Then the decision times of ``mpc`` a
 on one core (``evaluate.benchmark.timing.mpc_decision_times``, validation tasks 100–109), and the paper's figures of
 ``mpc-path`` on the reference task: the arm's motion, the joint angles and torques, and the hand's path inside its
 tube. Everything in ``--out`` (default ``results/path``): ``board.json``, ``summary.txt``, ``summary.json``,
-``path_motion.png``, ``path_joint_angles.png``, ``path_joint_torques.png``, ``path_hand_path.png``.
+``path_motion.png``, ``path_joint_angles.png``, ``path_joint_torques.png``, ``path_hand_path.png``;
+``--aggregate-only`` rewrites the summaries from ``board.json``.
 
 A null-space law in a ``path`` mode acts with a zero path action, which is the card mode bit for bit
 (``tests/test_path_mode.py``), so the card mode's rows are every other policy's path-mode rows too.
@@ -49,8 +50,9 @@ def entries() -> list[Any]:
 
 
 def aggregate(rows: Sequence[dict[str, Any]], task_set: str) -> list[dict[str, Any]]:
-    """One row per policy on ``task_set``'s episodes: episodes, successes, torque_median [N·m·s], ratio_to_pinv,
-    ratio_to_limit (median, p90, max, tasks), ratio_to_cache (median), peak_torque (median, max) [N·m]."""
+    """One row per policy on ``task_set``'s episodes: episodes, successes, torque_median [N·m·s], ratio_to_pinv (and
+    the tasks worse than pinv, the largest ratio), ratio_to_limit (median, p90, max, tasks), ratio_to_cache (median),
+    peak_torque (median, max) [N·m]."""
     mine = [r for r in rows if r.get("task") == task_set and r["status"] == "ok"]
     tasks = sorted({r["seed"] for r in mine}, key=str)
     solved = {label: {r["seed"]: r["episode_torque"] for r in mine if r["policy"] == label and r["success"]}
@@ -64,10 +66,11 @@ def aggregate(rows: Sequence[dict[str, Any]], task_set: str) -> list[dict[str, A
     for label, _, _ in POLICIES:
         ran = [r for r in mine if r["policy"] == label]
         peaks = [r["episode_peak_torque"] for r in ran if r.get("episode_peak_torque") is not None]
-        to_limit = ratios(label, LIMIT)
+        to_limit, to_pinv = ratios(label, LIMIT), ratios(label, BASELINE)
         table.append({"policy": label, "episodes": len(ran), "successes": len(solved[label]),
                       "torque_median": metrics.median(list(solved[label].values())),
-                      "ratio_to_pinv": metrics.median(ratios(label, BASELINE)),
+                      "ratio_to_pinv": metrics.median(to_pinv), "worse_than_pinv": int((to_pinv > 1.0).sum()),
+                      "ratio_to_pinv_max": float(np.max(to_pinv)) if to_pinv.size else None,
                       "ratio_to_limit": metrics.median(to_limit),
                       "ratio_to_limit_p90": float(np.percentile(to_limit, 90)) if to_limit.size else None,
                       "ratio_to_limit_max": float(np.max(to_limit)) if to_limit.size else None,
@@ -85,11 +88,12 @@ def format_summary(tables: dict[str, list[dict[str, Any]]], decisions: dict[str,
              f"OCP (4.5 cm, ending within 0.9 cm) replayed open loop; cache = the card mode's optimum (optimal)"]
     for name, table in tables.items():
         title = "reference task" if name == "reference" else f"{len(seeds)} random tasks, seeds {seeds[0]}–{seeds[-1]}"
-        lines += ["", title, f"{'policy':<22} {'success':>8} {'torque med':>10} {'/pinv':>6} {'/limit':>6} "
+        lines += ["", title, f"{'policy':<22} {'success':>8} {'torque med':>10} {'/pinv':>6} {'>pinv':>5} {'/limit':>6} "
                   f"{'p90':>6} {'max':>6} {'/cache':>6} {'peak med':>9} {'peak max':>9}"]
         for r in table:
             lines.append(f"{r['policy']:<22} {r['successes']:>4}/{r['episodes']:<3} {cell(r['torque_median'], '.1f'):>10} "
-                         f"{cell(r['ratio_to_pinv'], '.3f'):>6} {cell(r['ratio_to_limit'], '.3f'):>6} "
+                         f"{cell(r['ratio_to_pinv'], '.3f'):>6} {r['worse_than_pinv']:>5} "
+                         f"{cell(r['ratio_to_limit'], '.3f'):>6} "
                          f"{cell(r['ratio_to_limit_p90'], '.3f'):>6} {cell(r['ratio_to_limit_max'], '.3f'):>6} "
                          f"{cell(r['ratio_to_cache'], '.3f'):>6} {cell(r['peak_torque_median'], '.1f'):>9} "
                          f"{cell(r['peak_torque_max'], '.1f'):>9}")
@@ -138,7 +142,22 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--out", default=os.path.join("results", "path"), help="output folder")
     parser.add_argument("--no-timing", action="store_true", help="skip the one-core benchmark run of the decisions")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--aggregate-only", action="store_true",
+                        help="rewrite summary.txt/json from --out's board.json and summary.json, running nothing")
     return parser
+
+
+def write_summary(out: str, rows: list[dict[str, Any]], seeds: Sequence[int], decisions: dict[str, Any],
+                  timing: dict[str, Any]) -> None:
+    """summary.txt and summary.json of ``rows`` (printed too)."""
+    tables = {name: aggregate(rows, name) for name in ("reference", "random")}
+    text = format_summary(tables, decisions, timing, seeds)
+    print(text)
+    with open(os.path.join(out, "summary.txt"), "w") as f:
+        f.write(text + "\n")
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump({"seeds": list(seeds), "tables": tables, "decision_ms": decisions, "benchmark": timing}, f, indent=1)
+        f.write("\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -146,6 +165,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(build_parser(), argv)
     if isinstance(args, int):
         return args
+    if args.aggregate_only:
+        try:
+            with open(os.path.join(args.out, "board.json")) as f:
+                board = json.load(f)
+            with open(os.path.join(args.out, "summary.json")) as f:
+                previous = json.load(f)
+            write_summary(args.out, board["episodes"], board["seeds"], previous["decision_ms"], previous["benchmark"])
+        except (OSError, ValueError, KeyError) as err:
+            return refuse(PROG, f"--aggregate-only needs board.json and summary.json in --out {args.out!r}: {err}")
+        return 0
     try:
         seeds = parse_seeds(args.seeds)
         if not seeds or any(s not in EVALUATION_SEEDS for s in seeds):
@@ -164,16 +193,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     task_sets = {"reference": [None], "random": list(seeds)}
     rows = scoreboard.evaluate(entries(), task_sets, workers=args.workers, progress=not args.quiet)
     decisions = scoreboard.decision_times(rows)
-    tables = {name: aggregate(rows, name) for name in task_sets}
     timing = {} if args.no_timing else {spec: mpc_decision_times(list(TIMING_SEEDS), spec)
                                         for spec in ("mpc", "mpc-path")}
-    text = format_summary(tables, decisions, timing, seeds)
-    print(text)
-    with open(os.path.join(args.out, "summary.txt"), "w") as f:
-        f.write(text + "\n")
-    with open(os.path.join(args.out, "summary.json"), "w") as f:
-        json.dump({"seeds": list(seeds), "tables": tables, "decision_ms": decisions, "benchmark": timing}, f, indent=1)
-        f.write("\n")
+    write_summary(args.out, rows, seeds, decisions, timing)
     with open(os.path.join(args.out, "board.json"), "w") as f:
         json.dump({"seeds": list(seeds), "policies": [p[0] for p in POLICIES], "episodes": rows}, f, indent=1,
                   allow_nan=False)

@@ -14,7 +14,15 @@ null_knots    [1], a knot κ once per    s ← s + (clip(κ) − s) / (hold − 
               ``hold`` env steps        p = 0 … hold − 1 (a linear ramp to κ)
 null_spline   [K], once per episode:    s = B[p] · clip(c), p = 0 … spline_steps − 1  s·n
               K B-spline coefficients   (B: the optimum's clamped cubic basis)
+path          [3]: s, path action       s = clip(a₀)                                [s·n, clip(a₁, a₂)]
+              along and across
+path_along    [2]: s, path action       s = clip(a₀)                                [s·n, clip(a₁)]
+              along
 ============  ========================  ==========================================  ==============
+
+"path" and "path_along" act in the env's ``path`` action modes of the same names (``envs.kernel.path``: the
+path action is the rate of the hand reference's bounded correction, along and across the line); the agent
+sees the env's 35 observations there (the 31 and the correction's four).
 
 "null_spline" is the off-line optimum's family (``policies.optimal.basis``): the agent chooses the
 episode's whole null-speed profile, K = ``spline_coef`` coefficients in env-action units, from its
@@ -46,6 +54,8 @@ from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
 
+from envs.settings import PATH_AXES
+
 if TYPE_CHECKING:
     import gymnasium as gym
     import torch
@@ -54,7 +64,9 @@ if TYPE_CHECKING:
 
 Array = Union[np.ndarray, "torch.Tensor"]
 
-MODES = ("joint", "null_speed", "null_accel", "null_knots", "null_spline")
+MODES = ("joint", "null_speed", "null_accel", "null_knots", "null_spline", "path", "path_along")
+#: The agent's path modes and their path components: the env's ``path`` action modes of the same names.
+PATH_MODES = PATH_AXES
 #: Modes whose null-speed state s is integrated over steps and shown to the agent.
 STATEFUL_MODES = ("null_accel", "null_knots")
 #: ``policy.json`` layout written by this version; files without ``schema_version`` are version 1.
@@ -111,6 +123,15 @@ def spline_speed(coefficients: Array, phase: int, n_coef: int, steps: int) -> Ar
 
         row = torch.as_tensor(row, dtype=coefficients.dtype, device=coefficients.device)
     return (clip_unit(coefficients) * row).sum(-1)
+
+
+def concatenate(first: Array, second: Array) -> Array:
+    """[..., m] and [..., k] → [..., m + k] (NumPy arrays or torch tensors)."""
+    if _is_torch(first):
+        import torch
+
+        return torch.cat([first, second], dim=-1)
+    return np.concatenate([first, second], axis=-1)
 
 
 def residual_action(expert_action: Array, action: Array, scale: float) -> Array:
@@ -205,7 +226,12 @@ class ActionSpec:
     @property
     def agent_dim(self) -> int:
         """Size of the agent's action: 3 (joint), ``spline_coef`` ("null_spline") or 1 (the other null modes)."""
-        return {"joint": 3, "null_spline": self.spline_coef}.get(self.action_mode, 1)
+        return {"joint": 3, "null_spline": self.spline_coef}.get(self.action_mode, 1 + self.path_axes)
+
+    @property
+    def path_axes(self) -> int:
+        """The path action's components (the ``path`` modes; 0 in the others)."""
+        return PATH_MODES.get(self.action_mode, 0)
 
     @property
     def hold(self) -> int:
@@ -244,6 +270,9 @@ class ActionSpec:
         mode = self.action_mode
         if mode == "joint":
             return clip_unit(agent_action), speed
+        if mode in PATH_MODES:
+            new_speed = clip_unit(agent_action[..., 0])
+            return concatenate(null_speed_action(new_speed, null_vector), clip_unit(agent_action[..., 1:])), new_speed
         if mode == "null_spline":
             new_speed = spline_speed(agent_action, int(phase), self.spline_coef, self.spline_steps)
             return null_speed_action(new_speed, null_vector), new_speed
@@ -289,9 +318,16 @@ class ActionSpec:
         return int(self.observes_speed) + TASK_FEATURES * int(self.task_features)
 
     @property
+    def env_observation_size(self) -> int:
+        """Size of the env's observation in this mode: 31, and the ``path`` modes' four."""
+        from envs.kernel.path import PATH_OBSERVATIONS
+
+        return 31 + (PATH_OBSERVATIONS if self.path_axes else 0)
+
+    @property
     def observation_size(self) -> int:
         """Size of the agent's observation (:meth:`observe`)."""
-        return 31 + self._extra_observations
+        return self.env_observation_size + self._extra_observations
 
     def observation_space(self, env_space: "gym.spaces.Box") -> "gym.spaces.Box":
         """The agent's observation space for the env's [31] one."""
@@ -318,7 +354,9 @@ class ActionSpec:
             target_action = (target_action - expert_action) / self.residual_scale
         if self.action_mode == "joint":
             return clip_unit(target_action)
-        target_speed = (target_action * null_vector).sum(-1)
+        target_speed = (target_action[..., :3] * null_vector).sum(-1)
+        if self.action_mode in PATH_MODES:
+            return concatenate(clip_unit(target_speed)[..., None], clip_unit(target_action[..., 3:]))
         if self.action_mode == "null_accel":
             target_speed = (target_speed - speed) / self.null_accel_step
         return clip_unit(target_speed)[..., None]
@@ -401,6 +439,10 @@ class ActionDecoder:
 
         self._env = unwrap(env)
         self.spec.check_episode(self._env.settings.n_steps)
+        if self.spec.path_axes and self.spec.path_axes != self._env.path_axes:
+            raise ValueError(f"the agent's action mode {self.spec.action_mode!r} needs the env's action_mode "
+                             f"{self.spec.action_mode if self.spec.path_axes else 'null_speed'!r}, not "
+                             f"{self._env.settings.action_mode!r}")
         self.speed = 0.0
         self.phase = 0
         self._action = None
@@ -415,7 +457,9 @@ class ActionDecoder:
         return self.phase == 0
 
     def observe(self, observation: np.ndarray) -> np.ndarray:
-        """The agent's observation for the env's ``observation`` [31]."""
+        """The agent's observation for the env's ``observation`` [31] ([35] in the ``path`` modes; a null-space
+        agent there sees the 31 it knows, and acts with a zero path action)."""
+        observation = np.asarray(observation)[..., :self.spec.env_observation_size]
         return self.spec.observe(observation, np.float64(self.speed), self._task)
 
     def expert_action(self, observation: np.ndarray) -> np.ndarray | None:

@@ -190,7 +190,7 @@ def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormali
         action, speed = spec.mode_step(mean, speed, n)
         action = np.asarray(action, dtype=np.float32).astype(np.float64)  # the env's action dtype, as in MuJoCo
         k = np.minimum(states["step"], twin.n_steps - 1)
-        speeds[active, k[active]] = (action * n).sum(1)[active] * nu_max
+        speeds[active, k[active]] = (action[:, :3] * n).sum(1)[active] * nu_max
         twin.step(states, tasks, action, active)
     out = twin.outcome(states)
     return PolicyOutcome(torque=out.torque, smooth_torque=out.smooth_torque, final_error=out.final_error,

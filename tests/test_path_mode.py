@@ -218,3 +218,75 @@ def test_mpc_path_acts_in_the_path_mode_only():
     policy.reset(env)
     action, _ = policy.predict(obs)
     assert action.shape == (5,) and action.dtype == np.float32
+
+
+@pytest.mark.parametrize("mode, axes", [("path", 2), ("path_along", 1)])
+def test_agent_action_modes_of_the_path(mode, axes):
+    """The agent's "path" modes: [s, path action] → the env action [s·n, path action], their imitation target, the
+    observation sizes, and the decoder's refusal of an env in another mode."""
+    import torch
+
+    from policies.action_modes import ActionDecoder, ActionSpec
+
+    spec = ActionSpec(action_mode=mode, task_features=True)
+    assert spec.agent_dim == 1 + axes and spec.env_observation_size == 35 and spec.observation_size == 43
+    n = np.array([0.6, 0.0, 0.8])
+    agent = np.r_[0.5, np.linspace(-2.0, 0.7, axes)]
+    action, speed = spec.mode_step(agent, 0.0, n)
+    np.testing.assert_allclose(action, np.r_[0.5 * n, np.clip(agent[1:], -1, 1)])
+    assert speed == 0.5
+    tensor, _ = spec.mode_step(torch.as_tensor(agent), torch.tensor(0.0), torch.as_tensor(n))
+    np.testing.assert_allclose(tensor.numpy(), action)
+    np.testing.assert_allclose(spec.imitation_target(action, 0.0, n), np.clip(agent, -1, 1))
+    decoder = ActionDecoder(spec)
+    with pytest.raises(ValueError, match="action_mode"):
+        decoder.reset(gym.make(ENV))
+    env = gym.make(ENV, action_mode=mode)
+    obs, _ = env.reset()
+    decoder.reset(env)
+    assert decoder.observe(obs).shape == (43,)
+    assert decoder.env_action(agent, obs).shape == (3 + axes,)
+
+
+@pytest.mark.parametrize("spec", ["dme", "ppo-checked"])
+def test_a_null_space_law_acts_in_the_path_mode_as_in_the_card_mode(spec):
+    """A null-space law's episode in the path mode (a zero path action, padded by ``Policy.predict``; the agent sees
+    its 31 observations, its twin check steps a path twin) is the card mode's, bit for bit."""
+    from evaluate.rollout import run_episode
+    from policies import make_policy
+
+    card = run_episode(make_policy(spec), gym.make(ENV, task="random"), seed=10_050).info
+    path = run_episode(make_policy(spec), gym.make(ENV, task="random", action_mode="path"), seed=10_050).info
+    assert card["episode_torque"] == path["episode_torque"] and card["max_hand_error"] == path["max_hand_error"]
+
+
+def test_path_board_command(tmp_path):
+    """``python -m evaluate.path`` on one task: its files, mpc-path successful inside the tube, bad input exit 2."""
+    import json
+
+    from evaluate.path import main
+
+    assert main(["--seeds", "5", "--out", str(tmp_path)]) == 2  # a validation seed is not an evaluation seed
+    assert main(["--seeds", "1000", "--workers", "1", "--no-timing", "--quiet", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    rows = {r["policy"]: r for r in summary["tables"]["random"]}
+    assert rows["mpc-path"]["successes"] == 1 and rows["mpc-path (along only)"]["successes"] == 1
+    assert rows["limit"]["ratio_to_limit"] == 1.0 and rows["pinv"]["ratio_to_pinv"] == 1.0
+    board = json.loads((tmp_path / "board.json").read_text())
+    path_rows = [r for r in board["episodes"] if r["policy"] == "mpc-path"]
+    assert all(r["max_hand_error"] <= 0.05 and r["final_hand_error"] < 0.01 for r in path_rows)
+    for name in ("path_motion.png", "path_hand_path.png", "summary.txt"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_learning_curves_path_mode_lists_its_runs():
+    import contextlib
+    import io
+
+    from evaluate.learning_curves import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["--mode", "path", "--runs", "/nonexistent-runs", "--commands"]) == 0
+    text = out.getvalue()
+    assert "ppo_path_scratch.yml" in text and "sac_path_scratch.yml" in text and "ppo_scratch.yml" not in text

@@ -65,7 +65,8 @@ def comparisons(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Seq
                 models: Sequence[str], seeds: Sequence[int], infeasible: dict[float, list[int]]) -> dict[str, Any]:
     """The board's comparisons, per payload (where the board has the rows):
 
-    * ``mpc_estimated_to_known``: median per-task τ(mpc, estimated)/τ(mpc, exact);
+    * ``mpc_estimated_to_known``: median per-task τ(mpc, estimated)/τ(mpc, exact) (``mpc-path_estimated_to_known``
+      the same of mpc-path);
     * ``mpc_estimated_to_plant_optimum``: median per-task τ(mpc, estimated)/τ(optimal-plant, exact);
     * ``mpc_estimated_to_stale_optimum``: median per-task τ(mpc, estimated)/τ(optimal, nominal), and the
       ratios of medians to pinv under the same model of both (``stale_optimum_to_pinv``,
@@ -77,6 +78,9 @@ def comparisons(rows: list[dict[str, Any]], labels: Sequence[str], payloads: Seq
     for payload in payloads:
         v = {m: variant_name(payload, m) for m in CONTROLLER_MODELS}
         entry: dict[str, Any] = {}
+        if {"exact", "estimated"} <= set(models) and "mpc-path" in labels:
+            entry["mpc-path_estimated_to_known"] = paired_ratio(rows, (v["estimated"], "mpc-path"),
+                                                                (v["exact"], "mpc-path"))
         if {"exact", "estimated"} <= set(models) and "mpc" in labels:
             entry["mpc_estimated_to_known"] = paired_ratio(rows, (v["estimated"], "mpc"), (v["exact"], "mpc"))
             if "optimal-plant" in labels:

@@ -33,7 +33,8 @@ def format_board(table: list[dict[str, Any]], comps: dict[str, Any], estimator: 
     lines += ["", "comparisons (median per-task ratio on tasks both solve, n tasks; ratios of medians to pinv):"]
     for payload, entry in comps.items():
         parts = []
-        for key in ("mpc_estimated_to_known", "mpc_estimated_to_plant_optimum", "mpc_estimated_to_stale_optimum"):
+        for key in ("mpc_estimated_to_known", "mpc-path_estimated_to_known", "mpc_estimated_to_plant_optimum",
+                    "mpc_estimated_to_stale_optimum"):
             if key in entry and entry[key][0] is not None:
                 parts.append(f"{key} {entry[key][0]:.4f} (n={entry[key][1]})")
         for key in ("stale_optimum_to_pinv", "mpc_estimated_to_pinv"):
