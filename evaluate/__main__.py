@@ -2,10 +2,9 @@
 
 With no arguments it is the README's main job: every policy of ``DEFAULT_POLICIES`` (pinv,
 the DME laws, rns, optimal from its cache, the shipped agent pure and checked, the shipped
-from-scratch agent, mpc, mpc-path in the ``path`` action mode, and the physical limit from its cache; a
-shipped agent that is missing
-is skipped with a warning) on the reference task and the 100 held-out random tasks of the
-scoreboard (seeds 1000–1099), the table on
+from-scratch agent, mpc, mpc-path in the ``path`` action mode, and the physical limit from its
+cache; a shipped agent that is missing is skipped with a warning) on the reference task and the
+100 held-out random tasks of the scoreboard (seeds 1000–1099), the table on
 stdout, ``results.json``/``results.csv``/``scoreboard.txt``, the figures and a GIF in ``results/``.
 
 The results are written first, then the figures and the GIF; a rendering failure costs

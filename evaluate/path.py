@@ -84,8 +84,12 @@ def format_summary(tables: dict[str, list[dict[str, Any]]], decisions: dict[str,
     def cell(value: Any, fmt: str) -> str:
         return "—" if value is None else format(value, fmt)
 
+    from policies.limit.cache import problem_config
+
+    tube = problem_config("tube")
     lines = [f"Path-mode board: MuJoCo; ratios are medians over the tasks both solve (envs.metrics); limit = the tube "
-             f"OCP (4.5 cm, ending within 0.9 cm) replayed open loop; cache = the card mode's optimum (optimal)"]
+             f"OCP ({100 * tube.tube:g} cm, ending within {100 * tube.final:g} cm) replayed open loop; cache = the card "
+             f"mode's optimum (optimal)"]
     for name, table in tables.items():
         title = "reference task" if name == "reference" else f"{len(seeds)} random tasks, seeds {seeds[0]}–{seeds[-1]}"
         lines += ["", title, f"{'policy':<22} {'success':>8} {'torque med':>10} {'/pinv':>6} {'>pinv':>5} {'/limit':>6} "
@@ -124,7 +128,9 @@ def draw_figures(out: str) -> list[str]:
         if label == "mpc-path":
             tubes[label] = env.unwrapped.settings.path_margin
         elif label == LIMIT:
-            tubes[label] = 0.045
+            from policies.limit.cache import problem_config
+
+            tubes[label] = problem_config("tube").tube
         env.close()
     names = ["path_motion.png", "path_joint_angles.png", "path_joint_torques.png", "path_hand_path.png"]
     plot_motion(shown, os.path.join(out, names[0]))

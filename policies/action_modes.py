@@ -217,6 +217,9 @@ class ActionSpec:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise ValueError(f"{name} must be {what}, got {value!r}")
+        if self.residual and self.action_mode in PATH_MODES:
+            raise ValueError(f"{self.action_mode}: a residual adds the expert's null-space action [3] to the mode's; "
+                             "the path modes have none")
         drop = tuple(self.drop_observations)
         if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < 31 for i in drop):
             raise ValueError(f"drop_observations must be env observation indices 0–30, got {list(drop)!r}")

@@ -75,6 +75,8 @@ class LearnedPolicy(Policy):
                 raise ModelLoadError(f"bad {meta_file}: {err}") from err
         else:
             self.spec = ActionSpec()  # a bare SB3 model: joint action, no residual
+        if self.spec.path_axes:  # an agent of a path mode acts in the env's mode of that name (the board's env)
+            self.env_kwargs = {"action_mode": self.spec.action_mode}
         try:
             self.decoder = ActionDecoder(self.spec)
         except ValueError as err:  # e.g. an unknown residual expert

@@ -9,6 +9,7 @@ import torch
 
 from policies.action_modes import (
     MODES,
+    PATH_MODES,
     SCHEMA_VERSION,
     TASK_FEATURES,
     ActionDecoder,
@@ -30,6 +31,10 @@ def _unit_rows(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("residual", [False, True])
 def test_numpy_and_batched_torch_give_the_same_env_action(mode, residual):
+    if residual and mode in PATH_MODES:  # the path modes have no residual, and say so
+        with pytest.raises(ValueError, match="residual"):
+            ActionSpec(action_mode=mode, residual=True)
+        return
     spec = ActionSpec(action_mode=mode, residual=residual, residual_scale=0.7, null_accel_step=0.2, knot_hold=4)
     rng = np.random.default_rng(0)
     batch = (5, 2)
@@ -41,7 +46,7 @@ def test_numpy_and_batched_torch_give_the_same_env_action(mode, residual):
     t = torch.as_tensor
     expert_t = None if expert is None else t(expert)
     action_t, speed_t = spec.step(t(agent), t(speed), t(n), phase=1, expert_action=expert_t)
-    assert action.shape == (*batch, 3) and isinstance(action_t, torch.Tensor)
+    assert action.shape == (*batch, 3 + spec.path_axes) and isinstance(action_t, torch.Tensor)
     np.testing.assert_allclose(action_t.numpy(), action, rtol=0, atol=1e-15)
     np.testing.assert_allclose(np.asarray(speed_t), new_speed, rtol=0, atol=1e-15)
     assert np.all(np.abs(action) <= 1.0)
@@ -83,10 +88,11 @@ def test_knots_ramp_linearly_and_land_on_the_knot():
 @pytest.mark.parametrize("mode", [m for m in MODES if m != "null_spline"])  # one action per episode: no label
 def test_imitation_target_inverts_the_step(mode):
     """An env action the mode can produce is reproduced by the imitation target."""
-    spec = ActionSpec(action_mode=mode, residual=True, residual_scale=0.5, null_accel_step=0.5)
+    residual = mode not in PATH_MODES  # the path modes have no residual
+    spec = ActionSpec(action_mode=mode, residual=residual, residual_scale=0.5, null_accel_step=0.5)
     rng = np.random.default_rng(1)
     n = _unit_rows(rng, (8,))
-    expert = rng.uniform(-0.3, 0.3, (8, 3))
+    expert = rng.uniform(-0.3, 0.3, (8, 3)) if residual else None
     speed = rng.uniform(-0.2, 0.2, 8)
     agent = rng.uniform(-0.9, 0.9, (8, spec.agent_dim))
     target, _ = spec.step(agent, speed, n, phase=spec.hold - 1, expert_action=expert)
@@ -95,7 +101,8 @@ def test_imitation_target_inverts_the_step(mode):
         np.testing.assert_allclose(label, agent, atol=1e-12)
     else:
         np.testing.assert_allclose(spec.step(label, speed, n, phase=0, expert_action=expert)[0], target, atol=1e-12)
-    assert torch.allclose(spec.imitation_target(*map(torch.as_tensor, (target, speed, n, expert))),
+    expert_t = None if expert is None else torch.as_tensor(expert)
+    assert torch.allclose(spec.imitation_target(*map(torch.as_tensor, (target, speed, n)), expert_action=expert_t),
                           torch.as_tensor(label))
 
 
@@ -215,13 +222,15 @@ def test_bad_dropped_observation_indices_are_refused(bad):
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("task", [False, True])
 def test_observation_space_holds_what_the_agent_sees(mode, task):
-    env = gym.make("SpaceManipulator-v0", task="random", duration=1.0)
+    env = gym.make("SpaceManipulator-v0", task="random", duration=1.0,
+                   **({"action_mode": mode} if mode in PATH_MODES else {}))
     spec = ActionSpec(mode, drop_observations=(12, 13), task_features=task, spline_steps=10)  # 10 agent steps
     space = spec.observation_space(env.observation_space)
-    assert space.shape == (spec.observation_size,) and space.dtype == np.float32
-    np.testing.assert_array_equal(space.low[:31], env.observation_space.low)
-    np.testing.assert_array_equal(space.high[:31], env.observation_space.high)
-    assert np.all(space.low[31:] == -1.0) and np.all(space.high[31:] == 1.0)  # s, cos, sin, displacement/2 m
+    size = spec.env_observation_size
+    assert space.shape == (spec.observation_size,) and space.dtype == np.float32 and env.observation_space.shape == (size,)
+    np.testing.assert_array_equal(space.low[:size], env.observation_space.low)
+    np.testing.assert_array_equal(space.high[:size], env.observation_space.high)
+    assert np.all(space.low[size:] == -1.0) and np.all(space.high[size:] == 1.0)  # s, cos, sin, displacement/2 m
     decoder = ActionDecoder(spec)
     for seed in (0, 1, 2):
         obs, _ = env.reset(seed=seed)
