@@ -65,6 +65,10 @@ class MPCConfig:
             the shipped one, or a model folder).
         first_restarts: the first plan's starts besides the network's (zero, rns, random).
         first_evals: the first plan's batched evaluations on the coarse twin (``SolverConfig.coarse_evals``).
+        limit_weight: under a ``torque_limit``, the twin objective's weight [1/(N·m·s)] on ∫Σ relu(|τᵢ| − limᵢ)² dt,
+            the torque the plan asks beyond the limit (``envs.kernel.profile_objective``; 0: none): the twin
+            keeps ideal tracking where the plant saturates, so plans below the limit are the ones it models
+            (1, set on validation seeds 0–29 at 30 N·m: 0.01, 0.1, 1 and 10 gave mpc-path 22, 26, 30 and 30 of 30).
         resolve_kg: re-solve the whole plan from the measured state (the first plan's solver, with
             the current plan among its starts) when the payload the controller's model carries
             (``env.payload_estimate``) has moved by more than this [kg], and by more than
@@ -81,6 +85,7 @@ class MPCConfig:
     first_restarts: int = 8
     first_evals: int = 50
     resolve_kg: float = 5.0
+    limit_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("iterations", "every", "n_coef", "first_restarts", "first_evals"):
@@ -91,7 +96,7 @@ class MPCConfig:
             raise ValueError(f"mpc: n_coef must be at least 4 (a cubic B-spline), got {self.n_coef}")
         if self.first_restarts < 2:
             raise ValueError(f"mpc: first_restarts must be at least 2 (zero and rns), got {self.first_restarts}")
-        for name in ("budget_ms", "control_dt", "resolve_kg"):
+        for name in ("budget_ms", "control_dt", "resolve_kg", "limit_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"mpc: {name} must be a non-negative number, got {value!r}")
@@ -211,6 +216,8 @@ class MPC(Policy):
             config = SolverConfig(restarts=self.config.first_restarts + (self.agent is not None),
                                   coarse_evals=self.config.first_evals)
             self._solver = ProfileSolver(self._twin, config)
+            if self.config.limit_weight > 0 and np.isfinite(env.torque_limits).any():
+                self._solver.weights = np.append(self._solver.weights, self.config.limit_weight)
         self.planned_payload = env.payload_estimate
 
     # ------------------------------------------------------------------ decisions

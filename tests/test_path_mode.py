@@ -151,15 +151,19 @@ def test_twin_with_the_correction_equals_mujoco(mode):
         assert abs(out.max_error[0] - info["max_hand_error"]) < 1e-3
 
 
-@pytest.mark.parametrize("mode", ["path", "path_along"])
-def test_gradients_through_the_correction_match_central_differences(mode):
-    """The objective's forward-mode gradient, null speed and path coefficients, against central differences."""
-    twin = Twin(EnvSettings(action_mode=mode).with_tick(0.02))
+@pytest.mark.parametrize("mode, limit", [("path", math.inf), ("path_along", math.inf), ("path", 20.0),
+                                         ("null_speed", 20.0)])
+def test_gradients_through_the_correction_match_central_differences(mode, limit):
+    """The objective's forward-mode gradient, null speed and path coefficients, against central differences; under
+    a torque limit with the penalty on the torque asked beyond it (the fourth weight), which must be active."""
+    twin = Twin(EnvSettings(action_mode=mode, torque_limit=limit).with_tick(0.02))
     tasks = twin.tasks_from_seeds([None, 10_030])
     basis = agent_step_basis(6, twin.settings)
     rng = np.random.default_rng(5)
     x = rng.normal(scale=0.3, size=(2, 6 * twin.channels))
-    weights = np.array([1e3, 0.008, 0.04])
+    weights = np.array([1e3, 0.008, 0.04] + ([0.1] if math.isfinite(limit) else []))
+    if math.isfinite(limit):
+        assert np.all(twin.objective(tasks, basis, x, weights, gradient=False)[2]["excess"] > 0)
     f, g, _ = twin.objective(tasks, basis, x, weights)
     h = 1e-6
     fd = np.zeros_like(x)

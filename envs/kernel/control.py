@@ -59,7 +59,7 @@ def control_law(T, J, vdx: float, vdy: float, n1: float, n2: float, n3: float, q
 
     Returns:
         (w [3], q̈_d [3], τ [3] (saturated), J*⁺ [6], ``pinv``'s gram (ia, ib, ic, μ²), the hand rate's residual
-        v_d − J*ν [2]).
+        v_d − J*ν [2], τ before the saturation [3]).
     """
     ex, ey = vdx - (J[0] * n1 + J[1] * n2 + J[2] * n3), vdy - (J[3] * n1 + J[4] * n2 + J[5] * n3)
     P, gram = pinv(J[0], J[1], J[2], J[3], J[4], J[5])
@@ -72,5 +72,6 @@ def control_law(T, J, vdx: float, vdy: float, n1: float, n2: float, n3: float, q
     tau1 = H11 * u1 + H12 * u2 + H13 * u3 + T[T_C]  # eq. 24: τ = H* u + c*
     tau2 = H12 * u1 + H22 * u2 + H23 * u3 + T[T_C + 1]
     tau3 = H13 * u1 + H23 * u2 + H33 * u3 + T[T_C + 2]
+    raw = (tau1, tau2, tau3)
     tau1, tau2, tau3 = saturate(tau1, lim1), saturate(tau2, lim2), saturate(tau3, lim3)
-    return (w1, w2, w3), (a1, a2, a3), (tau1, tau2, tau3), P, gram, (ex, ey)
+    return (w1, w2, w3), (a1, a2, a3), (tau1, tau2, tau3), P, gram, (ex, ey), raw

@@ -55,12 +55,13 @@ def loop_vector(settings: EnvSettings, smooth_eps: float = SMOOTH_EPS) -> np.nda
 # The twin's records.
 STATE_DTYPE = np.dtype([("q", "f8", (3,)), ("qd", "f8", (3,)), ("q0", "f8"), ("nu", "f8", (3,)), ("step", "i8"),
                         ("torque", "f8"), ("smooth", "f8"), ("max_error", "f8"), ("error", "f8"), ("alive", "?"),
-                        ("z", "f8", (2,)), ("zrate", "f8", (2,))])
+                        ("z", "f8", (2,)), ("zrate", "f8", (2,)), ("excess", "f8")])
 """One closed loop at the start of an agent step, under ideal tracking (q = q_d, q̇ = q̇_d): joint
 angles q [rad] and rates qd [rad/s], base attitude q0 [rad], the previous action's ν [rad/s], agent
 steps taken, ∫Σ|τ|dt and its smooth stand-in so far [N·m·s], the largest and the last hand error [m],
 whether it has not diverged, and the ``path`` mode's correction state z (along, across) [1] and the
-previous path action [2] (``envs.kernel.path``; zero in the other modes)."""
+previous path action [2] (``envs.kernel.path``; zero in the other modes), and ∫Σ relu(|τᵢ| − limᵢ)² dt of the
+torque the control law asked beyond the joints' limits [N²·m²·s] (zero without a limit)."""
 TASK_DTYPE = np.dtype([("q_start", "f8", (3,)), ("start", "f8", (2,)), ("delta", "f8", (2,)),
                        ("com", "f8", (2,))])
 """A task: start joint angles [rad], start hand position and target − start [m], and the system's
@@ -70,6 +71,7 @@ centre of mass [m] (fixed: the momentum is zero), inertial frame."""
 S_TORQUE, S_SMOOTH, S_MAX_ERROR, S_ERROR, S_TAU = 0, 1, 2, 3, 4
 S_SIZE = 7
 # Rows of a tangent workspace [D_SIZE × lanes]: q, q̇ (= q̇_d), q0, the previous ν, the smooth
-# torque, the largest and the last hand error, the path state z and the previous path action.
-D_Q, D_QD, D_Q0, D_NU, D_SMOOTH, D_MAX, D_ERR, D_Z, D_ZR = 0, 3, 6, 7, 10, 11, 12, 13, 15
-D_SIZE = 17
+# torque, the largest and the last hand error, the path state z and the previous path action, the excess over the
+# torque limit.
+D_Q, D_QD, D_Q0, D_NU, D_SMOOTH, D_MAX, D_ERR, D_Z, D_ZR, D_EXCESS = 0, 3, 6, 7, 10, 11, 12, 13, 15, 17
+D_SIZE = 18

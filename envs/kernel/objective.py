@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from envs.kernel.chain import T_J, T_SIZE, along, null_vector, null_vector_tangent  # noqa: E402
-from envs.kernel.layout import D_ERR, D_MAX, D_Q, D_SIZE, D_SMOOTH, L_NU_MAX, S_SIZE  # noqa: E402
+from envs.kernel.layout import D_ERR, D_EXCESS, D_MAX, D_Q, D_SIZE, D_SMOOTH, L_NU_MAX, S_SIZE  # noqa: E402
 from envs.kernel.twin import is_done, state_terms, twin_step  # noqa: E402
 
 
@@ -69,10 +69,12 @@ def profile_objective(m, loop, task, st, offset, basis, coefficients, weights, g
     corrections to a plan over the steps left); the row's episode runs from ``st`` (in place) to its end. The
     objective is the smooth torque ∫Σ(√(τ² + ε²) − ε)dt of the steps run, plus
     weights[0]·((100·relu(e_final − weights[1]))² + (100·relu(e_max − weights[2]))²) on hand
-    errors [m] past the allowances; +∞ if the row diverges.
+    errors [m] past the allowances, plus weights[3]·∫Σ relu(|τᵢ| − limᵢ)² dt [N²·m²·s] of the torque asked beyond
+    the joints' limits where ``weights`` has a fourth entry (the twin keeps ideal tracking where the plant saturates,
+    so a plan that stays below the limit is one the twin models); +∞ if the row diverges.
 
     Args:
-        offset: [n_steps × C]; basis: [n_steps × P]; coefficients: [P·C]; weights: [3].
+        offset: [n_steps × C]; basis: [n_steps × P]; coefficients: [P·C]; weights: [3] or [4].
         grad: [P·C] ∂f/∂coefficients (forward mode, one lane per coefficient), written when it has P·C
             entries (an empty one: no gradient). A coefficient's lane starts at its basis column's
             first nonzero step (columns in that order, as a B-spline's): before it, its tangent is zero.
@@ -96,7 +98,7 @@ def profile_objective(m, loop, task, st, offset, basis, coefficients, weights, g
         if l > 0 and first[l] < first[l - 1]:
             ordered = False
     profile = np.empty((1, C))
-    smooth0 = st.smooth
+    smooth0, excess0 = st.smooth, st.excess
     state_terms(m, st, T0, lanes > 0)  # twin_step leaves T0 at each new state
     while not is_done(loop, st):
         k = st.step
@@ -135,7 +137,12 @@ def profile_objective(m, loop, task, st, offset, basis, coefficients, weights, g
     max_excess = 100.0 * max(st.max_error - max_allow, 0.0)
     for l in range(lanes):
         grad[l] = tan[D_SMOOTH, l] + w * 200.0 * (final_excess * tan[D_ERR, l] + max_excess * tan[D_MAX, l])
-    return st.smooth - smooth0 + w * (final_excess * final_excess + max_excess * max_excess)
+    f = st.smooth - smooth0 + w * (final_excess * final_excess + max_excess * max_excess)
+    if weights.shape[0] > 3 and weights[3] > 0.0:  # the torque asked beyond the joints' limits
+        for l in range(lanes):
+            grad[l] += weights[3] * tan[D_EXCESS, l]
+        f += weights[3] * (st.excess - excess0)
+    return f
 
 
 @njit(cache=True)

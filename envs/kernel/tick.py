@@ -134,7 +134,7 @@ def control_tick(m, loop, ctl, tick: int, qpos, qvel, ctrl, force, warnings, T) 
     n1, n2, n3 = ramp(c.nu_prev[0], c.nu_new[0], frac), ramp(c.nu_prev[1], c.nu_new[1], frac), ramp(
         c.nu_prev[2], c.nu_new[2], frac)
     d1, d2, d3 = c.qdot_d[0], c.qdot_d[1], c.qdot_d[2]
-    w, a, tau, _, _, _ = control_law(T, J, vdx, vdy, n1, n2, n3, c.q_d[0], c.q_d[1], c.q_d[2], d1, d2, d3, q1, q2,
+    w, a, tau, _, _, _, _ = control_law(T, J, vdx, vdy, n1, n2, n3, c.q_d[0], c.q_d[1], c.q_d[2], d1, d2, d3, q1, q2,
                                      q3, qvel[3], qvel[4], qvel[5], loop[L_K_P], loop[L_K_V], dt,
                                      loop[L_TORQUE_LIMIT], loop[L_TORQUE_LIMIT + 1], loop[L_TORQUE_LIMIT + 2])
     ctrl[0], ctrl[1], ctrl[2] = tau[0], tau[1], tau[2]

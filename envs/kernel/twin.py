@@ -22,7 +22,7 @@ from envs import rules  # noqa: E402
 from envs.kernel.chain import (T_C, T_DCDW, T_F, T_H, T_HAND, T_J, T_SIZE, along, pinv_tangent,  # noqa: E402
                                rotated_jacobian, terms)
 from envs.kernel.control import control_law, desired_hand_velocity, ramp  # noqa: E402
-from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, D_Z, D_ZR,  # noqa: E402
+from envs.kernel.layout import (D_ERR, D_EXCESS, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, D_Z, D_ZR,  # noqa: E402
                                 L_AGENT_DT, L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P, L_K_V,
                                 L_N_STEPS, L_N_TICKS, L_PATH_AXES, L_PATH_RATE, L_SMOOTH_EPS, L_TORQUE_LIMIT, S_ERROR,
                                 S_MAX_ERROR, S_SMOOTH, S_TAU, S_TORQUE)
@@ -32,7 +32,7 @@ from envs.kernel.path import line_direction, path_offset, path_rates, path_tick 
 @njit(cache=True)
 def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0, rot1, hand1, com, miss,
                    err: float, max_error: float, k_e: float, dt: float, lim, tan, dnu_new, lanes: int,
-                   path_axes: int, path_rate: float, pj0, pj1) -> None:
+                   path_axes: int, path_rate: float, pj0, pj1, raw) -> None:
     """One tick of :func:`twin_step` differentiated along the first ``lanes`` directions of ``tan``, in place.
 
     ``T0``/``T1`` are the terms with their Jacobian at the tick's start and end; J, P (J*⁺), ``gram`` and
@@ -43,7 +43,7 @@ def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0,
     limits [3, N·m]: a saturated τᵢ does not move with the state. With ``path_axes`` > 0 (the ``path`` modes) the
     reference's correction moves with the path actions (rows 3, 4 of ``dnu_new``, times ``path_rate``): ``pj0``,
     ``pj1`` are ∂δ/∂z at the tick's start and end (``envs.kernel.path.path_offset``'s four), δ̇ their difference
-    quotient.
+    quotient. ``raw`` is τ before the saturation: the excess relu(|τᵢ| − limᵢ)² moves with it.
     """
     cos0, sin0 = rot0
     cos1, sin1 = rot1
@@ -104,6 +104,12 @@ def _tick_tangents(T0, T1, J, P, gram, e, n, frac, a, d, w, tau, r, rot0, hand0,
         dt1 = dH[0] * a1 + dH[1] * a2 + dH[2] * a3 + H11 * da1 + H12 * da2 + H13 * da3 + dc[0]
         dt2 = dH[1] * a1 + dH[3] * a2 + dH[4] * a3 + H12 * da1 + H22 * da2 + H23 * da3 + dc[1]
         dt3 = dH[2] * a1 + dH[4] * a2 + dH[5] * a3 + H13 * da1 + H23 * da2 + H33 * da3 + dc[2]
+        if abs(raw[0]) > lim[0]:  # the excess over the limit moves with τ before the saturation
+            tan[D_EXCESS, l] += 2.0 * (abs(raw[0]) - lim[0]) * (1.0 if raw[0] > 0.0 else -1.0) * dt1 * dt
+        if abs(raw[1]) > lim[1]:
+            tan[D_EXCESS, l] += 2.0 * (abs(raw[1]) - lim[1]) * (1.0 if raw[1] > 0.0 else -1.0) * dt2 * dt
+        if abs(raw[2]) > lim[2]:
+            tan[D_EXCESS, l] += 2.0 * (abs(raw[2]) - lim[2]) * (1.0 if raw[2] > 0.0 else -1.0) * dt3 * dt
         if abs(tau[0]) >= lim[0]:
             dt1 = 0.0
         if abs(tau[1]) >= lim[1]:
@@ -139,7 +145,8 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     q̇0 = F q̇ (eq. 16, trapezoidal over the tick). Everything else is the env's: the ν ramp, v_d, the
     exact integral of q̇_d, the divergence rule. A diverged row keeps its last finite state.
 
-    Under a torque limit τ saturates as the env's (``control_law``) and the twin counts the saturated τ, but
+    Under a torque limit τ saturates as the env's (``control_law``) and the twin counts the saturated τ (and, in
+    ``st.excess``, ∫Σ relu(|τᵢ| − limᵢ)² dt of the torque asked beyond the limit), but
     its joints stay on q_d: a saturated plant lags q_d, which the twin does not model, so where τ saturates
     the twin's torque is not MuJoCo's (``tests/test_torque_limit.py`` measures how far).
 
@@ -178,7 +185,8 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         if nu_new.shape[0] >= 5:  # a caller of the null speed alone commands no correction
             z3, z4 = nu_new[3], nu_new[4]
         ux, uy = line_direction(dx, dy)
-    torque = smooth = step_max = 0.0
+    torque = smooth = step_max = excess = 0.0
+    limited = lim[0] < math.inf or lim[1] < math.inf or lim[2] < math.inf
     max_error = st.max_error
     error = st.error
     alive = True
@@ -202,9 +210,14 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
                 j0 = path_offset(loop, t_tick, za, zc, ux, uy)
                 j1 = path_offset(loop, t_tick + dt, z_end[0], z_end[1], ux, uy)
                 pj0, pj1 = (j0[2], j0[3], j0[4], j0[5]), (j1[2], j1[3], j1[4], j1[5])
-        w, a, tau, P, gram, e = control_law(T0, J, vdx, vdy, n1, n2, n3, q1, q2, q3, d1, d2, d3, q1, q2, q3, d1, d2,
+        w, a, tau, P, gram, e, raw = control_law(T0, J, vdx, vdy, n1, n2, n3, q1, q2, q3, d1, d2, d3, q1, q2, q3, d1, d2,
                                             d3, k_p, k_v, dt, lim[0], lim[1], lim[2])  # joints on q_d: u = q̈_d
         torque += (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) * dt
+        if limited:
+            for j in range(3):
+                over = abs(raw[j]) - lim[j]
+                if over > 0.0:
+                    excess += over * over * dt
         r = (math.sqrt(tau[0] * tau[0] + eps * eps), math.sqrt(tau[1] * tau[1] + eps * eps),
              math.sqrt(tau[2] * tau[2] + eps * eps))
         smooth += (r[0] + r[1] + r[2] - 3.0 * eps) * dt
@@ -220,7 +233,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         if lanes > 0:
             _tick_tangents(T0, T1, J, P, gram, e, (n1, n2, n3), frac, a, (d1, d2, d3), w, tau, r, (cos0, sin0),
                            (hx, hy), (cos1, sin1), (gx, gy), (cx, cy), (fx, fy), err, max_error, k_e, dt, lim,
-                           tan, dnu_new, lanes, axes, path_rate, pj0, pj1)
+                           tan, dnu_new, lanes, axes, path_rate, pj0, pj1, raw)
         error = err
         step_max = max(step_max, err)
         max_error = max(max_error, err)
@@ -240,6 +253,7 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
     st.step = k + 1
     st.torque += torque
     st.smooth += smooth
+    st.excess += excess
     st.max_error = max_error
     st.error = error
     st.alive = alive
