@@ -83,3 +83,19 @@ def single_threaded() -> None:
         import torch
 
         torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+
+def check_workers_and_out(workers: int, out: str) -> None:
+    """A board command's ``--workers`` (at least 1) and ``--out`` (created here).
+
+    Raises:
+        ValueError: naming the option, for too few workers or a folder that cannot be created.
+    """
+    import os
+
+    if workers < 1:
+        raise ValueError("--workers must be at least 1")
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"cannot create --out {out!r}: {err.strerror or err}") from None

@@ -46,3 +46,15 @@ def require_not_evaluation(seeds, what: str = "seeds") -> None:
         shown = ", ".join(map(str, bad[:5])) + (", …" if len(bad) > 5 else "")
         raise ValueError(f"{what} must not be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1}); "
                          f"got {shown}")
+
+
+def parse_evaluation_seeds(text: str, what: str = "--seeds") -> list[int]:
+    """:func:`parse_seeds` of a board's task seeds, which must be evaluation seeds (1000–9999).
+
+    Raises:
+        ValueError: for a malformed list, or a seed outside the evaluation range.
+    """
+    seeds = parse_seeds(text)
+    if any(s not in EVALUATION_SEEDS for s in seeds):
+        raise ValueError(f"{what} must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
+    return seeds

@@ -28,8 +28,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from envs import metrics
-from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
-from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, VALIDATION_SEEDS, parse_seeds
+from envs.cli import DefaultsFormatter, OneLineParser, check_workers_and_out, parse_args, refuse, single_threaded
+from envs.seeds import SCOREBOARD_SEEDS, VALIDATION_SEEDS, parse_evaluation_seeds
 
 PROG = "python -m evaluate.path"
 BASELINE, LIMIT, CACHE = "pinv", "limit", "optimal"
@@ -182,16 +182,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return refuse(PROG, f"--aggregate-only needs board.json and summary.json in --out {args.out!r}: {err}")
         return 0
     try:
-        seeds = parse_seeds(args.seeds)
-        if not seeds or any(s not in EVALUATION_SEEDS for s in seeds):
-            raise ValueError(f"--seeds must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
-        if args.workers < 1:
-            raise ValueError("--workers must be at least 1")
-        os.makedirs(args.out, exist_ok=True)
+        seeds = parse_evaluation_seeds(args.seeds)
+        if not seeds:
+            raise ValueError("--seeds: give at least one random task")
+        check_workers_and_out(args.workers, args.out)
     except ValueError as err:
         return refuse(PROG, str(err))
-    except OSError as err:
-        return refuse(PROG, f"cannot create --out {args.out!r}: {err.strerror or err}")
     from evaluate import scoreboard
     from evaluate.benchmark.timing import mpc_decision_times
 

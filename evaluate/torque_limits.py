@@ -32,8 +32,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from envs import metrics
-from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
-from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
+from envs.cli import DefaultsFormatter, OneLineParser, check_workers_and_out, parse_args, refuse, single_threaded
+from envs.seeds import SCOREBOARD_SEEDS, parse_evaluation_seeds
 
 PROG = "python -m evaluate.torque_limits"
 POLICIES = ("pinv", "dme", "rns", "optimal", "ppo", "ppo-checked", "mpc", "limit")
@@ -230,21 +230,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return aggregate_only(args.out)
     try:
         limits = _limits(args.limits)
-        seeds = parse_seeds(args.seeds)
-        if any(s not in EVALUATION_SEEDS for s in seeds):
-            raise ValueError(f"--seeds must be evaluation seeds ({EVALUATION_SEEDS.start}–{EVALUATION_SEEDS.stop - 1})")
+        seeds = parse_evaluation_seeds(args.seeds)
         labels = list(dict.fromkeys(v.strip() for v in args.policies.split(",") if v.strip()))
         unknown = [v for v in labels if v not in POLICIES + EXTRA_POLICIES]
         if not labels or unknown:
             raise ValueError(f"--policies: unknown {', '.join(map(repr, unknown)) or 'empty list'}; choose from "
                              f"{', '.join(POLICIES)}")
-        if args.workers < 1:
-            raise ValueError("--workers must be at least 1")
-        os.makedirs(args.out, exist_ok=True)
+        check_workers_and_out(args.workers, args.out)
     except ValueError as err:
         return refuse(PROG, str(err))
-    except OSError as err:
-        return refuse(PROG, f"cannot create --out {args.out!r}: {err.strerror or err}")
     if BASELINE not in labels:
         labels.insert(0, BASELINE)  # the ratios' baseline
     from evaluate import scoreboard
