@@ -68,7 +68,7 @@ class MPCConfig:
         limit_weight: under a ``torque_limit``, the twin objective's weight [1/(N·m·s)] on ∫Σ relu(|τᵢ| − limᵢ)² dt,
             the torque the plan asks beyond the limit (``envs.kernel.profile_objective``; 0: none): the twin
             keeps ideal tracking where the plant saturates, so plans below the limit are the ones it models
-            (1, set on validation seeds 0–29 at 30 N·m: 0.01, 0.1, 1 and 10 gave mpc-path 22, 26, 30 and 30 of 30).
+            (1: chosen among 0.01–10 on validation seeds 0–29 at 30 N·m).
         resolve_kg: re-solve the whole plan from the measured state (the first plan's solver, with
             the current plan among its starts) when the payload the controller's model carries
             (``env.payload_estimate``) has moved by more than this [kg], and by more than
