@@ -65,7 +65,7 @@ class MPCConfig:
             the shipped one, or a model folder).
         first_restarts: the first plan's starts besides the network's (zero, rns, random).
         first_evals: the first plan's batched evaluations on the coarse twin (``SolverConfig.coarse_evals``).
-        limit_weight: under a ``torque_limit``, the twin objective's weight [1/(N·m·s)] on ∫Σ relu(|τᵢ| − limᵢ)² dt,
+        limit_weight: under a ``torque_limit``, the twin objective's weight [1/(N·m)] on ∫Σ relu(|τᵢ| − limᵢ)² dt,
             the torque the plan asks beyond the limit (``envs.kernel.profile_objective``; 0: none): the twin
             keeps ideal tracking where the plant saturates, so plans below the limit are the ones it models
             (1: chosen among 0.01–10 on validation seeds 0–29 at 30 N·m).
