@@ -21,6 +21,8 @@ import math  # noqa: E402
 
 from numba import njit  # noqa: E402
 
+from envs.settings import PATH_AXES  # noqa: E402
+
 
 # ----------------------------------------------------------------------------- reference
 @njit(cache=True)
@@ -125,6 +127,16 @@ OBSERVATION = (
     ("28–30", "previous action", "unitless, [−1, 1]"),
 )
 OBS_SIZE = 31
+#: Observations the ``path`` action modes append (``envs.kernel.path.write_path_observation``): δ/R(t) along and
+#: across the line, and the previous path action.
+PATH_OBSERVATIONS = 4
+
+
+def observation_size(action_mode: str) -> int:
+    """The env observation's size in ``action_mode`` (an env's, or an agent's of the same name): 31, and
+    :data:`PATH_OBSERVATIONS` more in the ``path`` modes."""
+    return OBS_SIZE + (PATH_OBSERVATIONS if action_mode in PATH_AXES else 0)
+
 #: Where the unit null vector n starts in the observation (indices 23–25).
 OBS_NULL = 23
 #: Observations are clipped to ±OBS_BOUND (only reached far past divergence).

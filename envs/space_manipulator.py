@@ -23,7 +23,6 @@ from envs.dynamics import (
     robot_parameters,
 )
 from envs.estimator import PayloadEstimator
-from envs.kernel.path import PATH_OBSERVATIONS
 from envs.settings import PATH_AXES, EnvSettings, action_size, torque_limits
 from envs.tasks import MinimumJerkProfile, Task, draw_task, line_is_reachable
 
@@ -252,7 +251,7 @@ class SpaceManipulatorEnv(MujocoEnv, utils.EzPickle):
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / s.agent_dt))}
         #: The ``path`` modes' correction components (0: another mode), ``envs.kernel.path``.
         self.path_axes = PATH_AXES.get(s.action_mode, 0)
-        self.obs_size = OBS_SIZE + (PATH_OBSERVATIONS if self.path_axes else 0)
+        self.obs_size = rules.observation_size(s.action_mode)
         obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.obs_size,), dtype=np.float32)
         MujocoEnv.__init__(self, os.path.abspath(os.path.expanduser(str(s.xml_file))), self.n_substeps * s.n_ticks,
                            observation_space=obs_space, render_mode=render_mode, width=width, height=height,

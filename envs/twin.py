@@ -170,7 +170,7 @@ class Twin:
     @property
     def obs_size(self) -> int:
         """The env observation's size: 31, and the ``path`` modes' four (``envs.kernel.path``)."""
-        return rules.OBS_SIZE + (kernel.PATH_OBSERVATIONS if self.channels > 1 else 0)
+        return rules.observation_size(self.settings.action_mode)
 
     @property
     def channels(self) -> int:

@@ -166,21 +166,26 @@ def write_summary(out: str, rows: list[dict[str, Any]], seeds: Sequence[int], de
         f.write("\n")
 
 
+def aggregate_only(out: str) -> int:
+    """Rewrite summary.txt/json from ``out``/board.json and the timings of ``out``/summary.json (no episodes run)."""
+    try:
+        with open(os.path.join(out, "board.json")) as f:
+            board = json.load(f)
+        with open(os.path.join(out, "summary.json")) as f:
+            previous = json.load(f)
+        write_summary(out, board["episodes"], board["seeds"], previous["decision_ms"], previous["benchmark"])
+    except (OSError, ValueError, KeyError) as err:
+        return refuse(PROG, f"--aggregate-only needs board.json and summary.json in --out {out!r}: {err}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     single_threaded()
     args = parse_args(build_parser(), argv)
     if isinstance(args, int):
         return args
     if args.aggregate_only:
-        try:
-            with open(os.path.join(args.out, "board.json")) as f:
-                board = json.load(f)
-            with open(os.path.join(args.out, "summary.json")) as f:
-                previous = json.load(f)
-            write_summary(args.out, board["episodes"], board["seeds"], previous["decision_ms"], previous["benchmark"])
-        except (OSError, ValueError, KeyError) as err:
-            return refuse(PROG, f"--aggregate-only needs board.json and summary.json in --out {args.out!r}: {err}")
-        return 0
+        return aggregate_only(args.out)
     try:
         seeds = parse_evaluation_seeds(args.seeds)
         if not seeds:

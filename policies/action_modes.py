@@ -322,10 +322,10 @@ class ActionSpec:
 
     @property
     def env_observation_size(self) -> int:
-        """Size of the env's observation in this mode: 31, and the ``path`` modes' four."""
-        from envs.kernel.path import PATH_OBSERVATIONS
+        """Size of the env's observation in this mode: 31, and the ``path`` modes' four (``envs.rules``)."""
+        from envs.rules import observation_size
 
-        return 31 + (PATH_OBSERVATIONS if self.path_axes else 0)
+        return observation_size(self.action_mode)
 
     @property
     def observation_size(self) -> int:

@@ -75,7 +75,7 @@ def test_no_action_leaves_the_tube(settings):
                 t = k * settings.agent_dt + i * settings.control_dt
                 frac = (i + 1) / settings.n_ticks
                 ra, rc = kernel.path.path_rates(loop, prev[0], prev[1], a[0], a[1], frac)
-                offset, _, z = kernel.path_tick(loop, t, settings.control_dt, z[0], z[1], ra, rc, *direction)
+                offset, _, z, _, _ = kernel.path_tick(loop, t, settings.control_dt, z[0], z[1], ra, rc, *direction)
                 np.testing.assert_allclose(offset, deltas[k * settings.n_ticks + i], rtol=1e-12, atol=1e-15)
             prev = a
 

@@ -32,7 +32,7 @@ from envs.kernel.dme import E_ALPHA, E_DG, E_G, E_H, E_LAM_MAX, E_LAM_MIN, E_SIZ
 from envs.kernel.layout import (D_ERR, D_MAX, D_NU, D_Q, D_Q0, D_QD, D_SIZE, D_SMOOTH, D_Z, D_ZR, LOOP_FIELDS, S_ERROR,
                                 S_MAX_ERROR, S_SIZE, S_SMOOTH, S_TAU, S_TORQUE, SMOOTH_EPS, STATE_DTYPE, TASK_DTYPE,
                                 loop_vector)
-from envs.kernel.path import (PATH_OBSERVATIONS, line_direction, path_offset, path_radius, path_tick,
+from envs.kernel.path import (line_direction, path_offset, path_radius, path_tick,
                               write_path_observation)
 from envs.kernel.objective import (null_speed_action, profile_objective, profile_objectives, rollout_profile,
                                    rollout_profiles)
@@ -55,6 +55,6 @@ __all__ = [
     "profile_objectives", "ramp", "record_profiles", "rollout_profile", "rollout_profiles", "rotated_jacobian",
     "run_control_step", "run_torque_step", "state_terms", "step_rows", "terms", "torque_tick",
     "twin_desired_hand_velocity", "twin_hand", "twin_step",
-    "vector_step", "PATH_OBSERVATIONS", "line_direction", "path_offset", "path_radius", "path_tick",
+    "vector_step", "line_direction", "path_offset", "path_radius", "path_tick",
     "write_path_observation", "D_Z", "D_ZR",
 ]

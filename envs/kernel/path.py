@@ -31,6 +31,7 @@ from numba import njit  # noqa: E402
 
 from envs.kernel.layout import (L_DURATION, L_PATH_AXES, L_PATH_FINAL, L_PATH_MARGIN, L_PATH_RATE,  # noqa: E402
                                 L_PATH_SETTLE)
+from envs.rules import OBS_SIZE  # noqa: E402
 
 
 @njit(cache=True, inline="always")
@@ -66,11 +67,13 @@ def path_rates(loop, prev_a: float, prev_c: float, new_a: float, new_c: float, f
 @njit(cache=True, inline="always")
 def path_tick(loop, t: float, dt: float, za: float, zc: float, ra: float, rc: float, ux: float, uy: float):
     """One control tick of the correction from t [s] with the state (za, zc) and rates (ra, rc) [1/s]:
-    (δ(t) [2, m], δ̇ over the tick [2, m/s], z at t + dt [2])."""
+    (δ(t) [2, m], δ̇ over the tick [2, m/s], z at t + dt [2], ∂δ/∂z at t and at t + dt [4 each, m], as
+    :func:`path_offset`'s last four)."""
     za1, zc1 = za + ra * dt, zc + rc * dt
     d0 = path_offset(loop, t, za, zc, ux, uy)
     d1 = path_offset(loop, t + dt, za1, zc1, ux, uy)
-    return (d0[0], d0[1]), ((d1[0] - d0[0]) / dt, (d1[1] - d0[1]) / dt), (za1, zc1)
+    return ((d0[0], d0[1]), ((d1[0] - d0[0]) / dt, (d1[1] - d0[1]) / dt), (za1, zc1), (d0[2], d0[3], d0[4], d0[5]),
+            (d1[2], d1[3], d1[4], d1[5]))
 
 
 @njit(cache=True, inline="always")
@@ -80,20 +83,9 @@ def line_direction(dx: float, dy: float) -> tuple[float, float]:
     return dx / length, dy / length
 
 
-@njit(cache=True, inline="always")
-def clip_path_action(a: float) -> float:
-    """A path action clipped to [−1, 1]."""
-    return min(max(a, -1.0), 1.0)
-
-
-#: Observations the ``path`` modes append to the env's 31: f = δ/R(t) along and across the line (z/√(1 + |z|²),
-#: in (−1, 1)) and the previous path action (along, across).
-PATH_OBSERVATIONS = 4
-
-
 @njit(cache=True)
 def write_path_observation(out, za: float, zc: float, pa: float, pc: float) -> None:
-    """Write the ``path`` modes' :data:`PATH_OBSERVATIONS` into ``out[31:35]``: z/√(1 + |z|²) (δ/R(t), along and
-    across the line) and the previous path action (pa, pc)."""
+    """Write the ``path`` modes' ``envs.rules.PATH_OBSERVATIONS`` after the env's 31 in ``out``: z/√(1 + |z|²)
+    (δ/R(t), along and across the line) and the previous path action (pa, pc)."""
     rho = math.sqrt(1.0 + za * za + zc * zc)
-    out[31], out[32], out[33], out[34] = za / rho, zc / rho, pa, pc
+    out[OBS_SIZE], out[OBS_SIZE + 1], out[OBS_SIZE + 2], out[OBS_SIZE + 3] = za / rho, zc / rho, pa, pc

@@ -126,7 +126,7 @@ def control_tick(m, loop, ctl, tick: int, qpos, qvel, ctrl, force, warnings, T) 
     if loop[L_PATH_AXES] > 0.0:  # the shifted reference p_ref + δ, ṗ_ref + δ̇
         ra, rc = path_rates(loop, c.zrate_prev[0], c.zrate_prev[1], c.zrate_new[0], c.zrate_new[1], frac)
         ux, uy = line_direction(c.delta[0], c.delta[1])
-        offset, rate, z = path_tick(loop, rules.tick_time(c.step, tick, agent_dt, dt), dt, c.z[0], c.z[1], ra, rc,
+        offset, rate, z, _, _ = path_tick(loop, rules.tick_time(c.step, tick, agent_dt, dt), dt, c.z[0], c.z[1], ra, rc,
                                     ux, uy)
         vdx, vdy = vdx + rate[0] + loop[L_K_E] * offset[0], vdy + rate[1] + loop[L_K_E] * offset[1]
         c.z[0], c.z[1] = z

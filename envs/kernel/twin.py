@@ -26,7 +26,7 @@ from envs.kernel.layout import (D_ERR, D_EXCESS, D_MAX, D_NU, D_Q, D_Q0, D_QD, D
                                 L_AGENT_DT, L_CONTROL_DT, L_DIVERGENCE_ERROR, L_DURATION, L_K_E, L_K_P, L_K_V,
                                 L_N_STEPS, L_N_TICKS, L_PATH_AXES, L_PATH_RATE, L_SMOOTH_EPS, L_TORQUE_LIMIT, S_ERROR,
                                 S_MAX_ERROR, S_SMOOTH, S_TAU, S_TORQUE)
-from envs.kernel.path import line_direction, path_offset, path_rates, path_tick  # noqa: E402
+from envs.kernel.path import line_direction, path_rates, path_tick  # noqa: E402
 
 
 @njit(cache=True)
@@ -204,12 +204,8 @@ def twin_step(m, loop, task, st, nu_new, T0, T1, out, tan, dnu_new, lanes: int) 
         if axes > 0:  # the shifted reference p_ref + δ, ṗ_ref + δ̇ (envs.kernel.path)
             ra, rc = path_rates(loop, z1, z2, z3, z4, frac)
             t_tick = rules.tick_time(k, i, agent_dt, dt)
-            offset, rate, z_end = path_tick(loop, t_tick, dt, za, zc, ra, rc, ux, uy)
+            offset, rate, z_end, pj0, pj1 = path_tick(loop, t_tick, dt, za, zc, ra, rc, ux, uy)
             vdx, vdy = vdx + rate[0] + k_e * offset[0], vdy + rate[1] + k_e * offset[1]
-            if lanes > 0:
-                j0 = path_offset(loop, t_tick, za, zc, ux, uy)
-                j1 = path_offset(loop, t_tick + dt, z_end[0], z_end[1], ux, uy)
-                pj0, pj1 = (j0[2], j0[3], j0[4], j0[5]), (j1[2], j1[3], j1[4], j1[5])
         w, a, tau, P, gram, e, raw = control_law(T0, J, vdx, vdy, n1, n2, n3, q1, q2, q3, d1, d2, d3, q1, q2, q3, d1, d2,
                                             d3, k_p, k_v, dt, lim[0], lim[1], lim[2])  # joints on q_d: u = q̈_d
         torque += (abs(tau[0]) + abs(tau[1]) + abs(tau[2])) * dt
