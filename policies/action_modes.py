@@ -444,8 +444,7 @@ class ActionDecoder:
         self.spec.check_episode(self._env.settings.n_steps)
         if self.spec.path_axes and self.spec.path_axes != self._env.path_axes:
             raise ValueError(f"the agent's action mode {self.spec.action_mode!r} needs the env's action_mode "
-                             f"{self.spec.action_mode if self.spec.path_axes else 'null_speed'!r}, not "
-                             f"{self._env.settings.action_mode!r}")
+                             f"{self.spec.action_mode!r}, not {self._env.settings.action_mode!r}")
         self.speed = 0.0
         self.phase = 0
         self._action = None
