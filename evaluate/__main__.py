@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 from envs.cli import DefaultsFormatter, OneLineParser, parse_args, refuse, single_threaded
 from envs.seeds import EVALUATION_SEEDS, SCOREBOARD_SEEDS, parse_seeds
-from policies.registry import BASELINE, SCRATCH_MODEL, SHIPPED_MODEL, check_spec, spec_forms
+from policies.registry import BASELINE, PATH_MODEL, SCRATCH_MODEL, SHIPPED_MODEL, check_spec, spec_forms
 
 if TYPE_CHECKING:  # the heavy modules load after the arguments are checked (a refusal costs no MuJoCo)
     from evaluate.scoreboard import PolicyEntry
@@ -45,7 +45,7 @@ if TYPE_CHECKING:  # the heavy modules load after the arguments are checked (a r
 
 PROG = "python -m evaluate"
 DEFAULT_POLICIES = ("pinv", "dme", "dme-hold", "dme-gradient", "rns", "optimal", "ppo", "ppo-checked", "ppo-scratch",
-                    "mpc", "mpc-path", "limit")
+                    "ppo-path", "ppo-path-checked", "mpc", "mpc-path", "limit")
 DEFAULT_SEED = SCOREBOARD_SEEDS.start
 DEFAULT_EPISODES = len(SCOREBOARD_SEEDS)
 RUN_METADATA = "run_metadata.json"  # not committed (.gitignore): what differs between two runs of one tree
@@ -54,7 +54,7 @@ MAIN_OUT = "results"
 RUNS_OUT = os.path.join("runs", "evaluate")
 #: Rough seconds of one episode on one core, by policy (the rest: :data:`TYPICAL_SECONDS`), for the
 #: estimate a long run prints before it starts.
-EPISODE_SECONDS = {"mpc": 1.5, "ppo-checked": 0.1}
+EPISODE_SECONDS = {"mpc": 1.5, "mpc-path": 2.0, "ppo-checked": 0.1, "ppo-path-checked": 0.2}
 TYPICAL_SECONDS = 0.05
 #: A run whose estimate passes this many seconds says how many episodes and how long before it starts.
 LONG_RUN_SECONDS = 300.0
@@ -69,8 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "write results.json/.csv/scoreboard.txt, then the paper's figures and a GIF.")
     parser.add_argument("--policy", action="append", metavar="SPEC", default=None,
                         help=f"{spec_forms()}; repeatable; {BASELINE} is added as the ratio baseline if "
-                             f"missing (default: {', '.join(DEFAULT_POLICIES)}; ppo, ppo-checked and "
-                             "ppo-scratch skipped while their agent is not shipped)")
+                             f"missing (default: {', '.join(DEFAULT_POLICIES)}; ppo, ppo-checked, "
+                             "ppo-scratch, ppo-path and ppo-path-checked skipped while their agent is not shipped)")
     parser.add_argument("--task", choices=("reference", "random", "both"), default="both",
                         help="task set(s) to score")
     parser.add_argument("--episodes", type=_non_negative, default=None,
@@ -455,7 +455,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from evaluate.rollout import PolicySpecError
     from policies.optimal.cache import CacheError
 
-    for model, skipped in ((SHIPPED_MODEL, ("ppo", "ppo-checked")), (SCRATCH_MODEL, ("ppo-scratch",))):
+    for model, skipped in ((SHIPPED_MODEL, ("ppo", "ppo-checked")), (SCRATCH_MODEL, ("ppo-scratch",)),
+                           (PATH_MODEL, ("ppo-path", "ppo-path-checked"))):
         if args.policy is None and not os.path.isfile(model):
             _warn(f"no shipped agent at {scoreboard.portable_path(model)}; scoring without {' and '.join(skipped)}")
             specs = [s for s in specs if s not in skipped]

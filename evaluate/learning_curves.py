@@ -87,8 +87,8 @@ PATH_CURVES = (
 )
 #: The curve sets of ``--mode`` and their default output folders.
 CURVE_SETS = {"card": (CURVES, DEFAULT_OUT), "path": (PATH_CURVES, os.path.join("results", "learning_curves_path"))}
-#: The path mode's extra line: mpc-path (in its env, ``action_mode="path"``).
-PATH_BASELINES = (("mpc-path", "mpc-path"),)
+#: The path mode's extra lines, in their env (``action_mode="path"``): the shipped path-mode network and mpc-path.
+PATH_BASELINES = (("shipped ppo-path (clone + DAgger)", "ppo-path"), ("mpc-path", "mpc-path"))
 
 
 # ------------------------------------------------------------------------- runs

@@ -2,9 +2,11 @@
 
 On the reference task and the random tasks of ``--seeds`` (default the scoreboard's 1000–1099), in MuJoCo, through the
 scoreboard (``evaluate.scoreboard``): ``mpc-path`` in ``action_mode="path"`` (the null speed and the reference's
-correction along and across the line) and in ``"path_along"`` (along only, the one-component variant), beside pinv,
-the card mode's ``optimal`` (its cache) and ``mpc``, and the physical limit (``limit``, the tube OCP replayed in
-torque mode). Per policy (``envs.metrics``' rule, tasks both solve): successes, the median per-task ratio to pinv,
+correction along and across the line) and in ``"path_along"`` (along only, the one-component variant), and with
+the card mode's network as its first-plan candidate instead of the path mode's; the path-mode network (``ppo-path``,
+cloned from the path mode's optima with DAgger) alone and checked (``ppo-path-checked``); beside pinv, the card
+mode's ``optimal`` (its cache) and ``mpc``, and the physical limit (``limit``, the tube OCP replayed in torque
+mode). Per policy (``envs.metrics``' rule, tasks both solve): successes, the median per-task ratio to pinv,
 to the limit (median, p90, max) and to the card mode's cache (median), the peak |τᵢ| of any tick and the decision
 times of the run (workers share the cores). Then the decision times of ``mpc`` and ``mpc-path`` in one benchmark run
 on one core (``evaluate.benchmark.timing.mpc_decision_times``, validation tasks 100–109), and the paper's figures of
@@ -30,12 +32,14 @@ import numpy as np
 from envs import metrics
 from envs.cli import DefaultsFormatter, OneLineParser, check_workers_and_out, parse_args, refuse, single_threaded
 from envs.seeds import SCOREBOARD_SEEDS, VALIDATION_SEEDS, parse_evaluation_seeds
+from policies.registry import SHIPPED_MODEL_DIR
 
 PROG = "python -m evaluate.path"
 BASELINE, LIMIT, CACHE = "pinv", "limit", "optimal"
 #: The board's policies: (label, spec, constructor keyword arguments).
 POLICIES = (("pinv", "pinv", {}), ("optimal", "optimal", {"plan": "nominal", "solve_missing": False}),
-            ("mpc", "mpc", {}), ("mpc-path", "mpc-path", {}),
+            ("mpc", "mpc", {}), ("ppo-path", "ppo-path", {}), ("ppo-path-checked", "ppo-path-checked", {}),
+            ("mpc-path", "mpc-path", {}), ("mpc-path (card network)", "mpc-path", {"network": SHIPPED_MODEL_DIR}),
             ("mpc-path (along only)", "mpc-path", {"action_mode": "path_along"}), ("limit", "limit", {}))
 #: The benchmark run's tasks (validation seeds).
 TIMING_SEEDS = tuple(VALIDATION_SEEDS[100:110])
@@ -92,10 +96,10 @@ def format_summary(tables: dict[str, list[dict[str, Any]]], decisions: dict[str,
              f"mode's optimum (optimal)"]
     for name, table in tables.items():
         title = "reference task" if name == "reference" else f"{len(seeds)} random tasks, seeds {seeds[0]}–{seeds[-1]}"
-        lines += ["", title, f"{'policy':<22} {'success':>8} {'torque med':>10} {'/pinv':>6} {'>pinv':>5} {'/limit':>6} "
+        lines += ["", title, f"{'policy':<24} {'success':>8} {'torque med':>10} {'/pinv':>6} {'>pinv':>5} {'/limit':>6} "
                   f"{'p90':>6} {'max':>6} {'/cache':>6} {'peak med':>9} {'peak max':>9}"]
         for r in table:
-            lines.append(f"{r['policy']:<22} {r['successes']:>4}/{r['episodes']:<3} {cell(r['torque_median'], '.1f'):>10} "
+            lines.append(f"{r['policy']:<24} {r['successes']:>4}/{r['episodes']:<3} {cell(r['torque_median'], '.1f'):>10} "
                          f"{cell(r['ratio_to_pinv'], '.3f'):>6} {r['worse_than_pinv']:>5} "
                          f"{cell(r['ratio_to_limit'], '.3f'):>6} "
                          f"{cell(r['ratio_to_limit_p90'], '.3f'):>6} {cell(r['ratio_to_limit_max'], '.3f'):>6} "

@@ -13,6 +13,8 @@
 | `ppo[:PATH]`    | :class:`LearnedPolicy`: a trained model (default: shipped)    |
 | `ppo-checked[:PATH]` | :class:`CheckedNetwork`: the model, checked on the twin against pinv and rns at the start |
 | `ppo-scratch`   | :class:`LearnedPolicy`: the shipped agent of RL alone, from scratch (no imitation) |
+| `ppo-path`      | :class:`LearnedPolicy`: the shipped agent of ``action_mode="path"`` (cloned from its optima, DAgger) |
+| `ppo-path-checked` | :class:`CheckedNetwork`: ``ppo-path``, checked on the twin against pinv and rns at the start |
 | `mpc[:K=V,...]` | :class:`MPC`: receding-horizon control on the twin (options: ``MPCConfig``) |
 | `mpc-path[:K=V,...]` | :class:`MPCPath`: ``mpc`` in ``action_mode="path"``, planning the reference's correction too |
 | `limit[:PROBLEM]` | :class:`LimitPolicy`: the task's physical limit (OCP torques), in ``action_mode="torque"`` |
@@ -73,6 +75,16 @@ def make_policy(spec: str, **kwargs: Any) -> "Policy":
         from policies.registry import SCRATCH_MODEL_DIR
 
         return LearnedPolicy(SCRATCH_MODEL_DIR, **kwargs)
+    if name in ("ppo-path", "ppo-path-checked"):
+        from policies.registry import PATH_MODEL_DIR
+
+        if name == "ppo-path":
+            from policies.learned import LearnedPolicy
+
+            return LearnedPolicy(PATH_MODEL_DIR, **kwargs)
+        from policies.checked import CheckedNetwork
+
+        return CheckedNetwork(PATH_MODEL_DIR, **kwargs)
     if name in ("mpc", "mpc-path"):
         from policies.mpc import MPC, MPCConfig, MPCPath
 

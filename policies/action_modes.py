@@ -186,7 +186,8 @@ class ActionSpec:
         null_accel_step: "null_accel": largest change of s per agent step [env-action units].
         knot_hold: "null_knots": env steps per knot (≥ 1).
         drop_observations: env observation indices the agent does not see (zeroed), e.g.
-            the hand error (12, 13), which the twin's ideal tracking leaves at a tenth of MuJoCo's.
+            the hand error (12, 13), which the twin's ideal tracking leaves at a tenth of MuJoCo's
+            (0–30, and the ``path`` modes' 31–34).
         task_features: append the task (:func:`task_features`) to the agent's observation.
         spline_coef: "null_spline": the profile's B-spline coefficients (the agent's action size, ≥ 4).
         spline_steps: "null_spline": agent steps of the profile, the episode's (the env checks it).
@@ -221,8 +222,11 @@ class ActionSpec:
             raise ValueError(f"{self.action_mode}: a residual adds the expert's null-space action [3] to the mode's; "
                              "the path modes have none")
         drop = tuple(self.drop_observations)
-        if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < 31 for i in drop):
-            raise ValueError(f"drop_observations must be env observation indices 0–30, got {list(drop)!r}")
+        integers = all(isinstance(i, int) and not isinstance(i, bool) for i in drop)
+        # the card mode's 31 without the kernel's import (a refusal costs no numba); a path mode's 35 past them
+        size = self.env_observation_size if integers and any(i >= 31 for i in drop) else 31
+        if any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < size for i in drop):
+            raise ValueError(f"drop_observations must be env observation indices 0–{size - 1}, got {list(drop)!r}")
         object.__setattr__(self, "drop_observations", tuple(sorted(set(drop))))
 
     # ------------------------------------------------------------------ shapes

@@ -11,6 +11,10 @@ it scores successful drives the env for the whole episode (``pinv`` where none s
   profiles are ranked on the 50 ms twin (about 0.04 ms each, 0.2 % from the exact torque), and the
   best ``exact_heads`` of them are scored on the exact twin beside the network.
 
+A network of the ``path`` modes is checked in its mode (the env is made with its ``env_kwargs``): the
+laws and the plans act there with a zero path action, and the network is rolled out on the twin with
+one batched torch call per agent step instead of the compiled call.
+
 No solver iterations: a few forward rollouts, a few ms in all (``decision_seconds``). The network
 and the analytic laws act closed loop as ``ppo``, ``pinv`` and ``rns`` do; a head's plan is
 replayed as ``optimal`` replays the optimum (s_k n(q_k)/ν_max).
@@ -63,10 +67,11 @@ class CheckedNetwork(Policy):
         from policies.twin_rollout import CompiledActor, require_twin_spec
 
         self.network = LearnedPolicy(path)
+        self.env_kwargs = dict(getattr(self.network, "env_kwargs", {}))  # a path-mode network: in its mode
         try:
             require_twin_spec(self.network.spec)
-            self.actor = CompiledActor.from_policy(self.network.model.policy, self.network.spec,
-                                                   self.network.twin_normalizer())
+            self.actor = None if self.network.spec.path_axes else CompiledActor.from_policy(
+                self.network.model.policy, self.network.spec, self.network.twin_normalizer())
         except ValueError as err:
             raise ValueError(f"ppo-checked cannot check {self.network.path} on the twin: {err}") from None
         if heads is None:
@@ -100,7 +105,13 @@ class CheckedNetwork(Policy):
         current state; the profiles of the ones that are plans go to ``self._plans``."""
         twin, coarse = self._bind_twins(env)
         state, task = twin.state_from_env(env)
-        network, _ = self.actor.rollout(twin, task, state.copy())
+        if self.actor is not None:
+            network, _ = self.actor.rollout(twin, task, state.copy())
+        else:  # a path-mode network: batched torch calls, one per agent step
+            from policies.twin_rollout import policy_rollout
+
+            network = policy_rollout(self.network.model.policy, self.network.spec, self.network.twin_normalizer(),
+                                     twin, task, state.copy())
         rns = self.fallbacks["rns"]
         plans = {"pinv": np.zeros(twin.n_steps),
                  "rns": rns.twin_speeds(twin, task, state)[0]}

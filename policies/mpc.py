@@ -6,8 +6,9 @@ of every agent step left (the action is s_k n(q_k)/ν_max, as the off-line optim
 * **The first decision**, at the episode's start before the arm moves, picks the branch: the
   solver's candidates (``policies.optimal.ProfileSolver``) evaluated in one batched call on the
   twin: the network's plan (the learned agent rolled out on the twin, fitted to the optimum's
-  12-coefficient B-spline family), the zero profile (pinv), the ``rns`` profile and random
-  starts; all refined on the coarse twin, the best two on the exact one, the best feasible kept.
+  12-coefficient B-spline family; in ``mpc-path`` the path-mode agent's null speed and path
+  action), the zero profile (pinv), the ``rns`` profile and random starts; all refined on the
+  coarse twin, the best two on the exact one, the best feasible kept.
 * **Every ``every`` agent steps after it** the plan is re-planned from the env's state
   (``Twin.state_from_env``: MuJoCo's base attitude and centre of mass, the controller's q_d, q̇_d
   and ν): K L-BFGS iterations (or as many as a wall-time budget allows) on corrections
@@ -48,6 +49,7 @@ from envs.twin import Twin
 from policies.base import Policy, unwrap
 from policies.optimal.basis import agent_step_basis, horizon_basis
 from policies.optimal.lbfgs import BatchedLBFGS
+from policies.optimal.policy import plan_action
 from policies.optimal.solver import ProfileSolver, SolverConfig, profiles
 
 
@@ -62,7 +64,8 @@ class MPCConfig:
         n_coef: coefficients of the correction spline over the steps left (≥ 4).
         control_dt: the re-planning twin's control tick [s] (the env's 5 ms is exact).
         network: the learned agent whose plan is a first-plan candidate ("" for none, "shipped" for
-            the shipped one, or a model folder).
+            the shipped one, or a model folder): for ``mpc-path``, "shipped" is the shipped path-mode agent
+            (``ppo-path``), whose plan has the path too (:meth:`MPCPath.shipped_network`).
         first_restarts: the first plan's starts besides the network's (zero, rns, random).
         first_evals: the first plan's batched evaluations on the coarse twin (``SolverConfig.coarse_evals``).
         limit_weight: under a ``torque_limit``, the twin objective's weight [1/(N·m)] on ∫Σ relu(|τᵢ| − limᵢ)² dt,
@@ -186,10 +189,10 @@ class MPC(Policy):
         self.config = replace(config or MPCConfig(), **options)
         self.agent = None
         if self.config.network:
-            from policies.learned import DEFAULT_MODEL_DIR, LearnedPolicy
+            from policies.learned import LearnedPolicy
             from policies.twin_rollout import require_twin_spec
 
-            path = DEFAULT_MODEL_DIR if self.config.network == "shipped" else os.path.expanduser(self.config.network)
+            path = self.shipped_network() if self.config.network == "shipped" else os.path.expanduser(self.config.network)
             self.agent = LearnedPolicy(path)
             try:
                 require_twin_spec(self.agent.spec)
@@ -204,6 +207,12 @@ class MPC(Policy):
         self._twin: Twin | None = None
         self._planner: Twin | None = None
         self._solver: ProfileSolver | None = None
+
+    def shipped_network(self) -> str:
+        """The model folder of ``network="shipped"``: the shipped ``ppo``."""
+        from policies.learned import DEFAULT_MODEL_DIR
+
+        return DEFAULT_MODEL_DIR
 
     # ------------------------------------------------------------------ twins
     def _bind_twins(self, env: Any) -> None:
@@ -234,10 +243,16 @@ class MPC(Policy):
         if self.agent is not None:
             from policies.twin_rollout import policy_rollout
 
+            path_axes = self.agent.spec.path_axes
+            if path_axes and path_axes != twin.channels - 1:
+                raise ValueError(f"{self.name}: the network acts in the {self.agent.spec.action_mode!r} mode, the env in "
+                                 f"{twin.settings.action_mode!r}")
+            # a path agent plans both on the env's twin; a null-space agent its null speed on the card mode's
+            rollout_twin = twin if path_axes or twin.channels == 1 else twin.with_action_mode("null_speed")
             plan = policy_rollout(self.agent.model.policy, self.agent.spec, self.agent.twin_normalizer(),
-                                  twin.with_action_mode("null_speed") if twin.channels > 1 else twin, task)
+                                  rollout_twin, task)
             basis = agent_step_basis(solver.config.n_coef, twin.settings)
-            initial = np.linalg.lstsq(basis, plan.speeds[0], rcond=None)[0][None]
+            initial = np.linalg.lstsq(basis, plan.plans[0], rcond=None)[0].reshape(1, -1)  # [P] or [P·C]
         solution = solver.solve(task, initial=initial, states=state, task_seeds=[_task_seed(base.task)])[0]
         self.first_kind = "network" if solution.kind == "initial" else solution.kind
         self.speeds = profiles(solver.basis, solution.coefficients[None], solver.channels)[0]
@@ -285,13 +300,7 @@ class MPC(Policy):
         every = self.config.every
         if k > 0 and every > 0 and k % every == 0:
             self.replan()
-        plan = self.speeds[min(k, len(self.speeds) - 1)]
-        if plan.ndim == 0:
-            return plan * env.null_vector() / env.settings.nu_max
-        action = np.zeros(env.action_space.shape[0])  # the path modes: the null speed, then the path action
-        action[:3] = plan[0] * env.null_vector() / env.settings.nu_max
-        action[3:] = np.clip(plan[1:], -1.0, 1.0)
-        return action
+        return plan_action(env, self.speeds[min(k, len(self.speeds) - 1)])
 
     def __getstate__(self) -> dict[str, Any]:
         state = super().__getstate__()
@@ -302,7 +311,10 @@ class MPC(Policy):
 class MPCPath(MPC):
     """``mpc`` in the ``path`` action mode (``mpc-path``): the plan has the null speed and the path action along and
     across the line (``envs.kernel.path``), every decision plans both on the twin (their gradients through the
-    shifted reference), and the first plan's candidates are ``mpc``'s with the path at zero and random paths.
+    shifted reference), and the first plan's candidates are the network's plan, zero (pinv), rns and random paths.
+    The network is the shipped path-mode agent (``ppo-path``, cloned from the path mode's optima) where it is
+    shipped, so its candidate plans both the null speed and the path; a null-space network's plan has the path at
+    zero.
 
     The env is made with :attr:`env_kwargs` (``action_mode="path"``, or ``action_mode`` given: ``"path_along"``, the
     along-line component alone); it acts in any ``path`` mode.
@@ -323,8 +335,17 @@ class MPCPath(MPC):
 
         if action_mode not in PATH_AXES:
             raise ValueError(f"mpc-path: action_mode must be one of {', '.join(PATH_AXES)}, got {action_mode!r}")
-        super().__init__(config or self.DEFAULTS, **options)
         self.env_kwargs = {"action_mode": action_mode}
+        super().__init__(config or self.DEFAULTS, **options)
+
+    def shipped_network(self) -> str:
+        """The model folder of ``network="shipped"``: the shipped path-mode agent (``ppo-path``) where it is shipped
+        and acts in this policy's mode, else the shipped ``ppo`` (its null-speed plan with the path at zero)."""
+        from policies.registry import PATH_MODEL, PATH_MODEL_DIR
+
+        if os.path.isfile(PATH_MODEL) and self.env_kwargs["action_mode"] == "path":
+            return PATH_MODEL_DIR
+        return super().shipped_network()
 
     def reset(self, env: gym.Env) -> None:
         if not unwrap(env).path_axes:

@@ -17,6 +17,9 @@ SHIPPED_MODEL = os.path.join(SHIPPED_MODEL_DIR, MODEL_FILE)
 #: The shipped agent of reinforcement learning alone, from scratch (``ppo-scratch``; PPO or SAC).
 SCRATCH_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "pretrained", "ppo-scratch")
 SCRATCH_MODEL = os.path.join(SCRATCH_MODEL_DIR, MODEL_FILE)
+#: The shipped agent of the ``path`` action mode (``ppo-path``): cloned from the path mode's optima, with DAgger.
+PATH_MODEL_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "pretrained", "ppo-path")
+PATH_MODEL = os.path.join(PATH_MODEL_DIR, MODEL_FILE)
 
 #: name → (its options after ':' or "", what it is). The one list of policies: ``make_policy``,
 #: the command lines' ``--policy`` help and their refusals read it.
@@ -30,6 +33,8 @@ POLICIES: dict[str, tuple[str, str]] = {
     "ppo": ("PATH", "a trained SB3 model (default: the shipped agent)"),
     "ppo-checked": ("PATH", "a trained model checked on the twin against pinv and rns at the episode's start"),
     "ppo-scratch": ("", "the shipped agent of reinforcement learning alone, from scratch (no imitation)"),
+    "ppo-path": ("", "the shipped agent of action_mode=\"path\": cloned from the path mode's optima, with DAgger"),
+    "ppo-path-checked": ("", "ppo-path checked on the twin against pinv and rns at the episode's start"),
     "mpc": ("K=V,...", "receding-horizon control on the twin (options: policies.mpc.MPCConfig)"),
     "mpc-path": ("K=V,...", "mpc in action_mode=\"path\": it also plans a bounded correction of the hand's reference "
                  "inside the success tube (options: policies.mpc.MPCConfig)"),

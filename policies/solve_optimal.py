@@ -23,7 +23,14 @@ Examples::
     python -m policies.solve_optimal --dataset /tmp/short --seeds 10000-10003 --env-kwargs duration:2.0
 
 ``--env-kwargs`` changes the env's settings (a training set records them in ``meta.json``; a
-cache entry's key covers them, so the scoreboard only finds entries of the default settings).
+cache entry's key covers them, so the scoreboard only finds entries of the default settings). With
+``action_mode:path`` (or ``path_along``) the solver plans the null speed and the path action together
+(``policies.optimal.solver``'s channels) and each task's coefficients are interleaved per channel
+[n_coef · C], replayed in MuJoCo in that mode: the path-mode agent's training set
+(``train/configs/ppo_path_clone.yml``)::
+
+    python -m policies.solve_optimal --dataset train/data/path_profiles --seeds 10000-12047 \
+        --env-kwargs action_mode:path --restarts 4 --coarse-evals 400 --fine-evals 20 --workers 2
 """
 
 from __future__ import annotations
@@ -42,6 +49,7 @@ import numpy as np
 from envs.cli import DefaultsFormatter, KeyValueAction, OneLineParser, parse_args, refuse, single_threaded
 from envs.seeds import (EVALUATION_SEEDS, SCOREBOARD_SEEDS, TRAINING_SEED_START, VALIDATION_SEEDS,
                         parse_seeds)
+from envs.settings import PATH_AXES
 from policies.optimal.cache import (
     DEFAULT_CACHE,
     CachedProfile,
@@ -270,6 +278,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         error = check_env_kwargs(env_kwargs)
         if error:
             return refuse(PROG, error)
+    if env_kwargs.get("action_mode") in PATH_AXES and not args.dataset:
+        return refuse(PROG, "the scoreboard cache holds the card mode's profiles (its keys leave the action mode out); "
+                            "a path-mode solve writes a --dataset")
     if args.dataset:
         if not seeds:
             return refuse(PROG, "--dataset needs --seeds (training seeds from 10000 up, or validation seeds 0–999)")

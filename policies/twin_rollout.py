@@ -75,6 +75,7 @@ class PolicyOutcome:
     """A twin rollout of an actor ([B] arrays; torques [N·m·s], errors [m]).
 
     ``speeds`` [B×T] is the null speed of each agent step's env action along n (rad/s);
+    ``path_actions`` [B×T×path_axes] the ``path`` modes' path action of each step (None in the others);
     ``observations`` [B×T×31] the env observations the actor acted on (with ``keep_observations``).
     """
 
@@ -85,6 +86,15 @@ class PolicyOutcome:
     success: np.ndarray
     speeds: np.ndarray
     observations: np.ndarray | None = None
+    path_actions: np.ndarray | None = None
+
+    @property
+    def plans(self) -> np.ndarray:
+        """The rollout as plans of the env's channels: ``speeds`` [B×T], or [B×T×C] with the path action after the
+        null speed (``policies.optimal.policy.plan_actions`` replays them)."""
+        if self.path_actions is None:
+            return self.speeds
+        return np.concatenate([self.speeds[..., None], self.path_actions], -1)
 
 
 def require_twin_spec(spec: ActionSpec) -> None:
@@ -179,6 +189,7 @@ def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormali
     B, nu_max = len(tasks), twin.settings.nu_max
     speed = np.zeros(B)
     speeds = np.zeros((B, twin.n_steps))
+    path = np.zeros((B, twin.n_steps, twin.channels - 1))
     kept = []
     while not twin.done(states).all():
         active = ~twin.done(states)
@@ -191,8 +202,11 @@ def policy_rollout(policy: Any, spec: ActionSpec, normalizer: ObservationNormali
         action = np.asarray(action, dtype=np.float32).astype(np.float64)  # the env's action dtype, as in MuJoCo
         k = np.minimum(states["step"], twin.n_steps - 1)
         speeds[active, k[active]] = (action[:, :3] * n).sum(1)[active] * nu_max
+        if path.shape[2] and action.shape[1] > 3:  # a null-space agent's path action is zero (the twin's step)
+            path[active, k[active]] = action[active, 3:3 + path.shape[2]]
         twin.step(states, tasks, action, active)
     out = twin.outcome(states)
     return PolicyOutcome(torque=out.torque, smooth_torque=out.smooth_torque, final_error=out.final_error,
                          max_error=out.max_error, success=out.success, speeds=speeds,
-                         observations=np.stack(kept, 1) if keep_observations else None)
+                         observations=np.stack(kept, 1) if keep_observations else None,
+                         path_actions=path if path.shape[2] else None)

@@ -219,6 +219,15 @@ def test_bad_dropped_observation_indices_are_refused(bad):
         ActionSpec(drop_observations=bad)
 
 
+def test_a_path_agent_may_drop_the_path_observations_and_no_more():
+    """The path modes' env observation has 35 entries: 31–34 may be dropped, 35 may not."""
+    spec = ActionSpec("path", drop_observations=[33, 34])
+    obs = np.arange(35, dtype=np.float32)[None]
+    np.testing.assert_array_equal(spec.observe(obs, None)[0], np.r_[np.arange(33), 0, 0])
+    with pytest.raises(ValueError, match="drop_observations must be env observation indices 0–34"):
+        ActionSpec("path", drop_observations=[35])
+
+
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("task", [False, True])
 def test_observation_space_holds_what_the_agent_sees(mode, task):

@@ -308,6 +308,7 @@ def test_cache_run_and_report(tmp_path, capsys):
     (["--env-kwargs", "duration:-1"], "duration must be a positive finite number"),
     (["--env-kwargs", "durration:2"], "SpaceManipulator-v0 has no setting 'durration'"),
     (["--env-kwargs", "task:random"], "must not set the task"),
+    (["--env-kwargs", "action_mode:path"], "a path-mode solve writes a --dataset"),
     (["--report", "--cache", "{tmp}/none.json"], "no solved tasks"),
     (["--report", "--dataset", "{tmp}"], "no solved tasks"),
 ])

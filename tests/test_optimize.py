@@ -124,3 +124,30 @@ def test_learning_curves_from_run_folders_draw_the_figure_and_table(tmp_path, mo
     os.remove(os.path.join(out, "learning_curves.png"))
     assert lc.main(["--plot-only", "--out", out]) == 0  # redrawn from the committed CSV alone
     assert os.path.isfile(os.path.join(out, "learning_curves.png"))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_a_path_mode_study_keeps_the_configs_mode_and_hides_the_path_actions_past(algo):
+    """In a ``path`` config the study samples no action mode (the env's mode is the agent's), and an agent that
+    does not observe its own past does not see the previous path action (33, 34) either."""
+    import optuna
+
+    from train.config import RunConfig
+    from train.optimize import SEARCH_SPACES, TWIN_DIFFERS, trial_config
+
+    config = "ppo_path_scratch.yml" if algo == "ppo" else "sac_path_scratch.yml"
+    base = RunConfig.from_file(os.path.join(ROOT, "train", "configs", config))
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    seen = set()
+    for _ in range(6):
+        trial = study.ask()
+        settings = SEARCH_SPACES[algo](trial, base)
+        assert "action.mode" not in settings and "action_mode" not in trial.params
+        own = trial.params["observe_own_past"]
+        seen.add(own)
+        drop = settings["action.drop_observations"]
+        assert drop == TWIN_DIFFERS + ([] if own else [28, 29, 30, 33, 34])
+        cfg = trial_config(base, settings, [0, 1], 2)
+        assert cfg.action.mode == "path" and cfg.env.kwargs["action_mode"] == "path"
+        study.tell(trial, 1.0)
+    assert seen == {False, True}

@@ -275,6 +275,8 @@ def test_path_board_command(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     rows = {r["policy"]: r for r in summary["tables"]["random"]}
     assert rows["mpc-path"]["successes"] == 1 and rows["mpc-path (along only)"]["successes"] == 1
+    assert rows["mpc-path (card network)"]["successes"] == 1 and rows["ppo-path"]["successes"] == 1
+    assert rows["ppo-path-checked"]["worse_than_pinv"] == 0  # pinv is one of its candidates
     assert rows["limit"]["ratio_to_limit"] == 1.0 and rows["pinv"]["ratio_to_pinv"] == 1.0
     board = json.loads((tmp_path / "board.json").read_text())
     path_rows = [r for r in board["episodes"] if r["policy"] == "mpc-path"]

@@ -22,11 +22,13 @@ from envs.space_manipulator import SpaceManipulatorEnv
 from evaluate.rollout import run_episode
 from policies import PseudoInverse, make_policy
 from policies.learned import DEFAULT_MODEL_DIR, MODEL_FILE
+from policies.registry import PATH_MODEL
 
 # The README's results table (the reference task's torques), and medians over evaluation seeds 1000–1019, N·m·s.
 REFERENCE_TORQUE = {"pinv": 184.62, "dme": 165.54, "dme-hold": 163.90, "dme-gradient": 184.87, "rns": 126.58}
 RANDOM_MEDIAN = {"pinv": 143.03, "rns": 105.24}
 PPO_REFERENCE_TORQUE = 211.24  # the shipped agent's weak task: 1.14 × pinv (ppo-checked falls back there)
+PPO_PATH_REFERENCE_TORQUE = 197.07  # the shipped path-mode agent's, in its path env
 PIN = 0.01  # N·m·s
 
 
@@ -69,6 +71,20 @@ def test_shipped_ppo_reference_torque():
     info = run_episode(make_policy("ppo"), gym.make("SpaceManipulator-v0")).info
     assert info["success"]
     assert info["episode_torque"] == pytest.approx(PPO_REFERENCE_TORQUE, abs=PIN)
+
+
+
+@pytest.mark.skipif(not os.path.isfile(PATH_MODEL), reason="no shipped path-mode model")
+def test_shipped_ppo_path_reference_torque():
+    """``ppo-path`` in its path env on the reference task (README: 197.07 N·m·s, 1.067 × pinv), and its checked
+    variant, which falls back to rns's 126.58 there."""
+    policy = make_policy("ppo-path")
+    info = run_episode(policy, gym.make("SpaceManipulator-v0", **policy.env_kwargs)).info
+    assert info["success"]
+    assert info["episode_torque"] == pytest.approx(PPO_PATH_REFERENCE_TORQUE, abs=PIN)
+    checked = make_policy("ppo-path-checked")
+    info = run_episode(checked, gym.make("SpaceManipulator-v0", **checked.env_kwargs)).info
+    assert checked.choice == "rns" and info["episode_torque"] == pytest.approx(REFERENCE_TORQUE["rns"], abs=PIN)
 
 
 # ------------------------------------------------------------------------ the torque metric

@@ -383,6 +383,10 @@ def build_section(name: str, values: dict[str, Any]) -> Any:
 
 
 # ------------------------------------------------------------------------------- checks
+#: The agent action modes the stages (cloning, DAgger) teach: a set solved in the env's mode of the same name.
+STAGE_MODES = ("null_speed", "path", "path_along")
+
+
 def _check_learning(cfg: RunConfig) -> None:
     """The algorithm, the expert and the stages before it (raises ValueError)."""
     action, expert, clone, dagger, algo = cfg.action, cfg.expert, cfg.clone, cfg.dagger, cfg.algo
@@ -394,10 +398,12 @@ def _check_learning(cfg: RunConfig) -> None:
     policy = action.expert.partition(":")[0].strip().lower()
     if policy not in POLICY_NAMES:
         raise ValueError(f"action.expert: unknown policy {action.expert!r}; expected one of {', '.join(POLICY_NAMES)}")
-    if clone.dataset and (action.mode != "null_speed" or action.residual):
-        raise ValueError(f"the stages (clone.dataset) teach the null_speed action mode, not residual; got "
-                         f"action.mode {action.mode!r}{' residual' if action.residual else ''} (set "
+    if clone.dataset and (action.mode not in STAGE_MODES or action.residual):
+        raise ValueError(f"the stages (clone.dataset) teach the {', '.join(STAGE_MODES)} action modes, not residual; "
+                         f"got action.mode {action.mode!r}{' residual' if action.residual else ''} (set "
                          f"clone.dataset: null to skip them)")
+    if clone.dataset and dagger.rounds and dagger.expert == "mpc" and action.mode != "null_speed":
+        raise ValueError(f"dagger.expert 'mpc' labels the null_speed action mode; use 'solver' in {action.mode!r}")
     if clone.dataset and not clone.validation_dataset:
         raise ValueError("a clone.dataset needs a clone.validation_dataset (validation seeds 0–999) to score "
                          "its stages")

@@ -31,7 +31,7 @@ from typing import Any, Callable
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
-from envs.settings import EnvSettings
+from envs.settings import PATH_AXES, EnvSettings
 from envs.seeds import parse_seeds
 from train.config import RunConfig
 
@@ -42,9 +42,12 @@ def _net(width: int) -> dict[str, list[int]]:
     return {"pi": [width, width], "vf": [width, width]}
 
 
-def sample_action(trial: Any) -> tuple[dict[str, Any], int]:
+def sample_action(trial: Any, base: RunConfig) -> tuple[dict[str, Any], int]:
     """The action mode (the null speed itself, its rate, or knots held for 5 or 10 env steps) and its
-    scale; (settings, env steps per agent action)."""
+    scale; (settings, env steps per agent action). A config in a ``path`` mode keeps its mode (the env's
+    ``action_mode`` is the agent's): the study tunes the rest."""
+    if base.action.mode in PATH_AXES:
+        return {}, 1
     mode = trial.suggest_categorical("action_mode", ["null_speed", "null_accel", "null_knots"])
     settings: dict[str, Any] = {"action.mode": mode}
     hold = 1
@@ -65,28 +68,30 @@ def sample_reward(trial: Any) -> dict[str, Any]:
 
 
 #: Observations the twin cannot give as MuJoCo does (joint rates 8–10 and 26, the hand error 12–13), and the
-#: agent's own past (null speed 28–29, previous action 30).
+#: agent's own past (null speed 28–29, previous action 30; in the ``path`` modes the previous path action 33–34).
 TWIN_DIFFERS = [8, 9, 10, 12, 13, 26]
 OWN_PAST = [28, 29, 30]
+PATH_OWN_PAST = [33, 34]
 
 
-def sample_observation(trial: Any) -> dict[str, Any]:
+def sample_observation(trial: Any, base: RunConfig) -> dict[str, Any]:
     """What the agent sees: the env's observation without :data:`TWIN_DIFFERS`, with or without its own past,
     plus the task (``task_features``)."""
     own = trial.suggest_categorical("observe_own_past", [False, True])
-    return {"action.drop_observations": TWIN_DIFFERS + ([] if own else OWN_PAST), "action.task_features": True}
+    past = OWN_PAST + (PATH_OWN_PAST if base.action.mode in PATH_AXES else [])
+    return {"action.drop_observations": TWIN_DIFFERS + ([] if own else past), "action.task_features": True}
 
 
 def sample_ppo(trial: Any, base: RunConfig) -> dict[str, Any]:
     """PPO's sampled settings, as ``section.field`` names (or the algorithm's keyword arguments)."""
-    settings, hold = sample_action(trial)
+    settings, hold = sample_action(trial, base)
     episode = EnvSettings.from_kwargs(base.env.kwargs).n_steps  # env steps per episode
     n_envs = base.env.n_envs * trial.suggest_categorical("n_envs_factor", [1, 4])  # samples per update
     n_steps = max(1, trial.suggest_categorical("rollout_episodes", [1, 2]) * episode // hold)
     batch = max(2, n_steps * n_envs // trial.suggest_categorical("n_minibatches", [1, 4, 16]))
     width = trial.suggest_categorical("net_width", [64, 128])
     return {
-        **settings, **sample_reward(trial), **sample_observation(trial), "env.n_envs": n_envs,
+        **settings, **sample_reward(trial), **sample_observation(trial, base), "env.n_envs": n_envs,
         "algo.n_steps": n_steps, "algo.batch_size": batch,
         "algo.learning_rate": trial.suggest_float("learning_rate", 1e-5, 1e-3, log=True),
         "algo.n_epochs": trial.suggest_categorical("n_epochs", [1, 3, 5, 10]),
@@ -102,10 +107,10 @@ def sample_ppo(trial: Any, base: RunConfig) -> dict[str, Any]:
 
 def sample_sac(trial: Any, base: RunConfig) -> dict[str, Any]:
     """SAC's sampled settings (see :func:`sample_ppo`); one collection is one step of every env."""
-    settings, _ = sample_action(trial)
+    settings, _ = sample_action(trial, base)
     width = trial.suggest_categorical("net_width", [64, 128])  # 256 × 256: 5–10× slower updates on one core
     return {
-        **settings, **sample_reward(trial), **sample_observation(trial),
+        **settings, **sample_reward(trial), **sample_observation(trial, base),
         "algo.learning_rate": trial.suggest_float("learning_rate", 3e-5, 1e-3, log=True),
         "algo.batch_size": trial.suggest_categorical("batch_size", [256, 1024]),
         "algo.gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),

@@ -4,7 +4,7 @@ Read top to bottom, as :func:`pretrain` runs them (each is skipped when its sett
 
 1. **Clone** the optimal profiles of the training set (``clone.dataset``), replayed in
    the exact twin as (observation, action) pairs (``train.dataset``), by MSE on the actor's
-   mean. VecNormalize's observation statistics are fitted on those observations first and
+   mean. A set solved in a ``path`` mode teaches the agent's ``path`` mode of the same name. VecNormalize's observation statistics are fitted on those observations first and
    stay frozen afterwards, so every later stage (and the loader) sees the same inputs.
 2. **DAgger** (``train.dagger``): the clone drives the twin, the solver re-plans from the
    states it reaches, and the actor is refitted on all labels so far.
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 
-from envs.settings import EnvSettings
+from envs.settings import PATH_AXES, EnvSettings
 from envs.seeds import TRAINING_SEED_START, VALIDATION_SEEDS
 from envs.twin import Twin
 from policies import profile_set
@@ -71,13 +71,28 @@ def check_seed_range(path: str, seeds: np.ndarray, training: bool) -> None:
         raise ValueError(f"{path} must hold validation seeds ({VALIDATION_SEEDS.start}–{VALIDATION_SEEDS.stop - 1}) only")
 
 
+def check_action_mode(cfg: RunConfig, folder: str) -> None:
+    """Refuse a set solved in another env action mode than the run's (``meta.json``'s ``env_kwargs``), or one whose
+    mode is not the agent's (a ``null_speed`` agent learns a card-mode set, a ``path`` agent a ``path`` set)."""
+    meta = profile_set.read_meta(folder) or {}
+    solved = meta.get("env_kwargs", {}).get("action_mode", "null_speed")
+    env_mode = cfg.env.kwargs.get("action_mode", "null_speed")
+    agent_mode = cfg.action.mode
+    if solved != env_mode or (solved in PATH_AXES) != (agent_mode in PATH_AXES) or (
+            agent_mode in PATH_AXES and agent_mode != solved):
+        raise ValueError(f"{folder} was solved in the env's {solved!r} action mode; this run's env is in {env_mode!r} "
+                         f"and its agent in {agent_mode!r}")
+
+
 def check_datasets(cfg: RunConfig) -> None:
-    """The stage sets' seed ranges, checked before an env or a model is built (raises ValueError)."""
+    """The stage sets' seed ranges and action modes, checked before an env or a model is built (raises ValueError)."""
     if cfg.clone.dataset:
         check_seed_range(cfg.clone.dataset, profile_set.load(cfg.clone.dataset).seed, training=True)
+        check_action_mode(cfg, cfg.clone.dataset)
     if cfg.clone.validation_dataset:
         check_seed_range(cfg.clone.validation_dataset, profile_set.load(cfg.clone.validation_dataset).seed,
                          training=False)
+        check_action_mode(cfg, cfg.clone.validation_dataset)
 
 
 class Validation:
@@ -124,8 +139,8 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
     # 1. clone the optima
     started = time.perf_counter()
     traj = replay(data, twin)
-    demos = Demonstrations(agent_view(cfg, traj.observations, data.seed, twin).reshape(-1, cfg.action_spec().observation_size),
-                           traj.actions.reshape(-1, 1))
+    view = agent_view(cfg, traj.observations, data.seed, twin).reshape(-1, cfg.action_spec().observation_size)
+    demos = Demonstrations(view, traj.actions.reshape(len(view), -1))
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None and vec_normalize.norm_obs:
         vec_normalize.obs_rms.update(demos.observations)
@@ -144,7 +159,7 @@ def pretrain(model: PPO, cfg: RunConfig, folder: str | None, save: Callable[[PPO
                                     log=log)
         task_seeds = np.tile(data.seed[idx], len(obs) // len(idx))
         view = agent_view(cfg, obs[:, None], task_seeds, twin)[:, 0]
-        demos = demos + Demonstrations(view, labels[:, None])
+        demos = demos + Demonstrations(view, labels.reshape(len(view), -1))
         metrics[f"dagger{round_}_loss"] = fit_actor(model, demos.observations, demos.actions, dagger.epochs,
                                                     dagger.learning_rate, clone.batch, seed + round_)
         metrics[f"dagger{round_}_seconds"] = time.perf_counter() - started

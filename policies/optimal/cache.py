@@ -82,12 +82,17 @@ def task_key_for(seed: int | None, **env_kwargs: Any) -> str:
 
 # ---------------------------------------------------------------------------- replay
 def replay(env: gym.Env, coefficients: np.ndarray) -> dict[str, Any]:
-    """The env's final info for the profile ``coefficients`` on the env's current task and plant (MuJoCo)."""
+    """The env's final info for the profile ``coefficients`` on the env's current task and plant (MuJoCo): the
+    null speed's [n_coef], or in the ``path`` modes [n_coef · C], C = 1 + ``path_axes`` channels interleaved
+    (``policies.optimal.solver.profiles``)."""
     from policies.optimal.policy import NullProfilePolicy
+    from policies.optimal.solver import profiles
 
     base = unwrap(env)
-    speeds = agent_step_basis(len(coefficients), base.settings) @ np.asarray(coefficients, dtype=float)
-    return rollout(env, NullProfilePolicy(speeds), base.replay_options())
+    channels = 1 + base.path_axes
+    coefficients = np.asarray(coefficients, dtype=float)
+    basis = agent_step_basis(len(coefficients) // channels, base.settings)
+    return rollout(env, NullProfilePolicy(profiles(basis, coefficients[None], channels)[0]), base.replay_options())
 
 
 @dataclass
@@ -97,7 +102,8 @@ class CachedProfile:
     Attributes:
         task_key: :func:`task_key` of the task and env settings.
         seed: the random-task seed (None: the reference task).
-        n_coef, coefficients: the profile.
+        n_coef, coefficients: the profile: its B-spline coefficients per channel, and the coefficients
+            ([n_coef], or [n_coef · C] interleaved in the ``path`` modes: ``policies.optimal.solver.profiles``).
         episode_torque: the MuJoCo replay's ``episode_torque``.
         pinv_torque: the zero action's, on the same task.
         success: the replay's ``success``.
@@ -138,7 +144,7 @@ def measure(env: gym.Env, solution: Solution, seed: int | None) -> CachedProfile
         if tried[-1][1]["success"]:
             break
     (coefficients, twin_torque, _, _, kind), info = tried[-1] if tried[-1][1]["success"] else tried[0]
-    return CachedProfile(task_key=key, seed=seed, n_coef=len(coefficients),
+    return CachedProfile(task_key=key, seed=seed, n_coef=len(coefficients) // (1 + base.path_axes),
                          coefficients=[float(v) for v in coefficients], episode_torque=float(info["episode_torque"]),
                          pinv_torque=float(pinv), success=bool(info["success"]), restart_kind=kind,
                          twin_torque=float(twin_torque), base_attitude_change=float(info["base_attitude_change"]))

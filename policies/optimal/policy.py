@@ -25,8 +25,30 @@ from policies.optimal.cache import (
 from policies.optimal.solver import ProfileSolver, SolverConfig
 
 
+def plan_actions(plans: np.ndarray, null: np.ndarray, nu_max: float, action_size: int) -> np.ndarray:
+    """Env actions [B × action_size] of one agent step of B plans [B × C]: the null speed s [rad/s] as s n/ν_max
+    (``null`` [B×3], the unit null vectors), and in the ``path`` modes the plan's path action (its channels after
+    the first, clipped to ±1) after it."""
+    plans = np.asarray(plans, dtype=float).reshape(len(null), -1)
+    speed = plans[:, 0:1] * null / nu_max
+    if action_size == null.shape[1]:
+        return speed
+    actions = np.zeros((len(null), action_size))
+    actions[:, :null.shape[1]] = speed
+    actions[:, null.shape[1]:null.shape[1] + plans.shape[1] - 1] = np.clip(plans[:, 1:], -1.0, 1.0)
+    return actions
+
+
+def plan_action(env: gym.Env, plan: np.ndarray | float) -> np.ndarray:
+    """:func:`plan_actions` of the bound ``SpaceManipulator-v0`` (unwrapped) at its current step, for one plan
+    value: s (a scalar), or [C] the null speed then the path action (C = 1 + the env's ``path_axes``)."""
+    return plan_actions(np.atleast_1d(plan)[None], env.null_vector()[None], env.settings.nu_max,
+                        env.action_space.shape[0])[0]
+
+
 class NullProfilePolicy(Policy):
-    """Replays a null-speed profile s(t_k) [rad/s], one value per agent step: action s_k n(q_k)/ν_max."""
+    """Replays a profile, one value per agent step: the null speed s(t_k) [rad/s] as action s_k n(q_k)/ν_max
+    ([T]), or in the ``path`` modes the null speed and the path action ([T × C], :func:`plan_action`)."""
 
     name = "optimal"
 
@@ -36,8 +58,7 @@ class NullProfilePolicy(Policy):
 
     def _action(self, observation: np.ndarray) -> np.ndarray:
         env = self._bound_env()
-        k = min(env.step_count, len(self.speeds) - 1)
-        return self.speeds[k] * env.null_vector() / env.settings.nu_max
+        return plan_action(env, self.speeds[min(env.step_count, len(self.speeds) - 1)])
 
 
 class OptimalControl(NullProfilePolicy):
@@ -109,6 +130,8 @@ class OptimalControl(NullProfilePolicy):
         say(f"solving a task missing from the caches on the twin ({self.config.restarts} starts; a first run "
             f"compiles first, once)")
         kwargs = {**base.constructor_kwargs, "render_mode": None}
+        if base.path_axes:  # the cache holds the card mode's profiles (its keys leave the action's form out)
+            kwargs["action_mode"] = "null_speed"
         options = base.replay_options()
         if self.plan != "controller":  # the plan's env: no model error in its settings, the plant's in options
             kwargs.update(base.settings.nominal().as_dict())
