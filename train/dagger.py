@@ -30,6 +30,7 @@ from policies.mpc import correct_plans
 from policies.optimal import ProfileSolver, agent_step_basis, horizon_basis
 from policies.optimal.solver import profiles
 from policies.twin_rollout import actor_actions
+from train.config import STAGE_MODES
 from train.dataset import agent_labels
 
 if TYPE_CHECKING:
@@ -44,8 +45,6 @@ def dagger_labels(model: PPO, spec: ActionSpec, seeds: np.ndarray, coefficients:
     """(observations [M×31], labels [M]) at states the learner visits on ``seeds`` (with their
     stored optima ``coefficients`` [N×n_coef] as warm starts); in the ``path`` modes observations [M×35],
     labels [M×C] (``train.dataset.agent_labels``) and coefficients [N × n_coef·C]."""
-    from train.config import STAGE_MODES
-
     if spec.action_mode not in STAGE_MODES or spec.residual:
         raise ValueError(f"DAgger labels the {', '.join(STAGE_MODES)} action modes (non-residual)")
     if config.expert == "mpc" and spec.action_mode != "null_speed":

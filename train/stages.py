@@ -4,8 +4,9 @@ Read top to bottom, as :func:`pretrain` runs them (each is skipped when its sett
 
 1. **Clone** the optimal profiles of the training set (``clone.dataset``), replayed in
    the exact twin as (observation, action) pairs (``train.dataset``), by MSE on the actor's
-   mean. A set solved in a ``path`` mode teaches the agent's ``path`` mode of the same name. VecNormalize's observation statistics are fitted on those observations first and
-   stay frozen afterwards, so every later stage (and the loader) sees the same inputs.
+   mean. A set solved in a ``path`` mode teaches the agent's ``path`` mode of the same name.
+   VecNormalize's observation statistics are fitted on those observations first and stay
+   frozen afterwards, so every later stage (and the loader) sees the same inputs.
 2. **DAgger** (``train.dagger``): the clone drives the twin, the solver re-plans from the
    states it reaches, and the actor is refitted on all labels so far.
 
@@ -74,12 +75,14 @@ def check_seed_range(path: str, seeds: np.ndarray, training: bool) -> None:
 def check_action_mode(cfg: RunConfig, folder: str) -> None:
     """Refuse a set solved in another env action mode than the run's (``meta.json``'s ``env_kwargs``), or one whose
     mode is not the agent's (a ``null_speed`` agent learns a card-mode set, a ``path`` agent a ``path`` set)."""
+    def path_mode(mode: str) -> str | None:  # the path mode a set or an agent is in (None: a null-space one)
+        return mode if mode in PATH_AXES else None
+
     meta = profile_set.read_meta(folder) or {}
     solved = meta.get("env_kwargs", {}).get("action_mode", "null_speed")
     env_mode = cfg.env.kwargs.get("action_mode", "null_speed")
     agent_mode = cfg.action.mode
-    if solved != env_mode or (solved in PATH_AXES) != (agent_mode in PATH_AXES) or (
-            agent_mode in PATH_AXES and agent_mode != solved):
+    if solved != env_mode or path_mode(agent_mode) != path_mode(solved):
         raise ValueError(f"{folder} was solved in the env's {solved!r} action mode; this run's env is in {env_mode!r} "
                          f"and its agent in {agent_mode!r}")
 
